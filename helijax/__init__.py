@@ -1,0 +1,41 @@
+"""helijax: JAX sweeps of the hover attitude dynamics of a small-scale helicopter.
+
+The public API; everything else lives in private modules.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version as _version
+
+import jax as _jax
+
+# float64 everywhere by default: Lyapunov sums and equilibrium identities are
+# checked to 1e-6 relative and better, beyond float32.
+_jax.config.update("jax_enable_x64", True)
+
+from ._equilibria import Equilibria as Equilibria  # noqa: E402
+from ._equilibria import classify_eigenvalues as classify_eigenvalues  # noqa: E402
+from ._equilibria import find_equilibria as find_equilibria  # noqa: E402
+from ._equilibria import jacobian as jacobian  # noqa: E402
+from ._integrate import RK4 as RK4  # noqa: E402
+from ._integrate import Trajectory as Trajectory  # noqa: E402
+from ._integrate import simulate as simulate  # noqa: E402
+from ._lyapunov import Benettin as Benettin  # noqa: E402
+from ._lyapunov import LyapunovResult as LyapunovResult  # noqa: E402
+from ._lyapunov import kaplan_yorke as kaplan_yorke  # noqa: E402
+from ._lyapunov import lyapunov_spectrum as lyapunov_spectrum  # noqa: E402
+from ._model import EULER_NAMES as EULER_NAMES  # noqa: E402
+from ._model import PARAM_NAMES as PARAM_NAMES  # noqa: E402
+from ._model import STATE_NAMES as STATE_NAMES  # noqa: E402
+from ._model import TABLE1 as TABLE1  # noqa: E402
+from ._model import HeliParams as HeliParams  # noqa: E402
+from ._model import divergence as divergence  # noqa: E402
+from ._model import euler_rates as euler_rates  # noqa: E402
+from ._model import vector_field as vector_field  # noqa: E402
+from ._model import vector_field_euler as vector_field_euler  # noqa: E402
+from ._status import Status as Status  # noqa: E402
+
+try:
+    __version__ = _version("helijax")
+except PackageNotFoundError:  # running from a source tree without install
+    __version__ = "0.0.0+unknown"

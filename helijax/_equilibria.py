@@ -1,0 +1,174 @@
+"""Equilibria of Eq. 12/16: multi-start Newton, deduplication, eigenvalues, labels.
+
+The trigonometric terms give infinitely many equilibria; a search finds those
+whose basin of Newton attraction intersects the start box. Starts are a
+scrambled Halton design over the box, never seeded with the paper's values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Complex, Float, Int, PyTree
+
+from ._model import vector_field
+
+#: Default search box: |omega| <= 100 rad/s, |a|, |b| <= 8 rad. Wide enough for
+#: every equilibrium the paper reports (|omega_x| ~ 63, b ~ 6.4).
+DEFAULT_LOWER = (-100.0, -100.0, -100.0, -8.0, -8.0)
+DEFAULT_UPPER = (100.0, 100.0, 100.0, 8.0, 8.0)
+
+
+class Equilibria(eqx.Module):
+    """Distinct equilibria found, sorted by distance from the origin."""
+
+    states: Float[Array, "m n"]
+    eigenvalues: Complex[Array, "m n"]  # sorted by descending real part
+    residual: Float[Array, " m"]  # max |f(E)| after polishing
+    hits: Int[Array, " m"]  # how many starts converged to each
+    labels: tuple[str, ...] = eqx.field(static=True)
+    n_starts: int = eqx.field(static=True)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def nearest(self, y: Float[Array, " n"]) -> int:
+        """Index of the equilibrium closest to ``y`` (Euclidean)."""
+        return int(np.argmin(np.linalg.norm(np.asarray(self.states) - np.asarray(y), axis=1)))
+
+
+def halton(n: int, d: int, seed: int = 0) -> np.ndarray:
+    """n points of a d-dimensional Halton sequence in [0, 1)^d, randomly shifted mod 1."""
+    primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37][:d]
+    out = np.empty((n, d))
+    idx = np.arange(1, n + 1)
+    for j, p in enumerate(primes):
+        f, x, i = 1.0, np.zeros(n), idx.copy()
+        while np.any(i > 0):
+            f /= p
+            x += f * (i % p)
+            i //= p
+        out[:, j] = x
+    shift = np.random.default_rng(seed).random(d)
+    return (out + shift) % 1.0
+
+
+def classify_eigenvalues(ev: np.ndarray, rtol: float = 1e-9) -> str:
+    """Stability label: stable-node/-focus (sink), source, saddle, saddle-focus, non-hyperbolic."""
+    ev = np.asarray(ev)
+    scale = max(1.0, float(np.max(np.abs(ev))))
+    re = ev.real
+    if np.any(np.abs(re) <= rtol * scale):
+        return "non-hyperbolic"
+    complex_ = bool(np.any(np.abs(ev.imag) > rtol * scale))
+    if np.all(re < 0):
+        return "stable-focus" if complex_ else "stable-node"
+    if np.all(re > 0):
+        return "unstable-focus" if complex_ else "unstable-node"
+    return "saddle-focus" if complex_ else "saddle"
+
+
+def jacobian(f: Callable, y: Float[Array, " n"], args: PyTree, t: float = 0.0) -> Float[Array, "n n"]:
+    """The Jacobian of ``f(t, ., args)`` at ``y`` by forward-mode autodiff."""
+    return jax.jacfwd(lambda u: f(t, u, args))(jnp.asarray(y))
+
+
+@eqx.filter_jit
+def _newton_batch(f, args, starts, t, rtol, atol, max_steps):
+    solver = optx.Newton(rtol=rtol, atol=atol)
+
+    def one(y0):
+        sol = optx.root_find(
+            lambda y, a: f(t, y, a), solver, y0, args, max_steps=max_steps, throw=False
+        )
+        y = sol.value
+
+        # Two extra full Newton steps polish to machine precision; Newton's
+        # own stopping rule leaves ~atol.
+        def polish(y, _):
+            J = jax.jacfwd(lambda u: f(t, u, args))(y)
+            step = jnp.linalg.solve(J, f(t, y, args))
+            return jnp.where(jnp.all(jnp.isfinite(step)), y - step, y), None
+
+        y, _ = jax.lax.scan(polish, y, None, length=2)
+        res = jnp.max(jnp.abs(f(t, y, args)))
+        return y, res
+
+    return jax.vmap(one)(starts)
+
+
+def find_equilibria(
+    params: PyTree,
+    *,
+    f: Callable = vector_field,
+    n_starts: int = 4096,
+    lower: Float[Array, " n"] | tuple = DEFAULT_LOWER,
+    upper: Float[Array, " n"] | tuple = DEFAULT_UPPER,
+    t: float = float("inf"),
+    tol: float = 1e-8,
+    dedupe_tol: float = 1e-6,
+    max_steps: int = 200,
+    seed: int = 0,
+    in_box: bool = True,
+) -> Equilibria:
+    """All equilibria of ``f(t, y, params)`` reached by Newton from ``n_starts`` starts.
+
+    The starts are a shifted Halton design in the box ``[lower, upper]``; each
+    converged point with ``max|f| < tol`` (absolute) is
+    kept, and points closer than ``dedupe_tol`` (relative to |E|) are merged.
+    ``t = inf`` evaluates a switched controller in its on state (Eq. 16 with
+    Eq. 19 for ``t >= t_on``); pass ``t=0.0`` for the pre-switch field.
+    Each equilibrium carries its Jacobian eigenvalues and a stability label.
+    With ``in_box`` (the default) only equilibria inside the box are returned:
+    Newton also lands on far-away ones, but only the box is searched densely.
+    """
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    if lower.shape != upper.shape or lower.ndim != 1:
+        raise ValueError(f"lower and upper must be 1-D of equal length, got {lower.shape}, {upper.shape}")
+    if not np.all(upper > lower):
+        raise ValueError("upper must exceed lower in every component")
+    if n_starts < 1:
+        raise ValueError(f"n_starts must be >= 1, got {n_starts}")
+    n = lower.size
+    starts = lower + (upper - lower) * halton(n_starts, n, seed)
+    ys, res = _newton_batch(f, params, jnp.asarray(starts), t, 1e-12, 1e-12, max_steps)
+    ys, res = np.asarray(ys), np.asarray(res)
+    ok = np.all(np.isfinite(ys), axis=1) & (res < tol)
+    if in_box:
+        ok &= np.all((ys >= lower) & (ys <= upper), axis=1)
+    ys, res = ys[ok], res[ok]
+
+    reps: list[np.ndarray] = []
+    rres: list[float] = []
+    hits: list[int] = []
+    for y, r in zip(ys[np.argsort(res)], np.sort(res)):
+        for i, e in enumerate(reps):
+            if np.linalg.norm(y - e) <= dedupe_tol * max(1.0, np.linalg.norm(e)):
+                hits[i] += 1
+                break
+        else:
+            reps.append(y)
+            rres.append(float(r))
+            hits.append(1)
+    order = np.argsort([np.linalg.norm(e) for e in reps]) if reps else np.zeros(0, int)
+    states = np.asarray([reps[i] for i in order]).reshape(-1, n)
+    evs, labels = [], []
+    for e in states:
+        ev = np.linalg.eigvals(np.asarray(jacobian(f, e, params, t)))
+        ev = ev[np.lexsort((-ev.imag, -ev.real))]
+        evs.append(ev)
+        labels.append(classify_eigenvalues(ev))
+    return Equilibria(
+        states=jnp.asarray(states),
+        eigenvalues=jnp.asarray(np.asarray(evs, dtype=complex).reshape(-1, n)),
+        residual=jnp.asarray(np.asarray([rres[i] for i in order], dtype=float)),
+        hits=jnp.asarray(np.asarray([hits[i] for i in order], dtype=int)),
+        labels=tuple(labels),
+        n_starts=int(n_starts),
+    )

@@ -1,0 +1,246 @@
+"""Lyapunov spectra of any vector field ``f(t, y, args)`` by Benettin's QR method.
+
+The tangent dynamics are derived by JAX (``jax.linearize``, i.e. a jvp per
+tangent column); nothing here knows about helicopters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int, PyTree
+
+from ._status import Status
+
+VectorField = Callable[[Any, Array, Any], Array]
+
+
+
+class Benettin(eqx.Module):
+    """Settings of the Benettin/QR algorithm with fixed-step RK4 (a frozen spec).
+
+    The defaults are for the helicopter of Eq. 12 (see the README, "Numerical
+    defaults"): ``dt = 1e-3`` s keeps RK4's error on the chaotic orbit near E2
+    below the statistical error of L1 (``dt = 1e-2`` shifts L1 by several
+    standard errors); ``t_transient = 200`` s lets the orbit settle on its
+    attractor; ``t_measure = 500`` s in ``n_blocks = 20`` blocks of 25 s gives
+    block means that are nearly independent, so their spread is an honest
+    standard error; ``t_renorm = 0.1`` s keeps the growth between QR steps
+    below ``exp(0.1 * 20)`` for spectra as wide as this model's.
+    """
+
+    dt: float = 1e-3
+    t_transient: float = 200.0
+    t_measure: float = 500.0
+    t_renorm: float = 0.1
+    n_blocks: int = 20
+    max_norm: float = 1e8
+
+    def __check_init__(self):
+        for name in ("dt", "t_measure", "t_renorm", "max_norm"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        if not (math.isfinite(self.t_transient) and self.t_transient >= 0):
+            raise ValueError(f"t_transient must be >= 0, got {self.t_transient!r}")
+        if not (isinstance(self.n_blocks, int) and self.n_blocks >= 2):
+            raise ValueError(f"n_blocks must be an integer >= 2, got {self.n_blocks!r}")
+        _steps("t_renorm", self.t_renorm, self.dt)
+        _steps("t_transient", self.t_transient, self.dt)
+        n_renorm = _steps("t_measure", self.t_measure, self.t_renorm, unit="t_renorm")
+        if n_renorm % self.n_blocks:
+            raise ValueError(
+                f"t_measure={self.t_measure} holds {n_renorm} renormalisations, "
+                f"not a multiple of n_blocks={self.n_blocks}"
+            )
+
+    @property
+    def steps_per_renorm(self) -> int:
+        return _steps("t_renorm", self.t_renorm, self.dt)
+
+    @property
+    def transient_steps(self) -> int:
+        return _steps("t_transient", self.t_transient, self.dt)
+
+    @property
+    def renorms_per_block(self) -> int:
+        return _steps("t_measure", self.t_measure, self.t_renorm) // self.n_blocks
+
+
+def _steps(name: str, t: float, dt: float, unit: str = "dt") -> int:
+    n = round(t / dt)
+    if abs(n * dt - t) > 1e-9 * max(1.0, abs(t)):
+        raise ValueError(f"{name}={t} is not a whole number of {unit}={dt}")
+    return n
+
+
+class LyapunovResult(eqx.Module):
+    """Result of :func:`lyapunov_spectrum`; fields may carry leading batch axes."""
+
+    exponents: Float[Array, "*batch k"]  # descending; NaN unless status == OK
+    stderr: Float[Array, "*batch k"]  # standard error of the block means
+    kaplan_yorke: Float[Array, "*batch"]
+    status: Int[Array, "*batch"]  # Status
+    final_state: Float[Array, "*batch n"]
+    max_abs: Float[Array, "*batch"]  # max |y|_inf over the measured run
+    block_exponents: Float[Array, "*batch blocks k"]
+
+
+def kaplan_yorke(exponents: Float[Array, "*batch k"]) -> Float[Array, "*batch"]:
+    """Kaplan-Yorke dimension ``j + S_j / |L_{j+1}|`` of descending exponents.
+
+    ``j`` is the largest index with partial sum ``S_j >= 0``; 0 if ``L1 < 0``;
+    ``k`` if no partial sum turns negative (then it is only a lower bound).
+    """
+    lam = jnp.asarray(exponents)
+    k = lam.shape[-1]
+    csum = jnp.cumsum(lam, axis=-1)
+    nonneg = csum >= 0
+    j = jnp.sum(jnp.cumprod(nonneg, axis=-1), axis=-1)  # leading run of S_i >= 0
+    s_j = jnp.where(j > 0, jnp.take_along_axis(csum, jnp.clip(j - 1, 0)[..., None], -1)[..., 0], 0.0)
+    nxt = jnp.take_along_axis(lam, jnp.clip(j, 0, k - 1)[..., None], -1)[..., 0]
+    d = jnp.where(j >= k, float(k), j + s_j / jnp.abs(nxt))
+    return jnp.where(jnp.all(jnp.isfinite(lam), axis=-1), d, jnp.nan)
+
+
+def rk4_step(f: VectorField, t, y, args, dt):
+    """One classical RK4 step of ``dy/dt = f(t, y, args)``; y may be any PyTree."""
+    add = lambda a, b, c: jax.tree_util.tree_map(lambda u, v: u + c * v, a, b)
+    k1 = f(t, y, args)
+    k2 = f(t + 0.5 * dt, add(y, k1, 0.5 * dt), args)
+    k3 = f(t + 0.5 * dt, add(y, k2, 0.5 * dt), args)
+    k4 = f(t + dt, add(y, k3, dt), args)
+    return jax.tree_util.tree_map(
+        lambda y_, a, b, c, d: y_ + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4
+    )
+
+
+def tangent_field(f: VectorField) -> VectorField:
+    """The variational system ``(dy, dQ) = (f(y), J(y) Q)`` with J from ``jax.linearize``."""
+
+    def g(t, state, args):
+        y, Q = state
+        fy, jvp = jax.linearize(lambda u: f(t, u, args), y)
+        return fy, jax.vmap(jvp, in_axes=1, out_axes=1)(Q)
+
+    return g
+
+
+def initial_tangents(n: int, k: int, dtype) -> np.ndarray:
+    """A fixed, generic orthonormal n x k frame (not aligned with the axes)."""
+    rng = np.random.default_rng(20260101)
+    q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return np.asarray(q[:, :k], dtype=dtype)
+
+
+def lyapunov_spectrum(
+    f: VectorField,
+    y0: Float[ArrayLike, " n"],
+    args: PyTree = None,
+    *,
+    k: int | None = None,
+    dt: float = Benettin.dt,
+    t_transient: float = Benettin.t_transient,
+    t_measure: float = Benettin.t_measure,
+    t_renorm: float = Benettin.t_renorm,
+    n_blocks: int = Benettin.n_blocks,
+    max_norm: float = Benettin.max_norm,
+    t0: float = 0.0,
+) -> LyapunovResult:
+    """The k largest Lyapunov exponents of ``dy/dt = f(t, y, args)`` from ``y0``.
+
+    Benettin's algorithm: RK4 with step ``dt`` on the state for ``t_transient``,
+    then on state plus k tangent vectors for ``t_measure``, re-orthonormalised
+    by QR every ``t_renorm``. ``stderr`` is the standard error of the mean over
+    ``n_blocks`` equal blocks. Jittable and vmappable over ``y0`` and ``args``;
+    an orbit that blows up returns NaN exponents and a nonzero ``status``.
+    The defaults suit the helicopter (Eq. 12); see :class:`Benettin`.
+    """
+    spec = Benettin(dt, t_transient, t_measure, t_renorm, n_blocks, max_norm)
+    y0 = jnp.asarray(y0)
+    if y0.ndim != 1:
+        raise ValueError(f"y0 must be a 1-D state vector, got shape {y0.shape}")
+    n = y0.shape[0]
+    k = n if k is None else k
+    if not (isinstance(k, (int, np.integer)) and 1 <= k <= n):
+        raise ValueError(f"k must be an integer in 1..{n}, got {k!r}")
+    if not jnp.issubdtype(y0.dtype, jnp.floating):
+        y0 = y0.astype(jnp.result_type(float))
+    return _benettin(f, spec, int(k), y0, args, jnp.asarray(t0, y0.dtype))
+
+
+@eqx.filter_jit
+def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
+    dtype = y0.dtype
+    dt = jnp.asarray(spec.dt, dtype)
+    g = tangent_field(f)
+
+    def state_step(i, y):
+        return rk4_step(f, t0 + i * dt, y, args, dt)
+
+    y = jax.lax.fori_loop(0, spec.transient_steps, state_step, y0)
+    i0 = spec.transient_steps
+
+    def renorm(carry, _):
+        y, Q, i, status, vmax = carry
+
+        def step(j, s):
+            return rk4_step(g, t0 + (i + j) * dt, s, args, dt)
+
+        y_new, Q_new = jax.lax.fori_loop(0, spec.steps_per_renorm, step, (y, Q))
+        Q_new, R = jnp.linalg.qr(Q_new)
+        logs = jnp.log(jnp.abs(jnp.diagonal(R)))
+        vabs = jnp.max(jnp.abs(y_new))
+        finite = jnp.all(jnp.isfinite(y_new)) & jnp.all(jnp.isfinite(logs))
+        new_status = jnp.where(
+            status != Status.OK,
+            status,
+            jnp.where(~finite, Status.NONFINITE, jnp.where(vabs > spec.max_norm, Status.ESCAPED, Status.OK)),
+        )
+        keep = new_status == Status.OK
+        # A lane that failed is frozen at its last good state, so one bad lane
+        # never floods the batch with NaN and final_state stays informative.
+        y_out = jnp.where(keep, y_new, y)
+        Q_out = jnp.where(keep, Q_new, Q)
+        vmax = jnp.where(keep, jnp.maximum(vmax, vabs), vmax)
+        logs = jnp.where(keep, logs, 0.0)
+        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), logs
+
+    def block(carry, _):
+        carry, logs = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
+        return carry, jnp.sum(logs, axis=0)
+
+    Q0 = jnp.asarray(initial_tangents(y0.shape[0], k, dtype))
+    status0 = jnp.where(
+        jnp.all(jnp.isfinite(y)), Status.OK, Status.NONFINITE
+    ).astype(jnp.int32)
+    carry0 = (y, Q0, jnp.asarray(i0), status0, jnp.max(jnp.abs(jnp.where(jnp.isfinite(y), y, 0.0))))
+    (y_end, _, _, status, vmax), block_logs = jax.lax.scan(
+        block, carry0, None, length=spec.n_blocks
+    )
+    t_block = spec.renorms_per_block * spec.t_renorm
+    blocks = block_logs / t_block  # (n_blocks, k)
+    lam = jnp.mean(blocks, axis=0)
+    err = jnp.std(blocks, axis=0, ddof=1) / math.sqrt(spec.n_blocks)
+    order = jnp.argsort(-lam)
+    lam, err, blocks = lam[order], err[order], blocks[:, order]
+    ok = status == Status.OK
+    nan = jnp.asarray(jnp.nan, dtype)
+    lam = jnp.where(ok, lam, nan)
+    err = jnp.where(ok, err, nan)
+    blocks = jnp.where(ok, blocks, nan)
+    return LyapunovResult(
+        exponents=lam,
+        stderr=err,
+        kaplan_yorke=kaplan_yorke(lam),
+        status=status,
+        final_state=y_end,
+        max_abs=vmax,
+        block_exponents=blocks,
+    )

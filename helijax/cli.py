@@ -1,0 +1,218 @@
+"""The ``helijax`` command line. Nothing imports this module."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+POINT_EPILOG = """\
+examples:
+  # Sect. 3.2: equilibria of Table 1 (T_t = 4 N) and the spectrum from the origin
+  helijax point
+  # the chaotic orbit near E2, spectrum only, machine-readable
+  helijax point --y0 -54 -0.7 4 2 6 --lyapunov --json
+  # Sect. 5: the controlled system of Eq. 16/19 with k = 18
+  helijax point --I_x 0.29 --I_y 0.233 --I_z 0.236 --k 18 --beta 10 --equilibria
+  # tail thrust trimmed by Eq. 13 instead of 4 N
+  helijax point --T_t trim --equilibria
+
+Every model parameter is an option named as in the paper (Table 1): --m, --I_x,
+--K_beta, --tau, ...; also --T_m, --T_t (a number or 'trim'), --u_m, --u_t
+(Eq. 10), --k, --beta, --t_on, --channel {u_lon,u_lat}, --sensor {a,b}.
+Exponents are printed with their standard error (from block means) and the
+exact check that the full spectrum sums to the divergence -2/tau (k = 0).
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line, without the usage block."""
+
+    def error(self, message: str):  # noqa: D401
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _add_point(sub) -> None:
+    from ._lyapunov import Benettin
+    from ._model import CHANNELS, PARAM_NAMES, PARAM_UNITS, SENSORS, TABLE1
+
+    p = sub.add_parser(
+        "point",
+        help="equilibria and/or Lyapunov spectrum for one parameter set",
+        description="Equilibria (with eigenvalues and stability) and/or the Lyapunov "
+        "spectrum (with standard errors) of Eq. 12/16 for one parameter set and state.",
+        epilog=POINT_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--equilibria", action="store_true", help="only the equilibria")
+    p.add_argument("--lyapunov", action="store_true", help="only the Lyapunov spectrum")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--y0", type=float, nargs=5, metavar=("WX", "WY", "WZ", "A", "B"),
+                   default=[0.0] * 5, help="initial state (default: the origin)")
+    g = p.add_argument_group("Lyapunov settings (Benettin/QR with RK4)")
+    g.add_argument("--n-exponents", type=int, default=5, help="how many exponents, 1..5 (default 5)")
+    g.add_argument("--dt", type=float, default=Benettin.dt, help="RK4 step, s (default %(default)s)")
+    g.add_argument("--t-transient", type=float, default=Benettin.t_transient, help="s (default %(default)s)")
+    g.add_argument("--t-measure", type=float, default=Benettin.t_measure, help="s (default %(default)s)")
+    g.add_argument("--t-renorm", type=float, default=Benettin.t_renorm, help="QR interval, s (default %(default)s)")
+    g.add_argument("--n-blocks", type=int, default=Benettin.n_blocks, help="blocks for the standard error")
+    e = p.add_argument_group("equilibrium search")
+    e.add_argument("--n-starts", type=int, default=4096, help="Newton starts (default %(default)s)")
+    m = p.add_argument_group("model parameters (Table 1 names; default: Table 1, T_t = 4 N)")
+    for name in PARAM_NAMES:
+        if name in ("channel", "sensor"):
+            choices = CHANNELS if name == "channel" else SENSORS
+            m.add_argument(f"--{name}", choices=choices, default=None)
+            continue
+        default = TABLE1[name][0] if name in TABLE1 else None
+        hint = f"{PARAM_UNITS.get(name, '')}" + (f", default {default}" if default is not None else "")
+        m.add_argument(f"--{name}", type=str, default=None, metavar="X", help=hint)
+    p.set_defaults(func=_cmd_point)
+
+
+def _number(name: str, text: str) -> float | str:
+    if name == "T_t" and text == "trim":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"parameter {name!r} must be a number, got {text!r}") from None
+
+
+def _params_from_args(args) -> Any:
+    from ._model import PARAM_NAMES, HeliParams
+
+    overrides: dict[str, Any] = {}
+    for name in PARAM_NAMES:
+        v = getattr(args, name, None)
+        if v is None:
+            continue
+        overrides[name] = v if name in ("channel", "sensor") else _number(name, v)
+    return HeliParams(**overrides)
+
+
+def _cmd_point(args) -> int:
+    import jax.numpy as jnp
+
+    from ._equilibria import find_equilibria
+    from ._lyapunov import Benettin, lyapunov_spectrum
+    from ._model import divergence, parse_state, vector_field
+    from ._status import Status
+
+    params = _params_from_args(args)
+    y0 = parse_state(args.y0)
+    want_eq = args.equilibria or not args.lyapunov
+    want_ly = args.lyapunov or not args.equilibria
+    spec = None
+    if want_ly:
+        # Validate every setting before any compute starts.
+        spec = Benettin(args.dt, args.t_transient, args.t_measure, args.t_renorm, args.n_blocks)
+        if not 1 <= args.n_exponents <= 5:
+            raise ValueError(f"--n-exponents must be in 1..5, got {args.n_exponents}")
+    if want_eq and args.n_starts < 1:
+        raise ValueError(f"--n-starts must be >= 1, got {args.n_starts}")
+
+    out: dict[str, Any] = {"parameters": params.describe(), "y0": y0.tolist()}
+    if want_eq:
+        t = time.perf_counter()
+        eq = find_equilibria(params, n_starts=args.n_starts)
+        out["equilibria"] = [
+            {
+                "state": np.asarray(s).tolist(),
+                "eigenvalues": [[float(z.real), float(z.imag)] for z in np.asarray(ev)],
+                "label": lab,
+                "residual": float(r),
+                "eigenvalue_sum": float(np.sum(np.asarray(ev)).real),
+            }
+            for s, ev, lab, r in zip(eq.states, eq.eigenvalues, eq.labels, eq.residual)
+        ]
+        out["equilibria_search"] = {"n_starts": args.n_starts, "wall_s": time.perf_counter() - t}
+    if want_ly:
+        t = time.perf_counter()
+        r = lyapunov_spectrum(
+            vector_field, jnp.asarray(y0), params, k=args.n_exponents, dt=spec.dt,
+            t_transient=spec.t_transient, t_measure=spec.t_measure, t_renorm=spec.t_renorm,
+            n_blocks=spec.n_blocks,
+        )
+        lam = np.asarray(r.exponents)
+        out["lyapunov"] = {
+            "exponents": lam.tolist(),
+            "stderr": np.asarray(r.stderr).tolist(),
+            "kaplan_yorke": float(r.kaplan_yorke),
+            "status": Status.describe(int(r.status)),
+            "sum": float(np.sum(lam)),
+            "divergence": float(divergence(params)) if float(params.k) == 0.0 else None,
+            "final_state": np.asarray(r.final_state).tolist(),
+            "settings": {"dt": spec.dt, "t_transient": spec.t_transient, "t_measure": spec.t_measure,
+                         "t_renorm": spec.t_renorm, "n_blocks": spec.n_blocks, "method": "Benettin QR, RK4"},
+            "wall_s": time.perf_counter() - t,
+        }
+    if args.json:
+        print(json.dumps(out, allow_nan=True))
+    else:
+        _print_point(out)
+    return 0
+
+
+def _fmt_complex(re: float, im: float) -> str:
+    return f"{re:+.4f}" if abs(im) < 1e-12 else f"{re:+.4f}{im:+.4f}j"
+
+
+def _print_point(out: dict[str, Any]) -> None:
+    from ._model import STATE_NAMES
+
+    p = out["parameters"]
+    print(f"parameters: I_x={p['I_x']:g} I_y={p['I_y']:g} I_z={p['I_z']:g}  T_m={p['T_m']:.4f} N  "
+          f"T_t={p['T_t']:.4f} N  Q_m={p['Q_m']:.4f} N m  k={p['k']:g}")
+    if "equilibria" in out:
+        eqs = out["equilibria"]
+        n = out["equilibria_search"]["n_starts"]
+        print(f"\n{len(eqs)} equilibria in the search box (from {n} Newton starts):")
+        hdr = "  ".join(f"{s:>10}" for s in STATE_NAMES)
+        print(f"  {'#':>2}  {hdr}  label")
+        for i, e in enumerate(eqs):
+            st = "  ".join(f"{v:10.5f}" for v in e["state"])
+            print(f"  {i:>2}  {st}  {e['label']}")
+            evs = ", ".join(_fmt_complex(a, b) for a, b in e["eigenvalues"])
+            print(f"      eigenvalues: {evs}   (sum {e['eigenvalue_sum']:+.6f}, |f(E)| {e['residual']:.1e})")
+    if "lyapunov" in out:
+        ly = out["lyapunov"]
+        s = ly["settings"]
+        print(f"\nLyapunov spectrum from y0={out['y0']} ({s['method']}, dt={s['dt']} s, "
+              f"transient {s['t_transient']} s, measured {s['t_measure']} s, QR every {s['t_renorm']} s):")
+        if ly["status"] != "ok":
+            print(f"  orbit failed: {ly['status']} (exponents are NaN); last state {ly['final_state']}")
+        for i, (lam, err) in enumerate(zip(ly["exponents"], ly["stderr"]), 1):
+            print(f"  L{i} = {lam:+.4f} ± {err:.4f}  1/s")
+        print(f"  Kaplan-Yorke dimension: {ly['kaplan_yorke']:.4f}")
+        if ly["divergence"] is not None and len(ly["exponents"]) == 5:
+            print(f"  sum = {ly['sum']:+.8f}  (exact: divergence -2/tau = {ly['divergence']:+.8f})")
+        print(f"  ± is one standard error from {s['n_blocks']} block means")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="helijax", description="Sweeps of the hover attitude dynamics of a small helicopter.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_point(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"helijax {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"helijax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
