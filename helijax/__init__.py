@@ -29,6 +29,7 @@ from ._model import PARAM_NAMES as PARAM_NAMES  # noqa: E402
 from ._model import STATE_NAMES as STATE_NAMES  # noqa: E402
 from ._model import TABLE1 as TABLE1  # noqa: E402
 from ._model import HeliParams as HeliParams  # noqa: E402
+from ._model import batch_axes as batch_axes  # noqa: E402
 from ._model import divergence as divergence  # noqa: E402
 from ._model import euler_rates as euler_rates  # noqa: E402
 from ._model import vector_field as vector_field  # noqa: E402

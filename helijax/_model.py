@@ -10,6 +10,7 @@ import difflib
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -272,6 +273,15 @@ class HeliParams(eqx.Module):
         for n in ("T_m", "T_t", "Q_m", "Q_t"):
             out[n] = float(np.asarray(getattr(self, n)))
         return out
+
+
+def batch_axes(tree: Any) -> Any:
+    """``in_axes`` for ``jax.vmap``: 0 for every leaf with a leading axis, None for scalars.
+
+    ``jax.vmap(vector_field, in_axes=(None, 0, batch_axes(p)))`` maps over the
+    parameters that were given as arrays, e.g. ``HeliParams(I_y=jnp.linspace(...))``.
+    """
+    return jax.tree_util.tree_map(lambda x: 0 if jnp.ndim(x) > 0 else None, tree)
 
 
 def control_input(t: ArrayLike, y: Float[Array, " 5"], params: HeliParams):
