@@ -33,6 +33,15 @@ class _Parser(argparse.ArgumentParser):
     """An argparse parser whose errors are one line, without the usage block."""
 
     def error(self, message: str):  # noqa: D401
+        if message.startswith("unrecognized arguments:"):
+            from ._model import did_you_mean
+
+            options = [s for a in self._actions for s in a.option_strings]
+            for sub in self._subparsers._group_actions if self._subparsers else ():
+                for p in getattr(sub, "choices", {}).values():
+                    options += [s for a in p._actions for s in a.option_strings]
+            bad = message.split(":", 1)[1].split()[0]
+            message += did_you_mean(bad.split("=")[0], options)
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

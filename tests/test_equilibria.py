@@ -37,8 +37,11 @@ def eig(params, E, t=0.0):
 
 
 def match_sorted(a, b, atol):
+    """Equal as multisets, real and imaginary parts each within atol."""
     key = lambda z: (round(z.real, 2), z.imag)
-    np.testing.assert_allclose(sorted(a, key=key), sorted(b, key=key), atol=atol)
+    a, b = np.array(sorted(a, key=key)), np.array(sorted(b, key=key))
+    np.testing.assert_allclose(a.real, b.real, atol=atol)
+    np.testing.assert_allclose(a.imag, b.imag, atol=atol)
 
 
 @pytest.fixture(scope="module")

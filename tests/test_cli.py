@@ -1,0 +1,88 @@
+"""The ``helijax point`` command: JSON contract, human output, one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from helijax.cli import main
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "helijax.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_point_json_equilibria_and_lyapunov(capsys):
+    rc = main(["point", "--json", "--n-starts", "512", "--t-transient", "20", "--t-measure", "40"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    eqs = out["equilibria"]
+    assert any(np.allclose(e["state"], [-0.9402, 1.1035, -29.5457, -0.0891, 0.0584], atol=1e-3) for e in eqs)
+    for e in eqs:
+        assert len(e["state"]) == 5 and all(len(z) == 2 for z in e["eigenvalues"])
+        assert sum(z[0] for z in e["eigenvalues"]) == pytest.approx(-20.0, rel=1e-10)
+        assert e["label"] in {"stable-focus", "stable-node", "saddle", "saddle-focus", "unstable-focus",
+                              "unstable-node", "non-hyperbolic"}
+    ly = out["lyapunov"]
+    assert set(ly) >= {"exponents", "stderr", "kaplan_yorke"}
+    assert len(ly["exponents"]) == 5 and ly["exponents"][0] < 0
+    assert sum(ly["exponents"]) == pytest.approx(-20.0, rel=1e-6)
+
+
+def test_point_parameters_by_paper_name(capsys):
+    rc = main(["point", "--json", "--equilibria", "--I_x", "0.29", "--I_y", "0.233",
+               "--I_z", "0.236", "--k", "18", "--beta", "10"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "lyapunov" not in out
+    assert out["parameters"]["I_x"] == 0.29 and out["parameters"]["k"] == 18.0
+    assert any(np.allclose(e["state"], [-62.8409, -0.0518, -0.3016, 0.0308, 6.2964], atol=1e-3)
+               for e in out["equilibria"])
+
+
+def test_point_trim_and_text_output(capsys):
+    rc = main(["point", "--lyapunov", "--n-exponents", "2", "--T_t", "trim", "--t-transient", "10",
+               "--t-measure", "20"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "L1 = " in text and "L2 = " in text and "L3" not in text
+    assert "T_t=4.2063 N" in text  # Q_m / l_t = 3.8277 / 0.91
+
+
+@pytest.mark.parametrize(
+    "args, culprit",
+    [
+        (["--I_x", "-0.1"], "I_x"),
+        (["--I_x", "abc"], "I_x"),
+        (["--tau", "0"], "tau"),
+        (["--T_t", "trimm"], "T_t"),
+        (["--dt", "0"], "dt"),
+        (["--t-measure", "-5"], "t_measure"),
+        (["--n-exponents", "7"], "n-exponents"),
+        (["--y0", "1", "2"], "y0"),
+        (["--y0", "1", "2", "3", "4", "nan"], "y0"),
+        (["--I_q", "3"], "I_q"),
+        (["--channel", "u_yaw"], "channel"),
+    ],
+)
+def test_bad_input_exits_nonzero_with_one_line(args, culprit):
+    r = run("point", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert culprit in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_unknown_option_suggests_a_name():
+    r = run("point", "--I_xx", "3")
+    assert r.returncode == 2 and "did you mean '--I_x'" in r.stderr
+
+
+def test_help_has_worked_example():
+    r = run("point", "--help")
+    assert r.returncode == 0
+    assert "helijax point --y0 -54 -0.7 4 2 6 --lyapunov --json" in r.stdout
+    assert "--K_beta" in r.stdout
