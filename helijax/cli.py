@@ -160,6 +160,21 @@ def _cmd_point(args) -> int:
                          "t_renorm": spec.t_renorm, "n_blocks": spec.n_blocks, "method": "Benettin QR, RK4"},
             "wall_s": time.perf_counter() - t,
         }
+        # An orbit that ends on an equilibrium has exact exponents: the real
+        # parts of the Jacobian's eigenvalues there. Report them beside the
+        # finite-time estimate so the reader sees its O(1/T) error.
+        y_end = jnp.asarray(r.final_state)
+        t_end = spec.t_transient + spec.t_measure
+        f_end = float(jnp.max(jnp.abs(vector_field(t_end, y_end, params)))) if int(r.status) == 0 else np.inf
+        if f_end < 1e-8:
+            from ._equilibria import jacobian
+
+            ev = np.linalg.eigvals(np.asarray(jacobian(vector_field, y_end, params, t_end)))
+            out["lyapunov"]["converged_to_equilibrium"] = {
+                "state": np.asarray(y_end).tolist(),
+                "residual": f_end,
+                "exact_exponents": np.sort(ev.real)[::-1][: args.n_exponents].tolist(),
+            }
     if args.json:
         print(json.dumps(out, allow_nan=True))
     else:
@@ -201,6 +216,11 @@ def _print_point(out: dict[str, Any]) -> None:
         if ly["divergence"] is not None and len(ly["exponents"]) == 5:
             print(f"  sum = {ly['sum']:+.8f}  (exact: divergence -2/tau = {ly['divergence']:+.8f})")
         print(f"  ± is one standard error from {s['n_blocks']} block means")
+        conv = ly.get("converged_to_equilibrium")
+        if conv:
+            exact = ", ".join(f"{v:+.4f}" for v in conv["exact_exponents"])
+            print(f"  the orbit converged to an equilibrium (|f| = {conv['residual']:.1e}); its exact exponents,")
+            print(f"  the real parts of the Jacobian's eigenvalues there, are: {exact}")
 
 
 def build_parser() -> argparse.ArgumentParser:
