@@ -7,11 +7,10 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version as _version
 
-import jax as _jax
+from ._runtime import configure as _configure
 
-# float64 everywhere by default: Lyapunov sums and equilibrium identities are
-# checked to 1e-6 relative and better, beyond float32.
-_jax.config.update("jax_enable_x64", True)
+# float64, one JAX device per CPU core, reproducible arithmetic: see _runtime.
+_configure()
 
 from ._equilibria import Equilibria as Equilibria  # noqa: E402
 from ._equilibria import classify_eigenvalues as classify_eigenvalues  # noqa: E402
@@ -34,6 +33,14 @@ from ._model import divergence as divergence  # noqa: E402
 from ._model import euler_rates as euler_rates  # noqa: E402
 from ._model import vector_field as vector_field  # noqa: E402
 from ._model import vector_field_euler as vector_field_euler  # noqa: E402
+from ._regimes import Regime as Regime  # noqa: E402
+from ._runtime import runtime_info as runtime_info  # noqa: E402
+from ._store import load as load  # noqa: E402
+from ._sweep import Axis as Axis  # noqa: E402
+from ._sweep import SweepError as SweepError  # noqa: E402
+from ._sweep import SweepSpec as SweepSpec  # noqa: E402
+from ._sweep import run_sweep as run_sweep  # noqa: E402
+from ._sweep import sweep_main as sweep_main  # noqa: E402
 from ._status import Status as Status  # noqa: E402
 
 try:

@@ -41,6 +41,10 @@ class Benettin(eqx.Module):
     t_renorm: float = 0.1
     n_blocks: int = 20
     max_norm: float = 1e8
+    #: Components whose Euclidean norm is averaged per block (``block_norm``),
+    #: for growth/run-away diagnostics; None means the whole state. For the
+    #: helicopter, 3 gives |omega|.
+    norm_dims: int | None = None
 
     def __check_init__(self):
         for name in ("dt", "t_measure", "t_renorm", "max_norm"):
@@ -49,6 +53,8 @@ class Benettin(eqx.Module):
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
         if not (math.isfinite(self.t_transient) and self.t_transient >= 0):
             raise ValueError(f"t_transient must be >= 0, got {self.t_transient!r}")
+        if self.norm_dims is not None and not (isinstance(self.norm_dims, int) and self.norm_dims >= 1):
+            raise ValueError(f"norm_dims must be None or an integer >= 1, got {self.norm_dims!r}")
         if not (isinstance(self.n_blocks, int) and self.n_blocks >= 2):
             raise ValueError(f"n_blocks must be an integer >= 2, got {self.n_blocks!r}")
         _steps("t_renorm", self.t_renorm, self.dt)
@@ -90,6 +96,7 @@ class LyapunovResult(eqx.Module):
     final_state: Float[Array, "*batch n"]
     max_abs: Float[Array, "*batch"]  # max |y|_inf over the measured run
     block_exponents: Float[Array, "*batch blocks k"]
+    block_norm: Float[Array, "*batch blocks"]  # per-block mean of |y[:norm_dims]| at the QR times
 
 
 def kaplan_yorke(exponents: Float[Array, "*batch k"]) -> Float[Array, "*batch"]:
@@ -151,6 +158,7 @@ def lyapunov_spectrum(
     t_renorm: float = Benettin.t_renorm,
     n_blocks: int = Benettin.n_blocks,
     max_norm: float = Benettin.max_norm,
+    norm_dims: int | None = None,
     t0: float = 0.0,
 ) -> LyapunovResult:
     """The k largest Lyapunov exponents of ``dy/dt = f(t, y, args)`` from ``y0``.
@@ -162,7 +170,15 @@ def lyapunov_spectrum(
     an orbit that blows up returns NaN exponents and a nonzero ``status``.
     The defaults suit the helicopter (Eq. 12); see :class:`Benettin`.
     """
-    spec = Benettin(dt, t_transient, t_measure, t_renorm, n_blocks, max_norm)
+    spec = Benettin(dt, t_transient, t_measure, t_renorm, n_blocks, max_norm, norm_dims)
+    return lyapunov_kernel(f, spec, y0, args, k=k, t0=t0)
+
+
+def lyapunov_kernel(
+    f: VectorField, spec: Benettin, y0: Float[ArrayLike, " n"], args: PyTree = None, *,
+    k: int | None = None, t0: float = 0.0,
+) -> LyapunovResult:
+    """:func:`lyapunov_spectrum` with its settings as one :class:`Benettin` spec."""
     y0 = jnp.asarray(y0)
     if y0.ndim != 1:
         raise ValueError(f"y0 must be a 1-D state vector, got shape {y0.shape}")
@@ -197,6 +213,7 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         Q_new, R = jnp.linalg.qr(Q_new)
         logs = jnp.log(jnp.abs(jnp.diagonal(R)))
         vabs = jnp.max(jnp.abs(y_new))
+        vnorm = jnp.linalg.norm(y_new[: spec.norm_dims])
         finite = jnp.all(jnp.isfinite(y_new)) & jnp.all(jnp.isfinite(logs))
         new_status = jnp.where(
             status != Status.OK,
@@ -210,18 +227,19 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         Q_out = jnp.where(keep, Q_new, Q)
         vmax = jnp.where(keep, jnp.maximum(vmax, vabs), vmax)
         logs = jnp.where(keep, logs, 0.0)
-        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), logs
+        vnorm = jnp.where(keep, vnorm, jnp.nan)
+        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), (logs, vnorm)
 
     def block(carry, _):
-        carry, logs = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
-        return carry, jnp.sum(logs, axis=0)
+        carry, (logs, vnorm) = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
+        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm))
 
     Q0 = jnp.asarray(initial_tangents(y0.shape[0], k, dtype))
     status0 = jnp.where(
         jnp.all(jnp.isfinite(y)), Status.OK, Status.NONFINITE
     ).astype(jnp.int32)
     carry0 = (y, Q0, jnp.asarray(i0), status0, jnp.max(jnp.abs(jnp.where(jnp.isfinite(y), y, 0.0))))
-    (y_end, _, _, status, vmax), block_logs = jax.lax.scan(
+    (y_end, _, _, status, vmax), (block_logs, block_norm) = jax.lax.scan(
         block, carry0, None, length=spec.n_blocks
     )
     t_block = spec.renorms_per_block * spec.t_renorm
@@ -243,4 +261,5 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         final_state=y_end,
         max_abs=vmax,
         block_exponents=blocks,
+        block_norm=block_norm,
     )

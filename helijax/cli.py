@@ -223,19 +223,57 @@ def _print_point(out: dict[str, Any]) -> None:
             print(f"  the real parts of the Jacobian's eigenvalues there, are: {exact}")
 
 
+def _add_run(sub) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a sweep script (sweeps/NAME.py) into an HDF5 file",
+        description="Run a sweep script: the same as `python SCRIPT --out FILE.h5 ...`.",
+        epilog="example:\n  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --resolution 32\n"
+        "  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --resume   # after Ctrl-C or a crash",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("script", help="a sweep script defining build(resolution) -> SweepSpec")
+    p.add_argument("args", nargs=argparse.REMAINDER, help="--out FILE.h5 [--resolution N] [--resume]")
+    p.set_defaults(func=_cmd_run)
+
+
+def load_sweep_script(path: str):
+    """The ``build`` function of a sweep script (the script runs as a module, not as __main__)."""
+    import os
+    import runpy
+
+    if not os.path.isfile(path):
+        raise ValueError(f"sweep script not found: {path}")
+    module = runpy.run_path(path, run_name="helijax_sweep_script")
+    build = module.get("build")
+    if not callable(build):
+        raise ValueError(f"{path} defines no build(resolution) function")
+    return build
+
+
+def _cmd_run(args) -> int:
+    from ._sweep import sweep_main
+
+    build = load_sweep_script(args.script)
+    return sweep_main(build, args.args, script=args.script, prog=f"helijax run {args.script}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="helijax", description="Sweeps of the hover attitude dynamics of a small helicopter.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_point(sub)
+    _add_run(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ._store import StoreError
+
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, StoreError) as exc:
         print(f"helijax {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,107 @@
+"""Dynamical regimes from a Lyapunov run: sink, periodic, torus, chaos, run-away, failure.
+
+Every tolerance comes from the run itself, not from magic numbers:
+
+* An exponent counts as zero when ``|L_i| <= 3 se_i + c_bias / T``: three
+  standard errors of its block mean (so a truly zero exponent passes 99.7 %
+  of the time), plus the O(1/T) bias that Benettin's method has from the
+  random initial frame, ``|log| of its projection factor| / T``, bounded by
+  ``c_bias = 3`` (a factor e^3 = 20 of misalignment) over the measuring time T.
+* Positive / negative means beyond that band.
+* An orbit is unbounded when its norm (|omega| for the helicopter) grows
+  with a trend that is (a) significant, slope > 3 standard errors of the
+  least-squares slope of the block means, (b) dominant, the rise over the
+  run exceeds 10 times the scatter of the block means about the trend, and
+  (c) sustained, the slope of the second half is at least half the overall
+  slope, so an orbit decelerating onto an attractor is not called unbounded.
+  The model has no yaw damping, so when l_t T_t != Q_m cos a cos b on
+  average, omega_z spins up without limit: this is that regime, which a
+  plain L1 < 0 test would call a sink. It takes precedence over the
+  exponent-based labels, which assume a bounded orbit.
+* Diverged: the numerics produced inf/NaN (e.g. a step far too large).
+"""
+
+from __future__ import annotations
+
+import enum
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ._lyapunov import LyapunovResult
+from ._status import Status
+
+C_BIAS = 3.0
+Z_SIGMA = 3.0
+DOMINANCE = 10.0
+
+
+class Regime(enum.IntEnum):
+    SINK = 0
+    PERIODIC = 1
+    QUASI_PERIODIC = 2
+    CHAOTIC = 3
+    UNBOUNDED = 4
+    DIVERGED = 5
+    UNDETERMINED = 6
+
+    @classmethod
+    def flag_meanings(cls) -> str:
+        return " ".join(m.name.lower() for m in cls)
+
+    @classmethod
+    def flag_values(cls) -> list[int]:
+        return [int(m) for m in cls]
+
+
+def zero_band(stderr: Float[Array, "*b k"], t_measure: float) -> Float[Array, "*b k"]:
+    """Half-width of the band in which an exponent is indistinguishable from 0."""
+    return Z_SIGMA * stderr + C_BIAS / t_measure
+
+
+def trend(y: Float[Array, "*b m"], t: Float[Array, " m"]):
+    """Least-squares slope of y(t), its standard error and the residual scatter."""
+    tc = t - jnp.mean(t)
+    sxx = jnp.sum(tc**2)
+    slope = jnp.sum(tc * (y - jnp.mean(y, axis=-1, keepdims=True)), axis=-1) / sxx
+    fit = jnp.mean(y, axis=-1, keepdims=True) + slope[..., None] * tc
+    resid = y - fit
+    dof = max(t.shape[-1] - 2, 1)
+    scatter = jnp.sqrt(jnp.sum(resid**2, axis=-1) / dof)
+    return slope, scatter / jnp.sqrt(sxx), scatter
+
+
+def growth(block_norm: Float[Array, "*b m"], t_block: float):
+    """(slope, slope s.e., is_unbounded) of the per-block norms; slope in units/s."""
+    m = block_norm.shape[-1]
+    t = (jnp.arange(m) + 0.5) * t_block
+    slope, se, scatter = trend(block_norm, t)
+    h = m // 2
+    late, _, _ = trend(block_norm[..., h:], t[h:])
+    rise = slope * (t[-1] - t[0])
+    unbounded = (slope > Z_SIGMA * se) & (rise > DOMINANCE * scatter) & (late >= 0.5 * slope)
+    return slope, se, unbounded
+
+
+def classify(r: LyapunovResult, t_measure: float) -> Int[Array, "*b"]:
+    """Regime code (:class:`Regime`) per point of a (batched) Lyapunov result. Needs k >= 2."""
+    k = r.exponents.shape[-1]
+    if k < 2:
+        raise ValueError("regime classification needs at least k=2 exponents")
+    n_blocks = r.block_norm.shape[-1]
+    _, _, unbounded = growth(r.block_norm, t_measure / n_blocks)
+    z = zero_band(r.stderr, t_measure)
+    lam = r.exponents
+    pos = lam > z
+    neg = lam < -z
+    zero = ~pos & ~neg
+    l1p, l1n, l1z = pos[..., 0], neg[..., 0], zero[..., 0]
+    l2n, l2z = neg[..., 1], zero[..., 1]
+    code = jnp.full(lam.shape[:-1], Regime.UNDETERMINED, jnp.int8)
+    code = jnp.where(l1z & l2z, Regime.QUASI_PERIODIC, code)
+    code = jnp.where(l1z & l2n, Regime.PERIODIC, code)
+    code = jnp.where(l1n, Regime.SINK, code)
+    code = jnp.where(l1p, Regime.CHAOTIC, code)
+    code = jnp.where(unbounded | (r.status == Status.ESCAPED), Regime.UNBOUNDED, code)
+    failed = (r.status == Status.NONFINITE) | (r.status == Status.SOLVER_FAILED) | (r.status == Status.MAX_STEPS)
+    return jnp.where(failed, Regime.DIVERGED, code).astype(jnp.int8)

@@ -1,0 +1,71 @@
+"""Process-wide JAX set-up, applied once when helijax is imported.
+
+* float64 by default: identities are checked to 1e-6 relative and tighter.
+* Every CPU core is a JAX device (``jax_num_cpu_devices``), so sweeps shard
+  tiles over all cores with no user action. ``HELIJAX_CPU_DEVICES=N``
+  overrides the count.
+* Reproducible arithmetic: XLA:CPU contracts a*b+c into FMA instructions in
+  vectorised loops but not always in scalar code, so the same point rounds
+  differently alone and inside a batch. A chaotic orbit amplifies that ulp
+  to O(1) within ~40 s (L1 ~ 1/s), and a sweep's results would then depend
+  on its tile size. Capping the instruction set at AVX (no FMA) makes a
+  point's result independent of its batch, at a measured cost of ~2 % on
+  the Lyapunov kernel. ``HELIJAX_REPRODUCIBLE=0`` opts out.
+
+Both settings act only if the JAX backend has not started yet; otherwise
+helijax leaves it alone and :func:`runtime_info` says so.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+
+_STATE: dict[str, object] = {}
+
+
+def _backend_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+
+        return bool(getattr(xla_bridge, "_backends", {}))
+    except Exception:  # private API moved: assume started, change nothing
+        return True
+
+
+def configure() -> None:
+    jax.config.update("jax_enable_x64", True)
+    if _STATE:
+        return
+    started = _backend_started()
+    _STATE["configured_before_backend"] = not started
+    if started:
+        return
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get("HELIJAX_REPRODUCIBLE", "1") != "0" and "xla_cpu_max_isa" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_max_isa=AVX").strip()
+        _STATE["max_isa"] = "AVX"
+    n = os.environ.get("HELIJAX_CPU_DEVICES")
+    try:
+        n_dev = int(n) if n else (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count())
+    except ValueError:
+        raise ValueError(f"HELIJAX_CPU_DEVICES must be an integer, got {n!r}") from None
+    try:
+        jax.config.update("jax_num_cpu_devices", max(1, int(n_dev or 1)))
+        _STATE["cpu_devices"] = n_dev
+    except Exception:  # older jax without the option: one CPU device
+        pass
+
+
+def runtime_info() -> dict[str, object]:
+    """What helijax set up, and the devices JAX sees (starts the backend)."""
+    devs = jax.local_devices()
+    return {
+        **_STATE,
+        "backend": jax.default_backend(),
+        "device_kind": devs[0].device_kind if devs else "none",
+        "device_count": len(devs),
+        "x64": bool(jax.config.jax_enable_x64),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }

@@ -1,0 +1,504 @@
+"""Sweeps: a declarative grid over parameters and initial states, run tile by tile.
+
+``SweepSpec`` says what to compute; tiles say how big each call is; the
+executor says where it runs; the store (HDF5) keeps every finished tile.
+Nothing here is helicopter physics: the model is looked up by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._lyapunov import Benettin, lyapunov_kernel
+from ._model import (
+    PARAM_NAMES,
+    PARAM_UNITS,
+    STATE_NAMES,
+    STATE_UNITS,
+    TABLE1,
+    HeliParams,
+    batch_axes,
+    did_you_mean,
+    parse_state,
+    vector_field,
+)
+from ._regimes import Regime, classify, growth
+from ._status import Status
+from ._store import StoreError
+
+#: Outputs a sweep can store per point.
+OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status")
+#: Points per device in one tile: 256-1024 lanes per device keep the working set in L2.
+LANES_PER_DEVICE = 256
+_NUMERIC_PARAMS = tuple(n for n in PARAM_NAMES if n not in ("channel", "sensor"))
+_LONG_NAMES = {
+    **{k: v[2] for k, v in TABLE1.items()},
+    "k": "feedback gain", "beta": "feedback tanh slope", "t_on": "feedback switch-on time",
+    "T_m": "main rotor thrust", "T_t": "tail rotor thrust", "u_m": "main rotor input", "u_t": "tail rotor input",
+    "omega_x": "initial roll rate", "omega_y": "initial pitch rate", "omega_z": "initial yaw rate",
+    "a": "initial longitudinal flapping angle", "b": "initial lateral flapping angle",
+}
+
+
+class SweepError(ValueError):
+    """Bad sweep input; the message is one line and names the culprit."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One swept coordinate: a model parameter (e.g. ``I_y``) or a state component (e.g. ``omega_x``)."""
+
+    name: str
+    values: tuple[float, ...]
+
+    @classmethod
+    def linspace(cls, name: str, start: float, stop: float, num: int) -> Axis:
+        if not isinstance(num, (int, np.integer)) or num < 1:
+            raise SweepError(f"axis {name!r}: num must be a positive integer, got {num!r}")
+        for label, v in (("start", start), ("stop", stop)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise SweepError(f"axis {name!r}: {label} must be a finite number, got {v!r}")
+        if num > 1 and start == stop:
+            raise SweepError(f"axis {name!r}: empty range, start == stop == {start}")
+        return cls(name, tuple(float(x) for x in np.linspace(start, stop, int(num))))
+
+    @classmethod
+    def of(cls, name: str, values: Sequence[float]) -> Axis:
+        return cls(name, tuple(float(x) for x in np.asarray(values, dtype=float).ravel()))
+
+    @property
+    def kind(self) -> str:
+        return "state" if self.name in STATE_NAMES else "param"
+
+    def validate(self) -> None:
+        if self.name not in _NUMERIC_PARAMS and self.name not in STATE_NAMES:
+            hint = did_you_mean(self.name, _NUMERIC_PARAMS + STATE_NAMES)
+            raise SweepError(f"unknown axis {self.name!r}{hint}: not a model parameter or state component")
+        v = np.asarray(self.values, dtype=float)
+        if v.size == 0:
+            raise SweepError(f"axis {self.name!r}: empty range")
+        if not np.all(np.isfinite(v)):
+            raise SweepError(f"axis {self.name!r}: values must be finite, got {v[~np.isfinite(v)][:3].tolist()}")
+        d = np.diff(v)
+        if v.size > 1 and not (np.all(d > 0) or np.all(d < 0)):
+            raise SweepError(f"axis {self.name!r}: values must be strictly monotonic")
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """A declarative sweep: 1-3 axes over parameters/state, fixed overrides, settings, outputs.
+
+    ``params`` are fixed overrides of :class:`HeliParams` (paper names);
+    ``y0`` is the base initial state, whose swept components each axis over a
+    state component replaces. Integration settings are those of
+    :class:`Benettin`; ``k`` exponents per point (>= 2 for regimes).
+    """
+
+    name: str
+    axes: tuple[Axis, ...]
+    params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    y0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    k: int = 5
+    dt: float = Benettin.dt
+    t_transient: float = Benettin.t_transient
+    t_measure: float = Benettin.t_measure
+    t_renorm: float = Benettin.t_renorm
+    n_blocks: int = Benettin.n_blocks
+    outputs: tuple[str, ...] = OUTPUTS
+    tile_size: int | None = None
+    description: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "axes", tuple(self.axes))
+        object.__setattr__(self, "outputs", tuple(self.outputs))
+        object.__setattr__(self, "params", dict(self.params))
+        if not 1 <= len(self.axes) <= 3:
+            raise SweepError(f"a sweep has 1 to 3 axes, got {len(self.axes)}")
+        names = [a.name for a in self.axes]
+        if len(set(names)) != len(names):
+            raise SweepError(f"duplicate axis names: {names}")
+        for a in self.axes:
+            a.validate()
+            if a.name in self.params:
+                raise SweepError(f"axis {a.name!r} is also a fixed parameter; drop one")
+        bad = [o for o in self.outputs if o not in OUTPUTS]
+        if bad:
+            raise SweepError(f"unknown output {bad[0]!r}{did_you_mean(bad[0], OUTPUTS)}; choose from {OUTPUTS}")
+        try:
+            object.__setattr__(self, "y0", tuple(parse_state(self.y0).tolist()))
+            self.benettin()  # validates dt, times, blocks
+            base = HeliParams(**self.params)
+            # Every swept parameter value must be valid too: check the whole axis now.
+            for a in self.axes:
+                if a.kind == "param":
+                    base.replace(**{a.name: np.asarray(a.values)})
+        except ValueError as exc:
+            raise SweepError(str(exc)) from None
+        if not (isinstance(self.k, int) and 2 <= self.k <= 5):
+            raise SweepError(f"k must be an integer in 2..5 (regimes need L1 and L2), got {self.k!r}")
+        if self.tile_size is not None and not (isinstance(self.tile_size, int) and self.tile_size >= 1):
+            raise SweepError(f"tile_size must be a positive integer, got {self.tile_size!r}")
+
+    # Grid geometry.
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a.values) for a in self.axes)
+
+    @property
+    def n_points(self) -> int:
+        return int(np.prod(self.shape))
+
+    def resolved_tile_size(self, n_devices: int | None = None) -> int:
+        n_dev = n_devices or jax.local_device_count()
+        ts = self.tile_size or LANES_PER_DEVICE * n_dev
+        return int(min(ts, self.n_points))
+
+    def benettin(self) -> Benettin:
+        # norm_dims=3: the block norms are |omega|, for the run-away test.
+        return Benettin(self.dt, self.t_transient, self.t_measure, self.t_renorm, self.n_blocks, norm_dims=3)
+
+    def config(self) -> dict[str, Any]:
+        """Everything that determines the results: compared on resume, stored as JSON."""
+        return {
+            "name": self.name,
+            "model": "helicopter-eq12",
+            "axes": {a.name: list(a.values) for a in self.axes},
+            "axis_order": [a.name for a in self.axes],
+            "params": {k: v for k, v in HeliParams(**self.params).to_dict().items()
+                       if not isinstance(v, (np.ndarray, jax.Array))},
+            "y0": list(self.y0),
+            "k": self.k,
+            "dt": self.dt,
+            "t_transient": self.t_transient,
+            "t_measure": self.t_measure,
+            "t_renorm": self.t_renorm,
+            "n_blocks": self.n_blocks,
+            "outputs": list(self.outputs),
+            "tile_size": self.tile_size,
+        }
+
+    def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Initial states (n, 5) and swept parameter arrays {name: (n,)} for flat indices."""
+        idx = np.unravel_index(np.asarray(flat), self.shape)
+        y0 = np.tile(np.asarray(self.y0, float), (len(flat), 1))
+        pvals: dict[str, np.ndarray] = {}
+        for a, i in zip(self.axes, idx):
+            vals = np.asarray(a.values, float)[i]
+            if a.kind == "state":
+                y0[:, STATE_NAMES.index(a.name)] = vals
+            else:
+                pvals[a.name] = vals
+        return y0, pvals
+
+    def point(self, index: Sequence[int]) -> tuple[HeliParams, np.ndarray]:
+        """(params, y0) of one grid point, for checking it with the core engine."""
+        flat = np.ravel_multi_index(tuple(int(i) for i in index), self.shape)
+        y0, pv = self.point_inputs(np.array([flat]))
+        return HeliParams(**self.params, **{k: float(v[0]) for k, v in pv.items()}), y0[0]
+
+
+def point_kernel(spec: SweepSpec, y0: Float[Array, " 5"], params: HeliParams) -> dict[str, Array]:
+    """Everything a sweep stores for one point: exponents, regime, diagnostics. Jittable, vmappable."""
+    ben = spec.benettin()
+    r = lyapunov_kernel(vector_field, ben, y0, params, k=spec.k)
+    slope, slope_se, _ = growth(r.block_norm, ben.t_measure / ben.n_blocks)
+    return {
+        "lyapunov": r.exponents,
+        "lyapunov_stderr": r.stderr,
+        "kaplan_yorke": r.kaplan_yorke,
+        "regime": classify(r, ben.t_measure),
+        "status": r.status.astype(jnp.int8),
+        "final_state": r.final_state,
+        "max_abs": r.max_abs,
+        "omega_growth": slope,
+        "omega_growth_stderr": slope_se,
+    }
+
+
+class TileRunner:
+    """Computes tiles of one spec: a jitted, vmapped kernel sharded over local devices."""
+
+    def __init__(self, spec: SweepSpec, devices: Sequence[Any] | None = None):
+        self.spec = spec
+        self.devices = list(devices or jax.local_devices())
+        self.tile_size = spec.resolved_tile_size(len(self.devices))
+        nd = len(self.devices)
+        # Pad every tile to a multiple of the device count: one compile, even shards.
+        self.lanes = int(math.ceil(self.tile_size / nd) * nd)
+        self._fn = None
+
+    def _compile(self, params: HeliParams):
+        from jax.sharding import Mesh, PartitionSpec as P
+
+        spec = self.spec
+        axes = batch_axes(params)
+        kernel = jax.vmap(lambda y, p: point_kernel(spec, y, p), in_axes=(0, axes))
+        if len(self.devices) == 1:
+            return jax.jit(kernel)
+        mesh = Mesh(np.asarray(self.devices), ("p",))
+        pspec = jax.tree_util.tree_map(lambda a: P() if a is None else P("p"), axes, is_leaf=lambda x: x is None)
+        # check_vma=False: the constant initial tangent frame is replicated, the states
+        # are sharded; per-lane code never communicates, so the check adds nothing.
+        sharded = jax.shard_map(kernel, mesh=mesh, in_specs=(P("p"), pspec), out_specs=P("p"), check_vma=False)
+        return jax.jit(sharded)
+
+    def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        n = len(flat)
+        padded = np.concatenate([flat, np.full(self.lanes - n, flat[-1])]) if n < self.lanes else flat
+        y0, pvals = self.spec.point_inputs(padded)
+        params = HeliParams(**self.spec.params, **{k: jnp.asarray(v) for k, v in pvals.items()})
+        if self._fn is None:
+            self._fn = self._compile(params)
+        out = self._fn(jnp.asarray(y0), params)
+        return {k: np.asarray(v)[:n] for k, v in out.items()}
+
+
+# --- the file layout -------------------------------------------------------------
+
+
+def _variables(spec: SweepSpec):
+    from ._store import Variable
+
+    k = spec.k
+    ex, st = (("exponent", k),), (("state", 5),)
+    nanf = float("nan")
+    allv = {
+        "lyapunov": [
+            Variable("lyapunov", "float64", ex, "1/s", "Lyapunov exponents, descending (Benettin QR)", {}, nanf),
+            Variable("lyapunov_stderr", "float64", ex, "1/s",
+                     f"standard error of the exponents from {spec.n_blocks} block means", {}, nanf),
+        ],
+        "kaplan_yorke": [Variable("kaplan_yorke", "float64", (), "1", "Kaplan-Yorke dimension", {}, nanf)],
+        "regime": [Variable("regime", "int8", (), "1", "dynamical regime", {
+            "flag_values": Regime.flag_values(), "flag_meanings": Regime.flag_meanings(),
+            "description": "see helijax._regimes for the tolerances"}, -1)],
+        "status": [Variable("status", "int8", (), "1", "integration outcome", {
+            "flag_values": [int(s) for s in Status], "flag_meanings": " ".join(s.name.lower() for s in Status)}, -1)],
+        "final_state": [Variable("final_state", "float64", st, "rad/s or rad", "state at the end of the run", {}, nanf)],
+        "max_abs": [Variable("max_abs", "float64", (), "rad/s or rad", "max |y|_inf over the measured run", {}, nanf)],
+        "omega_growth": [
+            Variable("omega_growth", "float64", (), "rad/s^2", "growth rate of block-mean |omega| (LSQ slope)", {}, nanf),
+            Variable("omega_growth_stderr", "float64", (), "rad/s^2", "standard error of omega_growth", {}, nanf),
+        ],
+    }
+    return [v for o in spec.outputs for v in allv[o]]
+
+
+def _git_revision() -> str:
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        out = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        rev = out.stdout.strip()
+        if out.returncode == 0 and rev:
+            dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return "unknown"
+
+
+def provenance(executor: str = "in-process", workers: int = 1) -> dict[str, Any]:
+    """Versions, revision, devices and host, for the file's root attributes."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def ver(pkg):
+        try:
+            return version(pkg)
+        except PackageNotFoundError:
+            return "not installed"
+
+    devs = jax.local_devices()
+    return {
+        "helijax_version": ver("helijax"),
+        "git_revision": _git_revision(),
+        **{f"{p}_version": ver(p) for p in ("jax", "jaxlib", "diffrax", "equinox", "numpy", "h5py")},
+        "python_version": platform.python_version(),
+        "platform": platform.platform(),
+        "hostname": socket.gethostname(),
+        "device_kind": devs[0].device_kind,
+        "device_platform": devs[0].platform,
+        "device_count": len(devs),
+        "executor": executor,
+        "workers": workers,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def check_output_path(out: str) -> None:
+    """Fail before any compute if the result file cannot be written."""
+    d = os.path.dirname(os.path.abspath(out)) or "."
+    if not os.path.isdir(d):
+        raise SweepError(f"output directory does not exist: {d}")
+    if not os.access(d, os.W_OK):
+        raise SweepError(f"output directory is not writable: {d}")
+    if os.path.isdir(out):
+        raise SweepError(f"output path is a directory: {out}")
+
+
+class _StopFlag:
+    """Ctrl-C stops after the current tile; a second Ctrl-C stops at once."""
+
+    def __init__(self):
+        self.stop = False
+        self._old = None
+
+    def __enter__(self):
+        if threading_main():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.stop:
+            raise KeyboardInterrupt
+        self.stop = True
+        print("\nhelijax: stopping after the current tile (Ctrl-C again to stop now)...", file=sys.stderr)
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    config_text: str | None = None,
+    executor: Callable[[TileRunner, Sequence[tuple[int, np.ndarray]]], Iterator[tuple[int, dict]]] | None = None,
+) -> dict[str, Any]:
+    """Run ``spec`` into the HDF5 file ``out``; returns a summary dict.
+
+    With ``resume``, an existing file's pending tiles are computed and the
+    finished ones kept; a file whose config differs is refused. Every tile is
+    written and flushed as it finishes, so a crash loses at most the tile in
+    flight. Ctrl-C stops after the current tile and leaves a resumable file.
+    """
+    from ._store import Axis as StoreAxis
+    from ._store import SweepStore
+
+    check_output_path(out)
+    runner = TileRunner(spec)
+    config = spec.config()
+    if resume and os.path.exists(out):
+        store = SweepStore.resume(out, config=config)
+    else:
+        if os.path.exists(out):
+            raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
+        axes = [StoreAxis(a.name, np.asarray(a.values), PARAM_UNITS.get(a.name) or STATE_UNITS[a.name],
+                          _LONG_NAMES.get(a.name, a.name)) for a in spec.axes]
+        extra = {
+            "exponent": (np.arange(1, spec.k + 1), "1", "exponent index (1 = largest)"),
+            "state": (list(STATE_NAMES), "1", "state component of Eq. 12"),
+        }
+        attrs = {**provenance(), "start_time": _now(), "sweep_name": spec.name, "description": spec.description}
+        store = SweepStore.create(out, axes=axes, variables=_variables(spec), extra_coords=extra,
+                                  tile_size=runner.tile_size, config=config,
+                                  config_text=config_text or json.dumps(config, indent=2, sort_keys=True),
+                                  attrs=attrs)
+    names = {v.name for v in _variables(spec)}
+    t0 = time.perf_counter()
+    done_points = 0
+    interrupted = False
+    with store, _StopFlag() as flag:
+        pending = store.pending()
+        todo = [(t, np.arange(*store.tile_range(t))) for t in pending]
+        total = sum(len(f) for _, f in todo)
+        bar = _progress(total, spec.name, progress)
+        tiles = (executor or _in_process)(runner, todo)
+        try:
+            for tile, data in tiles:
+                store.write_tile(tile, {k: v for k, v in data.items() if k in names})
+                done_points += len(data["regime"])
+                bar.update(len(data["regime"]))
+                if flag.stop:
+                    interrupted = True
+                    break
+        finally:
+            bar.close()
+            wall = time.perf_counter() - t0
+            prev = float(store.attr("wall_time_s", 0.0))
+            left = len(store.pending())
+            store.set_attrs(wall_time_s=prev + wall, end_time=_now(), complete=int(left == 0))
+    return {"path": out, "points": done_points, "wall_s": wall, "complete": left == 0,
+            "interrupted": interrupted, "tiles_left": left}
+
+
+def _in_process(runner: TileRunner, todo):
+    for tile, flat in todo:
+        yield tile, runner(flat)
+
+
+def _progress(total: int, name: str, enabled: bool):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # progress is a convenience, never a requirement
+        enabled = False
+    if not enabled:
+        class _Null:
+            def update(self, n): ...
+            def close(self): ...
+        return _Null()
+    return tqdm(total=total, desc=name, unit="pt", unit_scale=True, dynamic_ncols=True, smoothing=0.1)
+
+
+# --- scripts -------------------------------------------------------------------
+
+
+def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | None = None,
+               script: str | None = None, prog: str | None = None) -> int:
+    """Entry point of a sweep script: ``python sweeps/NAME.py --out F.h5 [--resolution N] [--resume]``.
+
+    ``build(resolution)`` returns the :class:`SweepSpec` (``None``: the
+    script's default resolution). The script's source text is stored in the
+    file as its ``config_text``.
+    """
+    import argparse
+
+    source = open(script, encoding="utf-8").read() if script else None
+    doc = (build.__doc__ or "").strip().splitlines()
+    ap = argparse.ArgumentParser(prog=prog, description=doc[0] if doc else None)
+    ap.add_argument("--out", required=True, help="result file (HDF5)")
+    ap.add_argument("--resolution", type=int, default=None, help="points per axis (default: the script's)")
+    ap.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    try:
+        if args.resolution is not None and args.resolution < 1:
+            raise SweepError(f"--resolution must be >= 1, got {args.resolution}")
+        spec = build(args.resolution)
+        summary = run_sweep(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source)
+    except (ValueError, OSError, StoreError) as exc:
+        print(f"helijax: error: {exc}", file=sys.stderr)
+        return 2
+    state = "complete" if summary["complete"] else "interrupted: rerun with --resume"
+    print(f"{summary['path']}: {summary['points']} points in {summary['wall_s']:.1f} s ({state})")
+    return 0 if summary["complete"] else 130

@@ -1,0 +1,408 @@
+"""The sweep file: layout, round trips, resume, locking, crash safety."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+import xarray as xr
+
+from helijax import _store
+from helijax._store import Axis, ConfigMismatch, StoreError, StoreLocked, SweepStore, Variable, load
+
+STATES = ["omega_x", "omega_y", "omega_z", "phi", "theta"]
+CONFIG = {"axes": {"I_y": {"num": 7, "lo": 0.2}}, "t_measure": 500.0, "method": "rk4"}
+
+# Subprocesses load the store by file path: fast (no JAX) and proves it needs none.
+PRELUDE = textwrap.dedent(f"""
+    import importlib.util, sys, time
+    import numpy as np
+    spec = importlib.util.spec_from_file_location("store", {_store.__file__!r})
+    store = importlib.util.module_from_spec(spec)
+    sys.modules["store"] = store
+    spec.loader.exec_module(store)
+    assert "jax" not in sys.modules
+""")
+
+
+def _run(code, *args, **kw):
+    return subprocess.Popen([sys.executable, "-c", PRELUDE + textwrap.dedent(code), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def make_axes(sizes):
+    names = ["I_y", "I_z", "k"]
+    return [Axis(n, np.linspace(0.2, 0.3, m), "kg m2", f"moment {n}") for n, m in zip(names, sizes)]
+
+
+VARIABLES = [
+    Variable("lyapunov", "float64", (("exponent", 3),), "1/s", "Lyapunov exponents"),
+    Variable("regime", "int8", (), "1", "dynamical regime",
+             {"flag_values": [0, 1, 2], "flag_meanings": "equilibrium periodic chaotic"}, -1),
+    Variable("final_state", "float64", (("state", 5),), "rad/s", "state at the end"),
+]
+EXTRA = {"exponent": (np.arange(1, 4), "1", "exponent index"), "state": (STATES, "1", "state component")}
+
+
+def create(path, sizes=(7, 5), tile_size=4, config=CONFIG, **kw):
+    return SweepStore.create(path, axes=make_axes(sizes), variables=VARIABLES, extra_coords=EXTRA,
+                             tile_size=tile_size, config=config, config_text=kw.pop("config_text", "# script"),
+                             attrs=kw.pop("attrs", {"helijax_version": "0.1.0", "device_count": 1}), **kw)
+
+
+def tile_data(store, tile):
+    start, stop = store.tile_range(tile)
+    flat = np.arange(start, stop, dtype=np.float64)
+    return {"lyapunov": flat[:, None] + 0.1 * np.arange(3),
+            "regime": (np.arange(start, stop) % 3).astype(np.int8),
+            "final_state": flat[:, None] + 0.1 * np.arange(5)}
+
+
+def expected(shape, written_tiles, tile_size):
+    """What the file should hold: values of written points, fill elsewhere."""
+    flat = np.arange(math.prod(shape), dtype=np.float64)
+    written = np.zeros(flat.size, bool)
+    for t in written_tiles:
+        written[t * tile_size:(t + 1) * tile_size] = True
+    lyap = np.where(written[:, None], flat[:, None] + 0.1 * np.arange(3), np.nan)
+    fs = np.where(written[:, None], flat[:, None] + 0.1 * np.arange(5), np.nan)
+    regime = np.where(written, np.arange(flat.size) % 3, -1).astype(np.int8)
+    return lyap.reshape(*shape, 3), regime.reshape(shape), fs.reshape(*shape, 5)
+
+
+@pytest.mark.parametrize("sizes,tile_size", [((7, 5), 4), ((11,), 3), ((3, 4, 5), 7)])
+def test_round_trip_out_of_order(tmp_path, sizes, tile_size):
+    path = tmp_path / "s.h5"
+    with create(path, sizes, tile_size) as st:
+        assert st.shape == sizes and st.n_points == math.prod(sizes)
+        assert st.n_tiles == -(-st.n_points // tile_size) and st.tile_range(st.n_tiles - 1)[1] == st.n_points
+        tiles = [st.n_tiles - 1, 0, 2, 1] if len(sizes) == 2 else list(range(st.n_tiles))[::-2]
+        for t in tiles:
+            st.write_tile(t, tile_data(st, t))
+        assert st.done().tolist() == [t in tiles for t in range(st.n_tiles)]
+    ds = load(path)
+    lyap, regime, fs = expected(sizes, tiles, tile_size)
+    np.testing.assert_array_equal(ds.lyapunov.values, lyap)
+    np.testing.assert_array_equal(ds.final_state.values, fs)
+    assert ds.regime.dtype == np.int8 and ds.regime.encoding["_FillValue"] == -1
+    np.testing.assert_array_equal(ds.regime.values, regime)
+    assert ds.lyapunov.dims == (*[a.name for a in make_axes(sizes)], "exponent")
+    assert np.isnan(ds.lyapunov.values).any() == (len(tiles) < ds.sizes["tile"])
+
+
+def test_values_land_at_named_coordinates(tmp_path):
+    path = tmp_path / "s.h5"
+    with create(path) as st:
+        st.write_tile(7, tile_data(st, 7))  # flat 28..31 -> (5, 3), (5, 4), (6, 0), (6, 1)
+    ds = load(path)
+    iy, iz = ds.I_y.values, ds.I_z.values
+    assert ds.final_state.sel(I_y=iy[5], I_z=iz[4], state="omega_z").item() == pytest.approx(29.2)
+    assert ds.lyapunov.sel(I_y=iy[6], I_z=iz[0], exponent=3).item() == pytest.approx(30.2)
+    assert ds.regime.sel(I_y=iy[6], I_z=iz[1]).item() == 31 % 3
+    assert ds.regime.sel(I_y=iy[4], I_z=iz[4]).item() == -1
+    assert np.isnan(ds.lyapunov.sel(I_y=iy[5], I_z=iz[2])).all()
+
+
+def test_xarray_open_dataset_sees_named_dims(tmp_path):
+    path = tmp_path / "s.h5"
+    with create(path, config_text="x" * 100_000) as st:
+        st.write_tile(0, tile_data(st, 0))
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        assert dict(ds.sizes) == {"I_y": 7, "I_z": 5, "exponent": 3, "state": 5, "tile": 9}
+        assert not any(d.startswith("phony") for d in ds.dims)
+        assert ds.final_state.dims == ("I_y", "I_z", "state") and ds.regime.dims == ("I_y", "I_z")
+        for a in make_axes((7, 5)):
+            np.testing.assert_array_equal(ds[a.name].values, a.values)
+            assert ds[a.name].attrs["units"] == "kg m2" and ds[a.name].attrs["long_name"] == a.long_name
+        assert ds.state.values.tolist() == STATES and isinstance(ds.state.values[0], str)
+        assert ds.exponent.values.tolist() == [1, 2, 3]
+        for name in list(ds.data_vars) + list(ds.coords):
+            assert {"units", "long_name"} <= set(ds[name].attrs), name
+        assert ds.lyapunov.attrs["units"] == "1/s"
+        assert ds.regime.attrs["flag_meanings"] == "equilibrium periodic chaotic"
+        assert ds.regime.attrs["flag_values"].dtype == np.int8
+        assert np.isnan(ds.lyapunov.values[1]).all() and not np.isnan(ds.lyapunov.values[0, :4]).any()
+        # Plain CF decoding masks integers with _FillValue to float (documented in load).
+        assert np.isnan(ds.regime.values[1]).all() and ds.regime.values[0, 1] == 1
+        assert ds.tile_done.values.tolist() == [1] + [0] * 8
+        cfg = ds.attrs["config_json"]
+        assert json.loads(cfg) == CONFIG and ds.attrs["config_hash"] == _store.hashlib.sha256(cfg.encode()).hexdigest()
+        assert ds.attrs["config_text"] == "x" * 100_000 and ds.attrs["helijax_format"] == "helijax-sweep-1"
+        assert ds.attrs["tile_size"] == 4 and ds.attrs["n_tiles"] == 9 and ds.attrs["device_count"] == 1
+
+
+def test_hdf5_layout_scales_chunks_compression(tmp_path):
+    path = tmp_path / "s.h5"
+    create(path, (70, 5)).close()
+    with h5py.File(path) as f:
+        dims = {"lyapunov": ["I_y", "I_z", "exponent"], "regime": ["I_y", "I_z"],
+                "final_state": ["I_y", "I_z", "state"], "tile_done": ["tile"]}
+        for var, names in dims.items():
+            assert [[s.name for s in d.values()] for d in f[var].dims] == [[f"/{n}"] for n in names], var
+        for n in ["I_y", "I_z", "exponent", "state", "tile"]:
+            assert f[n].is_scale and f[n].attrs["NAME"] == n.encode()
+        assert h5py.check_string_dtype(f["state"].dtype).encoding == "utf-8"
+        assert f["tile_done"].dtype == np.uint8 and f["regime"].fillvalue == -1
+        for name, extra in [("lyapunov", 3), ("final_state", 5)]:
+            ds = f[name]
+            assert ds.compression == "gzip" and ds.compression_opts == 4 and ds.shuffle
+            assert ds.chunks == (64, 5, extra)
+    big = _store._chunks((512, 512, 300, 5), 3, 8)
+    assert math.prod(big) * 8 <= 1 << 20 and big[3] == 5 and max(big[:3]) <= 64
+
+
+def test_no_object_or_reference_dtypes(tmp_path):
+    path = tmp_path / "s.h5"
+    with create(path, attrs={"v": "1", "n": 2, "x": 0.5, "ids": [1, 2], "names": ["a", "b"]}) as st:
+        st.write_tile(0, tile_data(st, 0))
+        st.set_attrs(end_time="2024-01-01T00:00:00", wall_time_s=1.5)
+    plain = {h5py.h5t.INTEGER, h5py.h5t.FLOAT, h5py.h5t.STRING}
+    # HDF5's dimension-scale API itself links scales and variables by object references.
+    ds_api = {"DIMENSION_LIST", "REFERENCE_LIST"}
+    seen = []
+
+    def check(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            assert obj.id.get_type().get_class() in plain, name
+            assert obj.dtype.kind != "O" or h5py.check_string_dtype(obj.dtype), name
+        for key in obj.attrs:
+            cls = obj.attrs.get_id(key).get_type().get_class()
+            if key in ds_api:
+                seen.append(key)
+                continue
+            assert cls in plain, (name, key)
+
+    with h5py.File(path) as f:
+        check("/", f)
+        f.visititems(check)
+    assert set(seen) == ds_api
+
+
+def test_resume_continues_pending(tmp_path):
+    path = tmp_path / "s.h5"
+    with create(path) as st:
+        for t in (0, 3, 8):
+            st.write_tile(t, tile_data(st, t))
+    assert not os.path.exists(f"{path}.lock")
+    with SweepStore.resume(path, config=json.loads(json.dumps(CONFIG))) as st:
+        assert st.pending() == [1, 2, 4, 5, 6, 7] and st.n_tiles == 9 and st.tile_size == 4
+        for t in st.pending():
+            st.write_tile(t, tile_data(st, t))
+        assert st.pending() == []
+        st.set_attrs(wall_time_s=12.5)
+    ds = load(path)
+    lyap, regime, _ = expected((7, 5), range(9), 4)
+    np.testing.assert_array_equal(ds.lyapunov.values, lyap)
+    np.testing.assert_array_equal(ds.regime.values, regime)
+    assert ds.attrs["wall_time_s"] == 12.5
+
+
+def test_resume_refuses_changed_config(tmp_path):
+    path = tmp_path / "s.h5"
+    create(path).close()
+    new = {"axes": {"I_y": {"num": 8, "lo": 0.2}}, "t_measure": 400.0, "method": "rk4", "seed": 1}
+    with pytest.raises(ConfigMismatch) as e:
+        SweepStore.resume(path, config=new)
+    msg = str(e.value)
+    assert msg.startswith("config differs: ")
+    assert "axes.I_y.num 7 != 8" in msg and "t_measure 500.0 != 400.0" in msg and "seed <missing> != 1" in msg
+    assert "method" not in msg and len(e.value.differences) == 3
+    many = {f"p{i}": i for i in range(9)}
+    with pytest.raises(ConfigMismatch, match=r"; and 8 more$"):
+        SweepStore.resume(path, config=many)
+    assert not os.path.exists(f"{path}.lock")
+    SweepStore.resume(path, config=CONFIG).close()  # refusal left it usable
+
+
+def test_resume_refuses_foreign_file(tmp_path):
+    path = tmp_path / "other.h5"
+    with h5py.File(path, "w") as f:
+        f["x"] = np.arange(3)
+    with pytest.raises(StoreError, match="not a helijax sweep file"):
+        SweepStore.resume(path, config=CONFIG)
+    with pytest.raises(StoreError, match="not a helijax sweep file"):
+        load(path)
+    with pytest.raises(StoreError, match="no such file"):
+        SweepStore.resume(tmp_path / "missing.h5", config=CONFIG)
+
+
+LOCK_CHILD = """
+    try:
+        store.SweepStore.resume(sys.argv[1], config={"a": 1}).close()
+    except store.StoreLocked as e:
+        print(e); sys.exit(3)
+"""
+
+
+LOAD_CHILD = """
+    try:
+        store.load(sys.argv[1])
+    except store.StoreLocked as e:
+        print(e); sys.exit(3)
+"""
+
+
+def test_second_writer_refused(tmp_path):
+    path = tmp_path / "s.h5"
+    with create(path):
+        with pytest.raises(StoreLocked, match=f"pid {os.getpid()}"):
+            SweepStore.resume(path, config=CONFIG)
+        with pytest.raises(StoreLocked):
+            create(path)
+        proc = _run(LOCK_CHILD, str(path))
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 3 and "being written by another process" in out, (out, err)
+        assert f"pid {os.getpid()}" in out and os.path.exists(f"{path}.lock")
+        proc = _run(LOAD_CHILD, str(path))  # HDF5's lock also keeps readers out mid-write
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 3 and "HDF5_USE_FILE_LOCKING" in out, (out, err)
+        # HDF5's own lock is the second guard when the sidecar is gone.
+        os.unlink(f"{path}.lock")
+        proc = _run(LOCK_CHILD, str(path))
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 3 and "HDF5 lock" in out, (out, err)
+
+
+def test_stale_lock_taken_over(tmp_path):
+    path = tmp_path / "s.h5"
+    create(path).close()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock = f"{path}.lock"
+    with open(lock, "w") as f:
+        f.write(f"{dead.pid} {_store.socket.gethostname()}\n")
+    with SweepStore.resume(path, config=CONFIG):
+        assert open(lock).read().split()[0] == str(os.getpid())
+    assert not os.path.exists(lock)
+    with open(lock, "w") as f:
+        f.write(f"{os.getppid()} some-other-host\n")
+    with pytest.raises(StoreLocked, match="some-other-host"):
+        SweepStore.resume(path, config=CONFIG)
+
+
+CRASH_CHILD = """
+    axes = [store.Axis(n, np.linspace(0.2, 0.3, m), "kg m2", n) for n, m in [("I_y", 7), ("I_z", 5)]]
+    variables = [store.Variable("lyapunov", "float64", (("exponent", 3),), "1/s", "exponents")]
+    st = store.SweepStore.create(sys.argv[1], axes=axes, variables=variables,
+                                 extra_coords={"exponent": (np.arange(1, 4), "1", "index")},
+                                 tile_size=4, config={"a": 1}, config_text="", attrs={})
+    for t in (5, 0, 2):
+        a, b = st.tile_range(t)
+        st.write_tile(t, {"lyapunov": np.arange(a, b)[:, None] + 0.1 * np.arange(3)})
+    print("ready", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_sigkill_between_tiles_leaves_resumable_file(tmp_path):
+    path = tmp_path / "s.h5"
+    proc = _run(CRASH_CHILD, str(path))
+    try:
+        assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+        with pytest.raises(StoreLocked):
+            SweepStore.resume(path, config={"a": 1})
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)  # reaps it: a zombie's pid still counts as alive
+    assert proc.returncode == -signal.SIGKILL and os.path.exists(f"{path}.lock")
+    ds = load(path)
+    lyap, _, _ = expected((7, 5), (5, 0, 2), 4)
+    np.testing.assert_array_equal(ds.lyapunov.values, lyap)
+    with SweepStore.resume(path, config={"a": 1}) as st:
+        assert np.flatnonzero(st.done()).tolist() == [0, 2, 5]
+        st.write_tile(1, {"lyapunov": np.zeros((4, 3))})
+    assert load(path).tile_done.values.sum() == 4
+
+
+def test_failed_write_propagates_and_keeps_earlier_tiles(tmp_path, monkeypatch):
+    path = tmp_path / "s.h5"
+    st = create(path)
+    st.write_tile(0, tile_data(st, 0))
+    real = h5py.Dataset.__setitem__
+
+    def full_disk(self, key, value):
+        if self.name == "/final_state":
+            raise OSError(28, "No space left on device")
+        real(self, key, value)
+
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        st.write_tile(1, tile_data(st, 1))
+    monkeypatch.undo()
+    assert st.pending() == list(range(1, 9))  # data first, mask last
+    with pytest.raises(ValueError, match="shape"):
+        st.write_tile(2, {**tile_data(st, 2), "lyapunov": np.zeros((4, 2))})
+    with pytest.raises(ValueError, match="cannot store"):
+        st.write_tile(2, {**tile_data(st, 2), "regime": np.zeros(4)})
+    with pytest.raises(ValueError, match="exactly the variables"):
+        st.write_tile(2, {"lyapunov": np.zeros((4, 3))})
+    with pytest.raises(IndexError):
+        st.tile_range(9)
+    with pytest.raises(StoreError, match="reserved"):
+        st.set_attrs(config_hash="x")
+    st.close()
+    st.close()
+    ds = load(path)
+    _, _, fs = expected((7, 5), [0], 4)
+    np.testing.assert_array_equal(ds.final_state.values, fs)
+    # The failed tile's lyapunov went in before the error; it stays pending and is rewritten on resume.
+    np.testing.assert_array_equal(ds.lyapunov.values, expected((7, 5), [0, 1], 4)[0])
+    assert ds.tile_done.values.tolist() == [1] + [0] * 8
+
+
+def test_create_errors_name_the_path(tmp_path, monkeypatch):
+    path = tmp_path / "s.h5"
+    create(path).close()
+    with pytest.raises(StoreError, match="already exists"):
+        create(path)
+    missing = tmp_path / "nope" / "s.h5"
+    with pytest.raises(StoreError, match="does not exist") as e:
+        create(missing)
+    assert str(missing) in str(e.value)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.access(ro, os.W_OK):  # root ignores modes: simulate the refusal
+            def denied(*a, **k):
+                raise PermissionError(13, "Permission denied")
+            monkeypatch.setattr(_store.os, "open", denied)
+        with pytest.raises(StoreError, match="Permission denied") as e:
+            create(ro / "s.h5")
+        assert str(ro / "s.h5") in str(e.value)
+    finally:
+        monkeypatch.undo()
+        ro.chmod(0o700)
+    assert os.listdir(ro) == []
+
+
+def test_create_validates_inputs(tmp_path):
+    with pytest.raises(StoreError, match="monotonic"):
+        Axis("I_y", np.array([0.2, 0.1, 0.3]), "kg m2", "I_y")
+    with pytest.raises(StoreError, match="fit dtype"):
+        Variable("regime", "int8", fill=np.nan)
+    with pytest.raises(StoreError, match="fit dtype"):
+        Variable("regime", "uint8", fill=-1)
+    assert Variable("regime", "int8", fill=-1.0).fill == -1 and np.isnan(Variable("x", "float32").fill)
+    with pytest.raises(StoreError, match="not JSON"):
+        create(tmp_path / "a.h5", config={"x": object()})
+    with pytest.raises(StoreError, match="no entry in extra_coords"):
+        SweepStore.create(tmp_path / "b.h5", axes=make_axes((3,)), variables=VARIABLES, extra_coords={},
+                          tile_size=2, config={}, config_text="", attrs={})
+    with pytest.raises(StoreError, match="reserved"):
+        create(tmp_path / "c.h5", attrs={"n_tiles": 3})
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_load_without_xarray(tmp_path, monkeypatch):
+    path = tmp_path / "s.h5"
+    create(path).close()
+    monkeypatch.setitem(sys.modules, "xarray", None)
+    with pytest.raises(StoreError, match="xarray"):
+        load(path)
