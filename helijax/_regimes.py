@@ -18,7 +18,12 @@ Every tolerance comes from the run itself, not from magic numbers:
   average, omega_z spins up without limit: this is that regime, which a
   plain L1 < 0 test would call a sink. It takes precedence over the
   exponent-based labels, which assume a bounded orbit.
-* Diverged: the numerics produced inf/NaN (e.g. a step far too large).
+* Diverged: the numerics produced inf/NaN, or the state passed the escape
+  bound ``max_norm`` (1e8). For Eq. 12 the latter is numerical too: the
+  gyroscopic terms do no work and the torques are bounded (< ~45 N m), so
+  the kinetic energy's square root, hence |omega|, grows at most linearly,
+  by < 5e3 rad/s per second even at I = 0.01 kg m^2: far below 1e8 over any
+  run shorter than ~2e4 s. A physical run-away is caught by the growth test.
 """
 
 from __future__ import annotations
@@ -102,6 +107,6 @@ def classify(r: LyapunovResult, t_measure: float) -> Int[Array, "*b"]:
     code = jnp.where(l1z & l2n, Regime.PERIODIC, code)
     code = jnp.where(l1n, Regime.SINK, code)
     code = jnp.where(l1p, Regime.CHAOTIC, code)
-    code = jnp.where(unbounded | (r.status == Status.ESCAPED), Regime.UNBOUNDED, code)
-    failed = (r.status == Status.NONFINITE) | (r.status == Status.SOLVER_FAILED) | (r.status == Status.MAX_STEPS)
+    code = jnp.where(unbounded, Regime.UNBOUNDED, code)
+    failed = r.status != Status.OK
     return jnp.where(failed, Regime.DIVERGED, code).astype(jnp.int8)

@@ -44,7 +44,12 @@ from ._status import Status
 from ._store import StoreError
 
 #: Outputs a sweep can store per point.
-OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status")
+OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor")
+#: A final state within this distance (relative to |E|, floor 1) of a known
+#: equilibrium E, on an orbit classified as a sink, has converged to E. Sinks
+#: contract at rate |L1| >= 3 se + 3/T, so after the run the distance is
+#: exp(-|L1| T) ~ 1e-10 and smaller for every sink the classifier accepts.
+ATTRACTOR_RTOL = 1e-6
 #: Points per device in one tile: 256-1024 lanes per device keep the working set in L2.
 LANES_PER_DEVICE = 256
 _NUMERIC_PARAMS = tuple(n for n in PARAM_NAMES if n not in ("channel", "sensor"))
@@ -124,11 +129,21 @@ class SweepSpec:
     outputs: tuple[str, ...] = OUTPUTS
     tile_size: int | None = None
     description: str = ""
+    #: Known equilibria, label -> state: the ``attractor`` output says which one
+    #: each orbit converged to (-1: none), e.g. ``{"E1": E1}`` for a basin map.
+    attractors: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "axes", tuple(self.axes))
         object.__setattr__(self, "outputs", tuple(self.outputs))
         object.__setattr__(self, "params", dict(self.params))
+        try:
+            object.__setattr__(self, "attractors", {str(k): tuple(parse_state(v, f"attractor {k!r}").tolist())
+                                                    for k, v in dict(self.attractors).items()})
+        except ValueError as exc:
+            raise SweepError(str(exc)) from None
+        if len(self.attractors) > 100:
+            raise SweepError("at most 100 known attractors")
         if not 1 <= len(self.axes) <= 3:
             raise SweepError(f"a sweep has 1 to 3 axes, got {len(self.axes)}")
         names = [a.name for a in self.axes]
@@ -192,6 +207,7 @@ class SweepSpec:
             "n_blocks": self.n_blocks,
             "outputs": list(self.outputs),
             "tile_size": self.tile_size,
+            "attractors": {k: list(v) for k, v in self.attractors.items()},
         }
 
     def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -219,11 +235,20 @@ def point_kernel(spec: SweepSpec, y0: Float[Array, " 5"], params: HeliParams) ->
     ben = spec.benettin()
     r = lyapunov_kernel(vector_field, ben, y0, params, k=spec.k)
     slope, slope_se, _ = growth(r.block_norm, ben.t_measure / ben.n_blocks)
+    regime = classify(r, ben.t_measure)
+    attractor = jnp.asarray(-1, jnp.int8)
+    if spec.attractors:
+        E = jnp.asarray(list(spec.attractors.values()))
+        dist = jnp.linalg.norm(r.final_state[None, :] - E, axis=1)
+        close = dist <= ATTRACTOR_RTOL * jnp.maximum(1.0, jnp.linalg.norm(E, axis=1))
+        hit = close & (regime == Regime.SINK)
+        attractor = jnp.where(jnp.any(hit), jnp.argmax(hit), -1).astype(jnp.int8)
     return {
         "lyapunov": r.exponents,
         "lyapunov_stderr": r.stderr,
         "kaplan_yorke": r.kaplan_yorke,
-        "regime": classify(r, ben.t_measure),
+        "regime": regime,
+        "attractor": attractor,
         "status": r.status.astype(jnp.int8),
         "final_state": r.final_state,
         "max_abs": r.max_abs,
@@ -293,12 +318,17 @@ def _variables(spec: SweepSpec):
             "flag_values": [int(s) for s in Status], "flag_meanings": " ".join(s.name.lower() for s in Status)}, -1)],
         "final_state": [Variable("final_state", "float64", st, "rad/s or rad", "state at the end of the run", {}, nanf)],
         "max_abs": [Variable("max_abs", "float64", (), "rad/s or rad", "max |y|_inf over the measured run", {}, nanf)],
+        "attractor": [Variable("attractor", "int8", (), "1", "known equilibrium the orbit converged to", {
+            "flag_values": [-1] + list(range(len(spec.attractors))),
+            "flag_meanings": " ".join(["none", *spec.attractors]),
+            "description": f"final state within {ATTRACTOR_RTOL:g} relative of the equilibrium, on a sink"}, -1)],
         "omega_growth": [
             Variable("omega_growth", "float64", (), "rad/s^2", "growth rate of block-mean |omega| (LSQ slope)", {}, nanf),
             Variable("omega_growth_stderr", "float64", (), "rad/s^2", "standard error of omega_growth", {}, nanf),
         ],
     }
-    return [v for o in spec.outputs for v in allv[o]]
+    outs = [o for o in spec.outputs if o != "attractor" or spec.attractors]
+    return [v for o in outs for v in allv[o]]
 
 
 def _git_revision() -> str:
@@ -419,7 +449,8 @@ def run_sweep(
             "exponent": (np.arange(1, spec.k + 1), "1", "exponent index (1 = largest)"),
             "state": (list(STATE_NAMES), "1", "state component of Eq. 12"),
         }
-        attrs = {**provenance(), "start_time": _now(), "sweep_name": spec.name, "description": spec.description}
+        attrs = {**provenance(), "start_time": _now(), "sweep_name": spec.name, "description": spec.description,
+                 "attractor_states_json": json.dumps({k: list(v) for k, v in spec.attractors.items()})}
         store = SweepStore.create(out, axes=axes, variables=_variables(spec), extra_coords=extra,
                                   tile_size=runner.tile_size, config=config,
                                   config_text=config_text or json.dumps(config, indent=2, sort_keys=True),
@@ -439,6 +470,9 @@ def run_sweep(
                 store.write_tile(tile, {k: v for k, v in data.items() if k in names})
                 done_points += len(data["regime"])
                 bar.update(len(data["regime"]))
+                if not progress:
+                    print(f"{spec.name}: tile {tile} done ({done_points}/{total} points, "
+                          f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
                 if flag.stop:
                     interrupted = True
                     break

@@ -1,0 +1,105 @@
+"""Regime classification on known cases of the paper's model, and its tolerances."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax._regimes import C_BIAS, Z_SIGMA, growth, zero_band
+from helijax._sweep import point_kernel
+from conftest import CHAOS_Y0, SEC34
+
+R = hj.Regime
+
+
+def run_point(params: dict, y0, **settings):
+    """The sweep kernel on one point (a one-point axis over I_x carries the params)."""
+    params = dict(params)
+    ix = params.pop("I_x", 0.18)
+    spec = hj.SweepSpec("one", axes=(hj.Axis.of("I_x", [ix]),), params=params, y0=tuple(y0), **settings)
+    p, y = spec.point((0,))
+    out = jax.jit(lambda y, p: point_kernel(spec, y, p))(jnp.asarray(y), p)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def test_sink_table1_from_origin():
+    out = run_point({}, np.zeros(5), k=2)
+    assert R(int(out["regime"])) == R.SINK
+    assert out["lyapunov"][0] < 0
+
+
+def test_chaotic_near_E2():
+    out = run_point({}, CHAOS_Y0, k=3)
+    assert R(int(out["regime"])) == R.CHAOTIC
+
+
+def test_periodic_under_k7_control_from_the_chaotic_state(tmp_path):
+    """Fig. 7a-c: Sect. 3.4 inertias, chaos from ~166 s, Eq. 19 with k = 7 switched on.
+
+    Where the orbit lands depends on the chaotic state at the switch-on time,
+    so an ensemble of switch-on times 200..205 s is classified: most settle on
+    the periodic orbit, a few on a sink; none stays chaotic.
+    """
+    spec = hj.SweepSpec("k7", axes=(hj.Axis.linspace("t_on", 200.0, 205.0, 8),),
+                        params={**SEC34, "k": 7.0, "beta": 10.0}, k=3, t_transient=400.0, t_measure=200.0)
+    hj.run_sweep(spec, str(tmp_path / "k7.h5"), progress=False)
+    regimes = hj.load(str(tmp_path / "k7.h5")).regime.values
+    assert np.sum(regimes == R.PERIODIC) >= 5
+    assert set(regimes.tolist()) <= {R.PERIODIC, R.SINK}
+
+
+def test_unbounded_yaw_spin_up_with_equal_inertias():
+    """I_x = I_y = I_z: the gyroscopic terms vanish, so (omega_x, omega_y, a, b) obey a
+    closed 4-D system that settles at (a*, b*), and omega_z then grows exactly
+    linearly at c = (l_t T_t - Q_m cos a* cos b*) / I_z: an unbounded spin-up with
+    no equilibrium of Eq. 12. Its exponents (L1 = 0 along omega_z, the rest < 0)
+    alone would read as a periodic orbit.
+    """
+    params = {"I_x": 0.28, "I_y": 0.28, "I_z": 0.28}
+    p = hj.HeliParams(**params)
+    tr = hj.simulate(p, np.zeros(5), 700.0, saveat=np.linspace(200.0, 700.0, 51), solver="dopri8")
+    wz = np.asarray(tr.component("omega_z"))
+    a, b = np.asarray(tr.component("a"))[-1], np.asarray(tr.component("b"))[-1]
+    c = (0.91 * 4.0 - float(p.Q_m) * np.cos(a) * np.cos(b)) / 0.28
+    slope, icpt = np.polyfit(np.asarray(tr.ts), wz, 1)
+    assert slope == pytest.approx(c, rel=1e-6)
+    assert np.max(np.abs(wz - (slope * np.asarray(tr.ts) + icpt))) < 1e-6 * np.max(np.abs(wz))
+    assert abs(c) > 0.1  # a real drift: |omega_z| grows by > 50 rad/s over the run
+    assert len(hj.find_equilibria(p, n_starts=1024)) == 0
+    out = run_point(params, np.zeros(5), k=2)
+    assert R(int(out["regime"])) == R.UNBOUNDED
+    assert float(out["omega_growth"]) == pytest.approx(abs(c), rel=1e-3)
+    lam, se = out["lyapunov"], out["lyapunov_stderr"]
+    band = zero_band(se, 500.0)
+    assert abs(lam[0]) <= band[0] and lam[1] < -band[1]  # the exponents alone: "periodic"
+
+
+def test_unbounded_trimmed_tail_thrust():
+    """T_t = Q_m / l_t (Eq. 13) trims only at a = b = 0; the flapping angles settle
+    off zero, so omega_z creeps up (~2.4e-3 rad/s^2) with L1 slightly below zero."""
+    out = run_point({"T_t": "trim"}, np.zeros(5), k=2)
+    assert R(int(out["regime"])) == R.UNBOUNDED
+    assert 1e-3 < float(out["omega_growth"]) < 1e-2
+
+
+def test_diverged_with_a_step_far_too_large():
+    out = run_point({}, CHAOS_Y0, k=2, dt=0.5, t_transient=0.0, t_measure=100.0, t_renorm=0.5)
+    assert R(int(out["regime"])) == R.DIVERGED
+    assert int(out["status"]) != hj.Status.OK
+
+
+def test_zero_band_comes_from_errors_and_run_length():
+    se = jnp.array([0.01, 0.0])
+    np.testing.assert_allclose(zero_band(se, 500.0), [Z_SIGMA * 0.01 + C_BIAS / 500.0, C_BIAS / 500.0])
+
+
+def test_growth_detects_sustained_trends_only():
+    t_block = 25.0
+    t = (np.arange(20) + 0.5) * t_block
+    rng = np.random.default_rng(0)
+    linear = 30.0 + 0.5 * t + rng.normal(scale=0.5, size=20)
+    noisy_flat = 30.0 + rng.normal(scale=5.0, size=20)
+    saturating = 30.0 + 100.0 * (1 - np.exp(-t / 60.0))  # settles onto an attractor
+    _, _, unb = growth(jnp.asarray(np.stack([linear, noisy_flat, saturating])), t_block)
+    assert unb.tolist() == [True, False, False]
