@@ -37,6 +37,11 @@ class Equilibria(eqx.Module):
     def __len__(self) -> int:
         return len(self.labels)
 
+    def stable(self) -> Float[Array, "s n"]:
+        """States of the stable equilibria (sinks: every eigenvalue in the left half-plane)."""
+        idx = [i for i, lab in enumerate(self.labels) if lab.startswith("stable")]
+        return self.states[np.asarray(idx, dtype=int)]
+
     def nearest(self, y: Float[Array, " n"]) -> int:
         """Index of the equilibrium closest to ``y`` (Euclidean)."""
         return int(np.argmin(np.linalg.norm(np.asarray(self.states) - np.asarray(y), axis=1)))

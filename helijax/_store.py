@@ -529,6 +529,15 @@ def _runs_chunks(shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
     return (1, max(1, min(shape[1], _CHUNK_MAX_BYTES // per_row)), shape[2])
 
 
+def _time_coord(f: h5py.File, t: np.ndarray) -> h5py.Dataset:
+    """The ``time`` scale, compressed like the data: it is as long as the trajectories."""
+    ds = f.create_dataset("time", data=t, chunks=(max(1, min(t.size, _CHUNK_MAX_BYTES // 8)),),
+                          compression="gzip", compression_opts=4, shuffle=True)
+    ds.make_scale("time")
+    ds.attrs.update(units="s", long_name="time")
+    return ds
+
+
 def _unique_strings(kind: str, values: Sequence[str]) -> list[str]:
     if isinstance(values, str):
         raise StoreError(f"{kind} must be a sequence of strings, not one string {values!r}")
@@ -635,7 +644,7 @@ def write_runs(path: str | os.PathLike, *, runs: Sequence[str], time: np.ndarray
             raise StoreError(f"cannot create {path}: {e}") from None
         joined = ";".join(unit_list)
         scales = {"run": _coord(f, "run", runs, "1", "run name"),
-                  "time": _coord(f, "time", t, "s", "time"),
+                  "time": _time_coord(f, t),
                   "component": _coord(f, "component", components, "1", "trajectory component")}
         scales["component"].attrs["component_units"] = joined
         if exps:

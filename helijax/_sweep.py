@@ -486,6 +486,25 @@ def run_sweep(
             "interrupted": interrupted, "tiles_left": left}
 
 
+def run_spec(spec, out: str, *, resume: bool = False, progress: bool = True,
+             config_text: str | None = None) -> dict[str, Any]:
+    """Run a :class:`SweepSpec` (grid) or a ``RunsSpec`` (trajectories) into ``out``."""
+    from ._runs import RunsSpec, run_runs, runs_exist
+
+    if isinstance(spec, SweepSpec):
+        return run_sweep(spec, out, resume=resume, progress=progress, config_text=config_text)
+    if not isinstance(spec, RunsSpec):
+        raise SweepError(f"build() must return a SweepSpec or RunsSpec, got {type(spec).__name__}")
+    check_output_path(out)
+    if os.path.exists(out):
+        if not resume:
+            raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
+        if runs_exist(out, spec):
+            return {"path": out, "points": 0, "wall_s": 0.0, "complete": True, "interrupted": False, "tiles_left": 0}
+        raise SweepError(f"{out} holds runs of a different config; remove it to recompute")
+    return run_runs(spec, out, progress=progress, config_text=config_text)
+
+
 def _in_process(runner: TileRunner, todo):
     for tile, flat in todo:
         yield tile, runner(flat)
@@ -529,7 +548,7 @@ def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | N
         if args.resolution is not None and args.resolution < 1:
             raise SweepError(f"--resolution must be >= 1, got {args.resolution}")
         spec = build(args.resolution)
-        summary = run_sweep(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source)
+        summary = run_spec(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source)
     except (ValueError, OSError, StoreError) as exc:
         print(f"helijax: error: {exc}", file=sys.stderr)
         return 2

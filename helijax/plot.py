@@ -38,6 +38,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm  # noqa
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ._store import RUNS_FORMAT, load  # noqa: E402
 
@@ -87,7 +88,9 @@ def _symbol(name: str) -> str:
         return name
     base, sub = m.groups()
     base = "\\" + base if base in _GREEK else base if len(base) == 1 else rf"\mathrm{{{base}}}"
-    return f"${base}_{{{sub}}}$" if sub else f"${base}$"
+    if not sub:
+        return f"${base}$"
+    return f"${base}_{sub}$" if len(sub) == 1 else f"${base}_{{{sub}}}$"
 
 
 def _units_suffix(units: Any) -> str:
@@ -100,7 +103,10 @@ def _coord_label(ds, name: str) -> str:
     attrs = ds[name].attrs
     long_name = str(attrs.get("long_name") or "").strip()
     sym = _symbol(name)
-    head = f"{long_name} {sym}" if long_name and long_name != name else sym
+    if long_name and re.search(rf"\b{re.escape(name)}\b", long_name):
+        head = re.sub(rf"\b{re.escape(name)}\b", lambda _: sym, long_name)
+    else:
+        head = f"{long_name} {sym}" if long_name else sym
     return head + _units_suffix(attrs.get("units"))
 
 
@@ -225,7 +231,10 @@ def _coverage_note(ds) -> str:
         return ""
     codes = _codes(ds["regime"])
     done = np.count_nonzero(codes >= 0)
-    return "" if done == codes.size else f" ({100 * done / max(codes.size, 1):.0f}% computed)"
+    if done == codes.size:
+        return ""
+    pct = 100 * done / max(codes.size, 1)
+    return f" ({math.floor(pct * 10) / 10:g}% computed)"  # rounded down: never "100%" when incomplete
 
 
 # --- sweep figures ---------------------------------------------------------------------
@@ -240,9 +249,15 @@ def regime_map(ds, ax=None) -> Figure:
         _require_axes(ds, 2, "regime_map")
     idx, labels, colours = _regime_categories(ds, axes)
     x = ds[axes[0]].values
+    handles = _present_patches(idx, labels, colours)
     if len(axes) == 1:
-        fig, ax = _new_figure(ax, (8.5, 2.6))
+        fig, ax = _new_figure(ax, (8.5, 2.3))
         _categorical_mesh(ax, _edges(x), np.array([0.0, 1.0]), idx[:, None], colours)
+        if x.size <= 60:  # denser grids: the dots would merge into a line
+            (ticks,) = ax.plot(x, np.full(x.shape, 0.5), linestyle="none", marker="o", markersize=3,
+                               markerfacecolor="white", markeredgecolor="k", markeredgewidth=0.6, zorder=4,
+                               label="sample points")
+            handles.append(ticks)
         ax.set_yticks([])
         ax.set_ylim(0, 1)
     else:
@@ -251,7 +266,7 @@ def regime_map(ds, ax=None) -> Figure:
         ax.set_ylabel(_coord_label(ds, axes[1]))
     ax.set_xlabel(_coord_label(ds, axes[0]))
     ax.set_title(_title(ds, "Regime map") + _coverage_note(ds))
-    _legend(ax, _present_patches(idx, labels, colours), "regime")
+    _legend(ax, handles, "regime")
     return fig
 
 
@@ -296,11 +311,14 @@ def lyapunov_map(ds, exponent: int = 1, ax=None) -> Figure:
     # either sign around 0 never saturates a colour.
     floor = 0.1 * max(abs(lo), abs(hi)) or 1e-3
     norm = TwoSlopeNorm(vcenter=0.0, vmin=min(lo, -floor), vmax=max(hi, floor))
-    cmap = plt.get_cmap("RdBu_r").copy()
-    cmap.set_bad(NOT_COMPUTED_COLOUR)
+    cmap = plt.get_cmap("RdBu_r").with_extremes(bad=NOT_COMPUTED_COLOUR)
     mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(lam).T, cmap=cmap, norm=norm, shading="flat",
                          rasterized=True)
     cb = fig.colorbar(mesh, ax=ax, label=_exponent_label(ds, exponent))
+    # Ticks on each side of 0 separately: the two halves of the bar have different scales.
+    ticks = [t for lo_, hi_ in ((norm.vmin, 0.0), (0.0, norm.vmax))
+             for t in MaxNLocator(nbins=4).tick_values(lo_, hi_) if lo_ - 1e-12 <= t <= hi_ + 1e-12]
+    cb.set_ticks(sorted(set(np.round(ticks, 12).tolist())))
     cb.ax.axhline(0.0, color="k", linewidth=0.6)
     handles = []
     if "regime" in ds:
@@ -308,6 +326,9 @@ def lyapunov_map(ds, exponent: int = 1, ax=None) -> Figure:
         if segs:
             ax.add_collection(LineCollection(segs, colors="k", linewidths=0.9))
             handles.append(Line2D([], [], color="k", linewidth=0.9, label="regime boundary"))
+        else:
+            idx, labels, _ = _regime_categories(ds, axes)
+            handles.append(Line2D([], [], linestyle="none", label=f"one regime everywhere: {labels[idx.flat[0]]}"))
     if not np.all(np.isfinite(lam)):
         handles.append(Patch(facecolor=NOT_COMPUTED_COLOUR, edgecolor="0.3", linewidth=0.5,
                              label="no value (not computed or NaN)"))

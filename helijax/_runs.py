@@ -1,0 +1,147 @@
+"""Named trajectory runs (Figs. 3, 4b, 5, 6d, 7): time series, Euler angles, spectra.
+
+A ``RunsSpec`` is the trajectory counterpart of a ``SweepSpec``: a few named
+runs, each a parameter set and an initial state, integrated on a dense save
+grid with the Euler angles of Eq. 5, plus each run's Lyapunov spectrum. The
+result is one HDF5 "runs" file, written atomically (complete or absent).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ._integrate import simulate
+from ._lyapunov import Benettin, lyapunov_kernel
+from ._model import EULER_NAMES, STATE_NAMES, STATE_UNITS, HeliParams, parse_state, vector_field
+from ._status import Status
+from ._sweep import SweepError, _now, check_output_path, provenance
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One trajectory: a name, fixed parameter overrides and an initial state."""
+
+    name: str
+    params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    y0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "params", dict(self.params))
+        try:
+            object.__setattr__(self, "y0", tuple(parse_state(self.y0, f"run {self.name!r} y0").tolist()))
+            HeliParams(**self.params)
+        except ValueError as exc:
+            raise SweepError(f"run {self.name!r}: {exc}") from None
+        if not self.name or any(c.isspace() for c in self.name):
+            raise SweepError(f"run name must be non-empty without spaces, got {self.name!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunsSpec:
+    """A set of runs on one time grid ``[0, t1]`` with ``n_save`` samples.
+
+    ``lyapunov`` (a :class:`Benettin` spec, or None) adds each run's k
+    exponents from its own initial state, measured after ``t_transient``.
+    Trajectories use Dopri8 with tolerances ``rtol``/``atol``.
+    """
+
+    name: str
+    runs: tuple[Run, ...]
+    t1: float
+    n_save: int = 10001
+    lyapunov: Benettin | None = dataclasses.field(default_factory=Benettin)
+    k: int = 5
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    description: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "runs", tuple(self.runs))
+        if not self.runs:
+            raise SweepError("a runs spec needs at least one run")
+        names = [r.name for r in self.runs]
+        if len(set(names)) != len(names):
+            raise SweepError(f"duplicate run names: {names}")
+        if not (np.isfinite(self.t1) and self.t1 > 0):
+            raise SweepError(f"t1 must be a positive time, got {self.t1!r}")
+        if not (isinstance(self.n_save, int) and self.n_save >= 2):
+            raise SweepError(f"n_save must be an integer >= 2, got {self.n_save!r}")
+        if not (isinstance(self.k, int) and 1 <= self.k <= 5):
+            raise SweepError(f"k must be an integer in 1..5, got {self.k!r}")
+
+    def config(self) -> dict[str, Any]:
+        ly = None if self.lyapunov is None else dataclasses.asdict(self.lyapunov) | {"k": self.k}
+        return {
+            "name": self.name,
+            "model": "helicopter-eq12",
+            "runs": [{"name": r.name, "params": HeliParams(**r.params).to_dict(), "y0": list(r.y0)} for r in self.runs],
+            "t1": self.t1, "n_save": self.n_save, "rtol": self.rtol, "atol": self.atol, "lyapunov": ly,
+        }
+
+
+def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: str | None = None) -> dict[str, Any]:
+    """Integrate every run of ``spec`` and write the runs file ``out``."""
+    import sys
+
+    from ._store import write_runs
+
+    check_output_path(out)
+    t_start, start = time.perf_counter(), _now()
+    ts = np.linspace(0.0, spec.t1, spec.n_save)
+    comps = STATE_NAMES + EULER_NAMES
+    data = np.full((len(spec.runs), len(ts), len(comps)), np.nan)
+    status = np.zeros(len(spec.runs), np.int8)
+    lam = np.full((len(spec.runs), spec.k), np.nan)
+    err = np.full_like(lam, np.nan)
+    for i, run in enumerate(spec.runs):
+        p = HeliParams(**run.params)
+        tr = simulate(p, np.asarray(run.y0), spec.t1, saveat=ts, solver="dopri8", rtol=spec.rtol, atol=spec.atol,
+                      euler=True)
+        data[i] = np.asarray(tr.ys)
+        status[i] = int(tr.status)
+        if spec.lyapunov is not None:
+            r = lyapunov_kernel(vector_field, spec.lyapunov, np.asarray(run.y0), p, k=spec.k)
+            lam[i], err[i] = np.asarray(r.exponents), np.asarray(r.stderr)
+            status[i] = max(status[i], int(r.status))
+        if progress:
+            print(f"{spec.name}: run {run.name} done ({i + 1}/{len(spec.runs)}, "
+                  f"{time.perf_counter() - t_start:.1f} s)", file=sys.stderr, flush=True)
+    run_vars = {
+        "status": (status, "1", "worst outcome of the trajectory and the Lyapunov run (helijax.Status)"),
+        "k": (np.array([float(HeliParams(**r.params).k) for r in spec.runs]), "1", "feedback gain"),
+        "t_on": (np.array([float(HeliParams(**r.params).t_on) for r in spec.runs]), "s", "feedback switch-on time"),
+    }
+    config = spec.config()
+    attrs = {**provenance(), "start_time": start, "end_time": _now(), "wall_time_s": time.perf_counter() - t_start,
+             "sweep_name": spec.name, "description": spec.description,
+             "status_meanings": " ".join(s.name.lower() for s in Status)}
+    write_runs(out, runs=[r.name for r in spec.runs], time=ts, components=comps,
+               units={c: STATE_UNITS[c] for c in comps}, data=data,
+               lyapunov=None if spec.lyapunov is None else lam,
+               lyapunov_stderr=None if spec.lyapunov is None else err, run_vars=run_vars, config=config,
+               config_text=config_text or json.dumps(config, indent=2, sort_keys=True), attrs=attrs)
+    return {"path": out, "points": len(spec.runs), "wall_s": time.perf_counter() - t_start, "complete": True,
+            "interrupted": False, "tiles_left": 0}
+
+
+def runs_exist(out: str, spec: RunsSpec) -> bool:
+    """A complete runs file for the same config is already at ``out`` (resume = skip)."""
+    if not os.path.isfile(out):
+        return False
+    try:
+        import h5py
+
+        with h5py.File(out, "r") as f:
+            return json.loads(f.attrs["config_json"]) == json.loads(json.dumps(spec.config(), sort_keys=True))
+    except (OSError, KeyError, ValueError):
+        return False
+
+
+__all__: Sequence[str] = ("Run", "RunsSpec", "run_runs")

@@ -1,0 +1,25 @@
+"""Fig. 4b: three trajectories with omega_z, a, b at E1: two in the sink basin, one chaotic.
+
+Starts (omega_x, omega_y) = (35, 35), (-20, 0) and (60, 0), the rest at E1
+(computed, as in sweeps/fig4_basin.py).
+
+    python sweeps/fig4b_trajectories.py --out fig4b.h5 [--resolution N_SAVE]
+"""
+
+import numpy as np
+
+import helijax as hj
+
+STARTS = {"blue_35_35": (35.0, 35.0), "black_m20_0": (-20.0, 0.0), "chaotic_60_0": (60.0, 0.0)}
+
+
+def build(resolution: int | None = None) -> hj.RunsSpec:
+    """Fig. 4b: three trajectories from the basin plane."""
+    E1 = np.asarray(hj.find_equilibria(hj.HeliParams()).stable())[0]  # E1, as in fig4_basin.py
+    runs = tuple(hj.Run(name, {}, (wx, wy, *E1[2:])) for name, (wx, wy) in STARTS.items())
+    return hj.RunsSpec(name="fig4b_trajectories", description=__doc__, runs=runs, t1=100.0,
+                       n_save=resolution or 20001, k=2)
+
+
+if __name__ == "__main__":
+    raise SystemExit(hj.sweep_main(build, script=__file__))

@@ -1,0 +1,277 @@
+"""Figures: plot_file on every kind of file, legends, colour bars, orientation, no leaks."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+mpl = pytest.importorskip("matplotlib")
+mpl.use("Agg")
+import matplotlib.image as mpimg  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+
+import helijax as hj  # noqa: E402
+from helijax import _store, plot  # noqa: E402
+from helijax._store import Axis, SweepStore, Variable  # noqa: E402
+
+REGIMES = "sink periodic quasi_periodic chaotic unbounded diverged undetermined"
+STATES = ["omega_x", "omega_y", "omega_z", "a", "b"]
+E1 = [-0.9401, 1.1036, -29.5451, -0.0892, 0.0584]
+E2 = [63.0, -0.5, 1.0, 0.2, 6.4]
+
+
+def synthetic_sweep(path, axes, regime, lyapunov=None, attractor=None, attractor_names=("E1", "E2"),
+                    states=None, attrs=None):
+    """A sweep file written through SweepStore, with the given per-point regime (and attractor) codes."""
+    shape = tuple(len(v) for _, v, _ in axes)
+    regime = np.asarray(regime, np.int8).reshape(shape)
+    lam = (np.asarray(lyapunov, float) if lyapunov is not None
+           else np.where(regime[..., None] == 3, 0.5, -0.7) + np.array([0.0, -0.4]))
+    store_axes = [Axis(n, np.asarray(v, float), u, f"initial {n}" if n in STATES else f"parameter {n}")
+                  for n, v, u in axes]
+    variables = [
+        Variable("lyapunov", "float64", (("exponent", 2),), "1/s", "Lyapunov exponents"),
+        Variable("lyapunov_stderr", "float64", (("exponent", 2),), "1/s", "standard error"),
+        Variable("regime", "int8", (), "1", "dynamical regime",
+                 {"flag_values": list(range(7)), "flag_meanings": REGIMES}, -1),
+    ]
+    lam = np.where(regime[..., None] < 0, np.nan, lam)  # as a sweep leaves unwritten points
+    data = {"lyapunov": lam, "lyapunov_stderr": np.full(lam.shape, 0.05), "regime": regime}
+    if attractor is not None:
+        variables.append(Variable("attractor", "int8", (), "1", "known equilibrium the orbit converged to", {
+            "flag_values": [-1, *range(len(attractor_names))],
+            "flag_meanings": " ".join(["none", *attractor_names])}, -1))
+        data["attractor"] = np.asarray(attractor, np.int8).reshape(shape)
+    n = int(np.prod(shape))
+    all_attrs = {"sweep_name": "synthetic", "description": "test"}
+    if states is not None:
+        all_attrs["attractor_states_json"] = json.dumps(states)
+    all_attrs.update(attrs or {})
+    with SweepStore.create(path, axes=store_axes, variables=variables,
+                           extra_coords={"exponent": (np.arange(1, 3), "1", "exponent index")},
+                           tile_size=n, config={"t": 1}, config_text="", attrs=all_attrs) as st:
+        # Unwritten points keep their fill (regime -1, NaN): mask with -1 in ``regime``.
+        st.write_tile(0, {k: v.reshape(n, *v.shape[len(shape):]) for k, v in data.items()})
+    return path
+
+
+def basin_file(path):
+    ox, oy = np.linspace(-60, 60, 41), np.linspace(-40, 40, 31)
+    X, Y = np.meshgrid(ox, oy, indexing="ij")
+    r = np.hypot(X, Y)
+    regime = np.full(X.shape, 0)
+    attractor = np.full(X.shape, -1)
+    attractor[r < 30] = 0                                  # basin of E1 (a sink)
+    regime[(r >= 30) & (X > 0)] = 3                        # chaotic
+    sel = (r >= 30) & (X <= 0)
+    regime[sel] = 1 + (np.arange(sel.sum()) % 6)           # every other regime
+    attractor[(X > 45) & (Y < -30)] = 1                    # a corner converging to E2
+    regime[(X > 45) & (Y < -30)] = 0
+    regime[:2, :2] = -1                                    # not computed
+    return synthetic_sweep(path, [("omega_x", ox, "rad/s"), ("omega_y", oy, "rad/s")], regime,
+                           attractor=attractor, states={"E1": E1, "E2": E2})
+
+
+def runs_file(path):
+    t = np.linspace(0.0, 60.0, 6001)
+    sink = np.stack([-0.94 * (1 - np.exp(-t / 3)), 1.1 * (1 - np.exp(-t / 3)), -29.5 * (1 - np.exp(-t / 5)),
+                     -0.09 + 0.01 * np.sin(t), 0.06 + 0.01 * np.cos(t)], -1)
+    chaos = np.stack([40 * np.sin(1.3 * t) * np.cos(0.31 * t), 30 * np.cos(0.9 * t), 20 * np.sin(0.5 * t + 1),
+                      2 * np.sin(2 * t), 6 + np.cos(3 * t)], -1)
+    chaos[5000:] = np.nan  # stopped early
+    _store.write_runs(path, runs=["sink E1", "chaos/E2"], time=t, components=STATES,
+                      units={c: ("rad/s" if c.startswith("omega") else "rad") for c in STATES},
+                      data=np.stack([sink, chaos]), lyapunov=np.array([[-1.23, -2.0], [1.109, 0.0]]),
+                      lyapunov_stderr=np.array([[0.01, 0.02], [0.03, 0.01]]),
+                      run_vars={"t_on": (np.array([np.nan, 20.0]), "s", "control switch-on time")},
+                      config={"runs": 2}, config_text="", attrs={"sweep_name": "fig3"})
+    return path
+
+
+@pytest.fixture(scope="module")
+def real_sweeps(tmp_path_factory):
+    d = tmp_path_factory.mktemp("real")
+    two = hj.SweepSpec("real2d", axes=(hj.Axis.linspace("I_y", 0.2, 0.4, 6), hj.Axis.linspace("I_z", 0.2, 0.4, 5)),
+                       params={"I_x": 0.29}, k=2, t_transient=10.0, t_measure=20.0)
+    one = hj.SweepSpec("real1d", axes=(hj.Axis.linspace("I_z", 0.2, 0.3, 8),), params={"I_x": 0.29, "I_y": 0.233},
+                       k=2, t_transient=10.0, t_measure=20.0)
+    hj.run_sweep(two, str(d / "s2.h5"), progress=False)
+    hj.run_sweep(one, str(d / "s1.h5"), progress=False)
+    return d / "s2.h5", d / "s1.h5"
+
+
+def check_png(path):
+    with open(path, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n", path
+    assert os.path.getsize(path) > 10_000, path
+    img = mpimg.imread(path)
+    assert img.ndim == 3 and min(img.shape[:2]) > 200
+    assert np.ptp(img[..., :3].reshape(-1, 3), axis=0).max() > 0.5, f"{path} is (nearly) one colour"
+
+
+def names(paths):
+    return sorted(os.path.basename(p) for p in paths)
+
+
+def test_plot_file_writes_every_figure(tmp_path, real_sweeps):
+    s2, s1 = real_sweeps
+    before = plt.get_fignums()
+    out = tmp_path / "figs"
+    got = {
+        "s2": plot.plot_file(s2, out),
+        "s1": plot.plot_file(s1, out),
+        "basin": plot.plot_file(basin_file(tmp_path / "basin.h5")),
+        "runs": plot.plot_file(runs_file(tmp_path / "runs.h5"), out),
+    }
+    assert names(got["s2"]) == ["s2_lyapunov_map.png", "s2_regime_map.png"]
+    assert names(got["s1"]) == ["s1_regime_map.png", "s1_spectrum.png"]
+    assert names(got["basin"]) == ["basin_basin_map.png", "basin_lyapunov_map.png", "basin_regime_map.png"]
+    assert all(os.path.dirname(p) == str(tmp_path) for p in got["basin"])  # default: beside the file
+    assert names(got["runs"]) == ["runs_phase_portrait_chaos_E2.png", "runs_phase_portrait_sink_E1.png",
+                                  "runs_timeseries_chaos_E2.png", "runs_timeseries_sink_E1.png"]
+    for paths in got.values():
+        for p in paths:
+            check_png(p)
+    assert plt.get_fignums() == before  # every figure closed
+
+
+def legend_texts(fig):
+    legends = [leg for ax in fig.axes for leg in [ax.get_legend()] if leg] + list(fig.legends)
+    return [t.get_text() for leg in legends for t in leg.get_texts()]
+
+
+def test_regime_legend_lists_only_present_regimes(tmp_path):
+    iy, iz = np.linspace(0.2, 0.3, 4), np.linspace(0.1, 0.2, 3)
+    regime = np.array([[0, 0, 3], [0, 3, 3], [0, 0, 0], [3, 3, 0]])
+    ds = hj.load(synthetic_sweep(tmp_path / "two.h5", [("I_y", iy, "kg m^2"), ("I_z", iz, "kg m^2")], regime))
+    fig = plot.regime_map(ds)
+    assert legend_texts(fig) == ["sink", "chaotic"]
+    assert "kg m^2" in fig.axes[0].get_xlabel() and "kg m^2" in fig.axes[0].get_ylabel()
+    plt.close(fig)
+    regime[0, 0] = -1
+    partial = hj.load(synthetic_sweep(tmp_path / "p.h5", [("I_y", iy, "kg m^2"), ("I_z", iz, "kg m^2")], regime))
+    fig = plot.regime_map(partial)
+    assert legend_texts(fig) == ["sink", "chaotic", "not computed"]
+    assert "computed" in fig.axes[0].get_title()
+    plt.close(fig)
+
+
+def test_lyapunov_map_colorbar_and_units(tmp_path):
+    iy, iz = np.linspace(0.2, 0.3, 5), np.linspace(0.1, 0.2, 4)
+    regime = np.where(np.arange(20).reshape(5, 4) % 4 == 0, 3, 0)
+    lam = np.stack([np.linspace(-1, 0.3, 20).reshape(5, 4), np.full((5, 4), -1.0)], -1)
+    lam[1, 1] = np.nan
+    ds = hj.load(synthetic_sweep(tmp_path / "l.h5", [("I_y", iy, "kg m^2"), ("I_z", iz, "kg m^2")], regime, lam))
+    fig = plot.lyapunov_map(ds)
+    ax = fig.axes[0]
+    cbars = [a for a in fig.axes if a is not ax]
+    assert len(cbars) == 1 and "1/s" in cbars[0].get_ylabel() and "L1" in cbars[0].get_ylabel()
+    assert "kg m^2" in ax.get_xlabel() and "I_y" in ax.get_xlabel() and "I_z" in ax.get_ylabel()
+    assert "regime boundary" in legend_texts(fig) and any("not computed" in t for t in legend_texts(fig))
+    assert ax.get_title()
+    plt.close(fig)
+    fig = plot.lyapunov_map(ds, exponent=2)  # all negative: a norm centred at 0 must still work
+    assert "L2" in fig.axes[1].get_ylabel()
+    plt.close(fig)
+    with pytest.raises(ValueError, match="exponent 3"):
+        plot.lyapunov_map(ds, exponent=3)
+
+
+def test_first_axis_is_horizontal(tmp_path):
+    """Data varying only along the first axis must vary along x of the image, not y."""
+    iy, iz = np.linspace(0.2, 0.3, 6), np.linspace(0.1, 0.2, 4)
+    regime = np.repeat(np.array([0, 0, 0, 3, 3, 3])[:, None], 4, axis=1)
+    lam = np.stack([np.repeat(np.linspace(-1, 1, 6)[:, None], 4, axis=1), np.full((6, 4), -1.0)], -1)
+    ds = hj.load(synthetic_sweep(tmp_path / "o.h5", [("I_y", iy, "kg m^2"), ("I_z", iz, "kg m^2")], regime, lam))
+    for make in (plot.regime_map, plot.lyapunov_map):
+        fig = make(ds)
+        ax = fig.axes[0]
+        assert "I_y" in ax.get_xlabel() and "I_z" in ax.get_ylabel()
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
+        (x0, y0), (x1, y1) = ax.transData.transform([(0.205, 0.105), (0.295, 0.195)])
+        h = img.shape[0]
+        row = lambda y, x: img[int(h - y), int(x)]  # noqa: E731 (display y is from the bottom)
+        left_bottom, left_top = row(y0, x0), row(y1, x0)
+        right_bottom = row(y0, x1)
+        assert np.abs(left_bottom - left_top).max() < 10, make.__name__  # constant along y
+        assert np.abs(left_bottom - right_bottom).sum() > 150, make.__name__  # changes along x
+        assert left_bottom[2] > left_bottom[0] and right_bottom[0] > right_bottom[2]  # blue -> red
+        plt.close(fig)
+
+
+def test_basin_categories_and_stars(tmp_path):
+    ds = hj.load(basin_file(tmp_path / "b.h5"))
+    fig = plot.basin_map(ds)
+    texts = legend_texts(fig)
+    assert texts[:3] == ["basin of E1", "basin of E2", "chaotic attractor"]
+    assert {"other attractor", "unbounded", "diverged/undetermined", "not computed", "known equilibrium"} <= set(texts)
+    stars = [ln for ln in fig.axes[0].lines if ln.get_marker() == "*"]
+    assert len(stars) == 1  # E1 lies in the window; E2 (omega_x = 63) does not
+    np.testing.assert_allclose(stars[0].get_xydata(), [[E1[0], E1[1]]])
+    assert "rad/s" in fig.axes[0].get_xlabel() and "omega" in fig.axes[0].get_ylabel()
+    plt.close(fig)
+    # Without an attractor variable: the regime categories.
+    plain = ds.drop_vars("attractor")
+    fig = plot.basin_map(plain)
+    assert "chaotic" in legend_texts(fig) and "basin of E1" not in legend_texts(fig)
+    plt.close(fig)
+
+
+def test_one_dimensional_and_plain_xarray(tmp_path):
+    x = np.linspace(0.2, 0.3, 9)
+    regime = np.array([0, 0, 1, 2, 3, 3, -1, 4, 5])
+    path = synthetic_sweep(tmp_path / "one.h5", [("I_z", x, "kg m^2")], regime)
+    xr = pytest.importorskip("xarray")
+    for ds in (hj.load(path), xr.open_dataset(path, engine="h5netcdf")):  # plain CF decoding: NaN fills
+        fig = plot.spectrum_plot(ds)
+        assert {"L1 ± 1 s.e.", "L2 ± 1 s.e."} <= set(legend_texts(fig))
+        assert {"sink", "periodic", "quasi-periodic", "chaotic", "not computed"} <= set(legend_texts(fig))
+        assert "kg m^2" in fig.axes[-1].get_xlabel() and "1/s" in fig.axes[0].get_ylabel()
+        plt.close(fig)
+        fig = plot.regime_map(ds)
+        assert legend_texts(fig)[:-1] == ["sink", "periodic", "quasi-periodic", "chaotic", "unbounded", "diverged",
+                                     "not computed"]
+        plt.close(fig)
+        ds.close()
+    with pytest.raises(ValueError, match="2-D sweep"):
+        plot.lyapunov_map(hj.load(path))
+
+
+def test_runs_figures(tmp_path):
+    ds = hj.load(runs_file(tmp_path / "r.h5"))
+    fig = plot.timeseries_plot(ds, "chaos/E2", t_range=(10, 55))
+    axs = fig.axes
+    assert len(axs) == 5 and axs[0].get_ylabel() == r"$\omega_x$ (rad/s)" and axs[3].get_ylabel() == "$a$ (rad)"
+    assert "chaos/E2" in fig._suptitle.get_text() and "L1 = 1.109 ± 0.03 1/s" in fig._suptitle.get_text()
+    assert axs[-1].get_xlabel() == "time (s)" and "control switch-on time = 20 s" in legend_texts(fig)
+    plt.close(fig)
+    fig = plot.phase_portrait(ds, "sink E1")
+    ax = fig.axes[0]
+    assert "rad/s" in ax.get_xlabel() and "rad/s" in ax.get_zlabel() and "sink E1" in ax.get_title()
+    plt.close(fig)
+    fig = plot.phase_portrait(ds, "sink E1", components=("a", "b"))
+    assert fig.axes[0].get_xlabel() == "$a$ (rad)"
+    plt.close(fig)
+    with pytest.raises(ValueError, match="no run"):
+        plot.timeseries_plot(ds, "nope")
+    with pytest.raises(ValueError, match="holds no samples"):
+        plot.timeseries_plot(ds, "sink E1", t_range=(100, 200))
+
+
+def test_decimate_keeps_envelope():
+    t = np.linspace(0, 1, 100_001)
+    y = np.sin(200 * t)
+    y[50_000:50_010] = np.nan
+    td, yd = plot._decimate(t, y, 2000)
+    assert td.size <= 2100 and np.all(np.diff(td) >= 0)
+    assert np.nanmax(yd) > 0.999 and np.nanmin(yd) < -0.999
+
+
+def test_import_helijax_does_not_import_matplotlib():
+    code = "import helijax, sys; assert 'matplotlib' not in sys.modules, 'matplotlib imported'"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
