@@ -19,6 +19,7 @@ import numpy as np
 
 from ._integrate import simulate
 from ._lyapunov import Benettin, lyapunov_kernel
+from ._regimes import Regime, classify
 from ._model import EULER_NAMES, STATE_NAMES, STATE_UNITS, HeliParams, parse_state, vector_field
 from ._status import Status
 from ._sweep import SweepError, _now, check_output_path, provenance
@@ -100,28 +101,35 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
     status = np.zeros(len(spec.runs), np.int8)
     lam = np.full((len(spec.runs), spec.k), np.nan)
     err = np.full_like(lam, np.nan)
+    regime = np.full(len(spec.runs), -1, np.int8)
+    # |omega| block norms, as in sweeps, so the run-away test sees the same signal.
+    ben = None if spec.lyapunov is None else dataclasses.replace(spec.lyapunov, norm_dims=3)
     for i, run in enumerate(spec.runs):
         p = HeliParams(**run.params)
         tr = simulate(p, np.asarray(run.y0), spec.t1, saveat=ts, solver="dopri8", rtol=spec.rtol, atol=spec.atol,
                       euler=True)
         data[i] = np.asarray(tr.ys)
         status[i] = int(tr.status)
-        if spec.lyapunov is not None:
-            r = lyapunov_kernel(vector_field, spec.lyapunov, np.asarray(run.y0), p, k=spec.k)
+        if ben is not None:
+            r = lyapunov_kernel(vector_field, ben, np.asarray(run.y0), p, k=spec.k)
             lam[i], err[i] = np.asarray(r.exponents), np.asarray(r.stderr)
             status[i] = max(status[i], int(r.status))
+            if spec.k >= 2:
+                regime[i] = int(classify(r, ben.t_measure))
         if progress:
             print(f"{spec.name}: run {run.name} done ({i + 1}/{len(spec.runs)}, "
                   f"{time.perf_counter() - t_start:.1f} s)", file=sys.stderr, flush=True)
     run_vars = {
         "status": (status, "1", "worst outcome of the trajectory and the Lyapunov run (helijax.Status)"),
+        "regime": (regime, "1", "regime of the Lyapunov run (helijax.Regime; -1: not classified)"),
         "k": (np.array([float(HeliParams(**r.params).k) for r in spec.runs]), "1", "feedback gain"),
         "t_on": (np.array([float(HeliParams(**r.params).t_on) for r in spec.runs]), "s", "feedback switch-on time"),
     }
     config = spec.config()
     attrs = {**provenance(), "start_time": start, "end_time": _now(), "wall_time_s": time.perf_counter() - t_start,
              "sweep_name": spec.name, "description": spec.description,
-             "status_meanings": " ".join(s.name.lower() for s in Status)}
+             "status_meanings": " ".join(s.name.lower() for s in Status),
+             "regime_meanings": Regime.flag_meanings()}
     write_runs(out, runs=[r.name for r in spec.runs], time=ts, components=comps,
                units={c: STATE_UNITS[c] for c in comps}, data=data,
                lyapunov=None if spec.lyapunov is None else lam,

@@ -526,6 +526,19 @@ def _progress(total: int, name: str, enabled: bool):
 # --- scripts -------------------------------------------------------------------
 
 
+def load_sweep_script(path: str) -> Callable[[int | None], Any]:
+    """The ``build`` function of a sweep script (it runs as a module, not as __main__)."""
+    import runpy
+
+    if not os.path.isfile(path):
+        raise SweepError(f"sweep script not found: {path}")
+    module = runpy.run_path(path, run_name="helijax_sweep_script")
+    build = module.get("build")
+    if not callable(build):
+        raise SweepError(f"{path} defines no build(resolution) function")
+    return build
+
+
 def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | None = None,
                script: str | None = None, prog: str | None = None) -> int:
     """Entry point of a sweep script: ``python sweeps/NAME.py --out F.h5 [--resolution N] [--resume]``.

@@ -237,25 +237,65 @@ def _add_run(sub) -> None:
     p.set_defaults(func=_cmd_run)
 
 
-def load_sweep_script(path: str):
-    """The ``build`` function of a sweep script (the script runs as a module, not as __main__)."""
-    import os
-    import runpy
-
-    if not os.path.isfile(path):
-        raise ValueError(f"sweep script not found: {path}")
-    module = runpy.run_path(path, run_name="helijax_sweep_script")
-    build = module.get("build")
-    if not callable(build):
-        raise ValueError(f"{path} defines no build(resolution) function")
-    return build
-
-
 def _cmd_run(args) -> int:
-    from ._sweep import sweep_main
+    from ._sweep import load_sweep_script, sweep_main
 
     build = load_sweep_script(args.script)
     return sweep_main(build, args.args, script=args.script, prog=f"helijax run {args.script}")
+
+
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="run every figure of the paper and write DIR/report.md",
+        description="Run the sweeps of Figs. 3-7, compare every quantitative claim of the paper with the "
+        "computed value, and write DIR/report.md with the figures embedded.",
+        epilog="examples:\n  helijax reproduce --quick --out repro      # coarse grids, ~10 min on 2 cores\n"
+        "  helijax reproduce --full --out repro-full  # publication resolution, resumable",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--quick", dest="mode", action="store_const", const="quick", help="coarse grids (default)")
+    g.add_argument("--full", dest="mode", action="store_const", const="full", help="publication resolution")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_reproduce, mode="quick")
+
+
+def _cmd_reproduce(args) -> int:
+    from ._report import main_reproduce
+
+    return main_reproduce(args.mode, args.out, progress=not args.no_progress)
+
+
+def _add_plot(sub) -> None:
+    p = sub.add_parser(
+        "plot",
+        help="PNG figures from a sweep or runs file",
+        description="Write every applicable figure of a helijax HDF5 file as PNG: maps with regime contours, "
+        "regime maps, basins, spectra with error bands, time series, 3-D phase portraits.",
+        epilog="example:\n  helijax plot fig6c.h5 --out figures/",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("file", help="a helijax .h5 file")
+    p.add_argument("--out", default=None, help="output directory (default: beside the file)")
+    p.set_defaults(func=_cmd_plot)
+
+
+def _cmd_plot(args) -> int:
+    import os
+
+    if not os.path.isfile(args.file):
+        raise ValueError(f"no such file: {args.file}")
+    try:
+        from .plot import plot_file
+    except ImportError as exc:
+        raise ValueError(f"plotting needs matplotlib: pip install 'helijax[plot]' ({exc})") from None
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+    for path in plot_file(args.file, args.out):
+        print(path)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -263,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_point(sub)
     _add_run(sub)
+    _add_reproduce(sub)
+    _add_plot(sub)
     return parser
 
 

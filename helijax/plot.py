@@ -377,11 +377,8 @@ def _basin_categories(ds, axes: Sequence[str]):
     idx[is_("sink") | is_("periodic") | is_("quasi_periodic")] = cat["other attractor"]
     idx[is_("chaotic")] = cat["chaotic attractor"]
     idx[is_("unbounded")] = cat["unbounded"]
-    matched = np.zeros(rc.shape, bool)
-    for i, (code, _) in enumerate(known):
-        hit = ac == code
-        idx[hit] = i
-        matched |= hit
+    for i, (code, _) in enumerate(known):  # a known attractor overrides the regime's category
+        idx[ac == code] = i
     idx[rc < 0] = cat[NOT_COMPUTED]
     return idx, labels, colours
 
@@ -432,22 +429,33 @@ def basin_map(ds, ax=None) -> Figure:
     return fig
 
 
+def _runs_of(idx: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each stretch of equal values in a 1-D array."""
+    cuts = np.flatnonzero(idx[1:] != idx[:-1]) + 1
+    bounds = np.concatenate([[0], cuts, [idx.size]])
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
 def spectrum_plot(ds, exponents: Sequence[int] = (1, 2), ax=None) -> Figure:
-    """L_i vs the axis of a 1-D sweep, ±1 standard error shaded, with the regime as a strip below."""
+    """L_i vs the axis of a 1-D sweep, ±1 standard error shaded, with the regime as a strip below.
+
+    With ``ax`` given (no room for a strip), the regimes shade the background instead.
+    """
     axes = _require_axes(ds, 1, "spectrum_plot")
     if "lyapunov" not in ds:
         raise ValueError("spectrum_plot needs a 'lyapunov' variable")
     x = np.asarray(ds[axes[0]].values, dtype=np.float64)
     xe = _edges(x)
-    has_regime = "regime" in ds
+    regimes = _regime_categories(ds, axes) if "regime" in ds else None
+    strip = None
     if ax is None:
         fig = plt.figure(figsize=(9.0, 5.6), layout="constrained")
-        if has_regime:
+        if regimes is not None:
             ax, strip = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [12, 1]})
         else:
-            ax, strip = fig.add_subplot(), None
+            ax = fig.add_subplot()
     else:
-        fig, strip = ax.figure, None
+        fig = ax.figure
     handles, labels = [], []
     has_se = "lyapunov_stderr" in ds
     for n, e in enumerate(exponents):
@@ -463,26 +471,33 @@ def spectrum_plot(ds, exponents: Sequence[int] = (1, 2), ax=None) -> Figure:
         else:
             handles.append(line)
             labels.append(f"L{e}")
-    zero = ax.axhline(0.0, color="0.35", linewidth=0.8, linestyle="--", zorder=0)
-    handles.append(zero)
+    handles.append(ax.axhline(0.0, color="0.35", linewidth=0.8, linestyle="--", zorder=0))
     labels.append("0")
     units = ds["lyapunov"].attrs.get("units", "1/s")
     ax.set_ylabel(f"Lyapunov exponent ({units})")
     ax.set_xlim(xe.min(), xe.max())
     ax.set_title(_title(ds, "Lyapunov spectrum") + _coverage_note(ds))
     ax.grid(True, linewidth=0.3, alpha=0.6)
-    ax.legend(handles, labels, loc="best", fontsize="small", framealpha=0.85)
+    leg = ax.legend(handles, labels, loc="best", fontsize="small", framealpha=0.85)
+    ax.add_artist(leg)  # a second legend would replace it otherwise
+    if regimes is None:
+        ax.set_xlabel(_coord_label(ds, axes[0]))
+        return fig
+    idx, rlabels, rcolours = regimes
+    patches = _present_patches(idx, rlabels, rcolours)
     if strip is not None:
-        idx, labels, colours = _regime_categories(ds, axes)
-        _categorical_mesh(strip, xe, np.array([0.0, 1.0]), idx[:, None], colours)
+        _categorical_mesh(strip, xe, np.array([0.0, 1.0]), idx[:, None], rcolours)
         strip.set_yticks([])
         strip.set_ylim(0, 1)
         strip.set_ylabel("regime", rotation=0, ha="right", va="center")
         strip.set_xlabel(_coord_label(ds, axes[0]))
         ax.tick_params(labelbottom=False)
-        _legend(strip, _present_patches(idx, labels, colours), "regime (strip)", loc="lower left",
-                bbox_to_anchor=(1.02, 0.0))
+        _legend(ax, patches, "regime (strip below)")  # beside the tall axes: the strip's row stays thin
     else:
+        for i0, i1 in _runs_of(idx):
+            ax.axvspan(xe[i0], xe[i1], color=rcolours[idx[i0]], alpha=0.18, linewidth=0, zorder=0)
+        _legend(ax, [Patch(facecolor=p.get_facecolor(), alpha=0.35, label=p.get_label()) for p in patches],
+                "regime (background)")
         ax.set_xlabel(_coord_label(ds, axes[0]))
     return fig
 
@@ -541,13 +556,25 @@ def _l1_text(ds, run: str) -> str:
     return f"L1 = {l1:.4g} {units}"
 
 
+def _run_regime(ds, run: str) -> str:
+    """The run's regime name from a per-run ``regime`` variable, or ""."""
+    if "regime" not in ds or ds["regime"].dims != ("run",):
+        return ""
+    da = ds["regime"]
+    meanings = str(da.attrs.get("flag_meanings") or ds.attrs.get("regime_meanings") or " ".join(_DEFAULT_REGIMES))
+    flags = _flags(da.assign_attrs(flag_meanings=meanings))
+    code = int(_codes(da.sel(run=run)))
+    return _regime_label(flags[code]) if code in flags else ""
+
+
 def _run_title(ds, what: str, run: str) -> str:
     head = f"{what}: run {run!r}"
     name = str(ds.attrs.get("sweep_name") or ds.attrs.get("name") or "").strip()
     if name:
         head = f"{name} — " + head
-    l1 = _l1_text(ds, run)
-    return f"{head}\n{l1}" if l1 else head
+    l1, regime = _l1_text(ds, run), _run_regime(ds, run)
+    facts = ([l1] if l1 else []) + ([f"regime: {regime}"] if regime else [])
+    return head + ("\n" + ", ".join(facts) if facts else "")
 
 
 def _time_markers(ds, run: str, t: np.ndarray) -> list[tuple[str, float]]:
@@ -556,7 +583,7 @@ def _time_markers(ds, run: str, t: np.ndarray) -> list[tuple[str, float]]:
     for name, da in ds.data_vars.items():
         if da.dims == ("run",) and str(da.attrs.get("units", "")) == "s" and da.dtype.kind in "iuf":
             v = float(da.sel(run=run))
-            if math.isfinite(v) and t.size and t[0] <= v <= t[-1]:
+            if math.isfinite(v) and t.size and t[0] < v <= t[-1]:  # at t[0] (e.g. t_on = 0): nothing to mark
                 out.append((str(da.attrs.get("long_name") or name), v))
     return out
 
@@ -585,7 +612,7 @@ def timeseries_plot(ds, run: str, components: Sequence[str] | None = None, t_ran
     t, y = _run_data(ds, run, comps, t_range)
     units = _component_units(ds)
     fig, axs = plt.subplots(len(comps), 1, sharex=True, squeeze=False, layout="constrained",
-                            figsize=(9.0, 1.1 + 1.45 * len(comps)))
+                            figsize=(9.0, 1.1 + (1.45 if len(comps) <= 5 else 1.15) * len(comps)))
     axs = axs[:, 0]
     markers = _time_markers(ds, run, t)
     for ax, c, col in zip(axs, comps, y.T):
@@ -602,7 +629,8 @@ def timeseries_plot(ds, run: str, components: Sequence[str] | None = None, t_ran
                       [f"{label} = {tv:g} s" for label, tv in markers], loc="upper left",
                       bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False, borderaxespad=0.0)
     axs[-1].set_xlabel("time (s)")
-    axs[-1].set_xlim(t[0], t[-1]) if t.size > 1 else None
+    if t.size > 1:
+        axs[-1].set_xlim(t[0], t[-1])
     fig.suptitle(_run_title(ds, "Time series", run))
     return fig
 
@@ -636,8 +664,8 @@ def phase_portrait(ds, run: str, components: Sequence[str] = ("omega_x", "omega_
         ax.plot(*[[v] for v in last], marker="X", markersize=8, color="#d7301f", linestyle="none",
                 label=f"end (t = {t[finite[-1]]:g} s)")
     else:
-        ax.text2D(0.5, 0.5, "no finite samples", transform=ax.transAxes, ha="center") if len(comps) == 3 else \
-            ax.text(0.5, 0.5, "no finite samples", transform=ax.transAxes, ha="center")
+        text = ax.text2D if len(comps) == 3 else ax.text
+        text(0.5, 0.5, "no finite samples", transform=ax.transAxes, ha="center")
     ax.set_xlabel(labels[0], labelpad=6)
     ax.set_ylabel(labels[1], labelpad=6)
     span = f"t in [{t[0]:g}, {t[-1]:g}] s"

@@ -6,10 +6,12 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from helijax import _paper  # noqa: E402
+
 #: The paper's initial state near E2 (Sect. 3.2, Fig. 3c-f).
-CHAOS_Y0 = np.array([-54.0, -0.7, 4.0, 2.0, 6.0])
+CHAOS_Y0 = np.array(_paper.CHAOS_Y0)
 #: The inertia configuration of Sects. 3.4 and 5.
-SEC34 = dict(I_x=0.29, I_y=0.233, I_z=0.236)
+SEC34 = dict(_paper.SEC34)
 
 
 @pytest.fixture

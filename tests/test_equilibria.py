@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 
 import helijax as hj
-from conftest import SEC34
+from helijax import _paper as paper
 
-E1_PAPER = np.array([-0.9401, 1.1036, -29.5451, -0.0892, 0.0584])
-E2_PAPER = np.array([-54.23505, -0.73977, 4.12451, 2.3882, 6.37712])
-E3_PAPER = np.array([-62.8409, -0.0513, -0.3039, -0.0308, 6.2964])
-E1_EIG_PAPER = np.array([-7.4085 + 11.8610j, -7.4085 - 11.8610j, -2.5928, -1.2951 + 0.7055j, -1.2951 - 0.7055j])
-E2_EIG_PAPER = np.array([0.5462 + 20.7413j, 0.5462 - 20.7413j, 12.0954, -4.4984 + 12.4373j, -4.4984 - 12.4373j])
-CONTROLLED = dict(**SEC34, k=18.0, beta=10.0)
+E1_PAPER = np.array(paper.E1)
+E2_PAPER = np.array(paper.E2)
+E3_PAPER = np.array(paper.E3)
+E1_EIG_PAPER = np.array(paper.E1_EIGENVALUES)
+E2_EIG_PAPER = np.array(paper.E2_EIGENVALUES)
+CONTROLLED = dict(**paper.SEC34, k=18.0, beta=10.0)
 
 
 def residual_vs_rounding(params, E, decimals, t=0.0):

@@ -10,6 +10,7 @@ import pytest
 
 mpl = pytest.importorskip("matplotlib")
 mpl.use("Agg")
+import matplotlib.legend  # noqa: E402,F401
 import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 
@@ -86,8 +87,9 @@ def runs_file(path):
                       units={c: ("rad/s" if c.startswith("omega") else "rad") for c in STATES},
                       data=np.stack([sink, chaos]), lyapunov=np.array([[-1.23, -2.0], [1.109, 0.0]]),
                       lyapunov_stderr=np.array([[0.01, 0.02], [0.03, 0.01]]),
-                      run_vars={"t_on": (np.array([np.nan, 20.0]), "s", "control switch-on time")},
-                      config={"runs": 2}, config_text="", attrs={"sweep_name": "fig3"})
+                      run_vars={"t_on": (np.array([0.0, 20.0]), "s", "control switch-on time"),
+                                "regime": (np.array([0, 3], np.int8), "1", "regime")},
+                      config={"runs": 2}, config_text="", attrs={"sweep_name": "fig3", "regime_meanings": REGIMES})
     return path
 
 
@@ -139,7 +141,11 @@ def test_plot_file_writes_every_figure(tmp_path, real_sweeps):
 
 
 def legend_texts(fig):
-    legends = [leg for ax in fig.axes for leg in [ax.get_legend()] if leg] + list(fig.legends)
+    """Texts of every legend: each axes' own, extra ones added as artists, the figure's."""
+    legends = []
+    for ax in fig.axes:
+        legends += [c for c in ax.get_children() if isinstance(c, mpl.legend.Legend) and c not in legends]
+    legends += list(fig.legends)
     return [t.get_text() for leg in legends for t in leg.get_texts()]
 
 
@@ -247,7 +253,12 @@ def test_runs_figures(tmp_path):
     axs = fig.axes
     assert len(axs) == 5 and axs[0].get_ylabel() == r"$\omega_x$ (rad/s)" and axs[3].get_ylabel() == "$a$ (rad)"
     assert "chaos/E2" in fig._suptitle.get_text() and "L1 = 1.109 ± 0.03 1/s" in fig._suptitle.get_text()
+    assert "regime: chaotic" in fig._suptitle.get_text()
     assert axs[-1].get_xlabel() == "time (s)" and "control switch-on time = 20 s" in legend_texts(fig)
+    plt.close(fig)
+    fig = plot.timeseries_plot(ds, "sink E1", components=["omega_z"])
+    assert len(fig.axes) == 1 and legend_texts(fig) == []  # t_on = 0 s, the start: not marked
+    assert "regime: sink" in fig._suptitle.get_text()
     plt.close(fig)
     fig = plot.phase_portrait(ds, "sink E1")
     ax = fig.axes[0]
@@ -275,3 +286,19 @@ def test_import_helijax_does_not_import_matplotlib():
     code = "import helijax, sys; assert 'matplotlib' not in sys.modules, 'matplotlib imported'"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+
+
+def test_into_callers_axes_and_three_axes(tmp_path):
+    x = np.linspace(0.2, 0.3, 7)
+    ds = hj.load(synthetic_sweep(tmp_path / "one.h5", [("I_z", x, "kg m^2")], [0, 0, 3, 3, 1, -1, 0]))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
+    assert plot.spectrum_plot(ds, ax=a1) is fig and plot.regime_map(ds, ax=a2) is fig
+    texts = legend_texts(fig)
+    assert {"L1 ± 1 s.e.", "sink", "chaotic", "periodic", "not computed"} <= set(texts)
+    fig.savefig(tmp_path / "both.png", dpi=60)
+    plt.close(fig)
+    three = synthetic_sweep(tmp_path / "three.h5", [("I_x", [0.1, 0.2, 0.3], "kg m^2"), ("I_y", [0.2, 0.3], "kg m^2"),
+                                                    ("I_z", [0.1, 0.2, 0.3, 0.4], "kg m^2")], np.zeros(24))
+    assert names(plot.plot_file(three)) == ["three_lyapunov_map_I_z2.png", "three_regime_map_I_z2.png"]
+    with pytest.raises(ValueError, match=r"isel\(I_z=0\)"):
+        plot.regime_map(hj.load(three))

@@ -63,7 +63,8 @@ def test_round_trip_load(tmp_path):
         assert {"units", "long_name"} <= set(ds[name].attrs), name
     cfg = ds.attrs["config_json"]
     assert ds.attrs["helijax_format"] == RUNS_FORMAT == "helijax-runs-1"
-    assert cfg == json.dumps(CONFIG, sort_keys=True) and ds.attrs["config_hash"] == hashlib.sha256(cfg.encode()).hexdigest()
+    assert cfg == json.dumps(CONFIG, sort_keys=True)
+    assert ds.attrs["config_hash"] == hashlib.sha256(cfg.encode()).hexdigest()
     assert ds.attrs["config_text"] == "# the script\n" and ds.attrs["sweep_name"] == "fig3" and ds.attrs["n_runs"] == 3
 
 

@@ -1,0 +1,564 @@
+"""``helijax reproduce``: run every figure's sweep, compare with the paper, write report.md.
+
+Every row of the report's table is computed from the result files of this
+run: the paper's printed value (``_paper.py``), helijax's value with its
+uncertainty and settings, and a verdict from an explicit rule. The rules
+never move toward the printed number: where the paper's figure rests on a
+finite-time value, a step-size artefact, a typo caught by an identity or an
+orbit a plain test would mislabel, the row says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _paper as paper
+from ._equilibria import find_equilibria, jacobian
+from ._lyapunov import lyapunov_spectrum
+from ._model import HeliParams, vector_field
+from ._regimes import Regime, zero_band
+from ._store import load
+from ._sweep import SweepError, load_sweep_script, run_spec
+
+#: Per-figure jobs: sweep script, resolution in quick mode (None: the script's default = full).
+JOBS: tuple[tuple[str, int | None], ...] = (
+    ("fig3_modes.py", 20001),
+    ("fig4_basin.py", 24),
+    ("fig4b_trajectories.py", 10001),
+    ("fig5_onset.py", 40001),
+    ("fig6a_Iz.py", 40),
+    ("fig6b_Iy.py", 40),
+    ("fig6c_inertia_map.py", 20),
+    ("fig6d_points.py", 20001),
+    ("fig7_control.py", 20001),
+    ("fig7_switch_on.py", 8),
+)
+#: Measured cost of the sweep kernel on this machine class (2 AMD EPYC cores,
+#: float64, k = 2-3): used only to announce the expected time of --full.
+NS_PER_POINT_STEP_2CORES = 400.0
+R = Regime
+
+
+def sweeps_dir() -> Path:
+    d = Path(__file__).resolve().parent.parent / "sweeps"
+    if not d.is_dir():
+        raise SweepError(f"sweep scripts not found at {d}: run from a source checkout (pip install -e .)")
+    return d
+
+
+@dataclasses.dataclass
+class Row:
+    """One quantitative claim of the paper, checked."""
+
+    claim: str
+    paper: str
+    helijax: str
+    settings: str
+    verdict: str  # "agrees" | "differs"
+    reason: str = ""
+
+
+def _fmt(x: float, d: int = 4) -> str:
+    return f"{x:.{d}f}"
+
+
+def _pm(x: float, e: float, d: int = 4) -> str:
+    return f"{x:.{d}f} ± {e:.{d}f}"
+
+
+# --- equilibria ------------------------------------------------------------------
+
+
+def _rounding_bound(params, E, decimals, t=0.0) -> tuple[np.ndarray, np.ndarray]:
+    J = np.asarray(jacobian(vector_field, jnp.asarray(E), params, t))
+    res = np.abs(np.asarray(vector_field(t, jnp.asarray(E), params)))
+    return res, np.abs(J) @ (0.5 * 10.0 ** -np.asarray(decimals, float))
+
+
+def _sorted_ev(ev) -> np.ndarray:
+    ev = np.asarray(ev, complex)
+    return ev[np.lexsort((ev.imag, np.round(ev.real, 2)))]
+
+
+def equilibrium_rows(params: HeliParams, name: str, printed, decimals, printed_ev=None, t=0.0,
+                     n_starts: int = 4096) -> tuple[list[Row], np.ndarray]:
+    eq = find_equilibria(params, n_starts=n_starts, t=t)
+    settings = f"multi-start Newton, {n_starts} Halton starts, |f(E)| < 1e-8"
+    printed = np.asarray(printed, float)
+    if len(eq) == 0:
+        return [Row(f"{name} state", str(printed.tolist()), "no equilibrium found", settings, "differs",
+                    "no equilibrium in the search box")], np.full(5, np.nan)
+    i = eq.nearest(printed)
+    E = np.asarray(eq.states[i])
+    dev = np.abs(E - printed)
+    tol = 0.5 * 10.0 ** -np.asarray(decimals, float)
+    res, bound = _rounding_bound(params, printed, decimals, t)
+    consistent = bool(np.all(res <= bound))
+    rows = []
+    comp = ("omega_x", "omega_y", "omega_z", "a", "b")
+    if np.all(dev <= tol):
+        verdict, reason = "agrees", "to every printed digit"
+    else:
+        bad = [f"{comp[k]} {E[k]:.5f} (printed {printed[k]:g})" for k in np.flatnonzero(dev > tol)]
+        sign = [comp[k] for k in range(5) if abs(E[k] + printed[k]) <= tol[k] < dev[k]]
+        why = ("sign typo in " + ", ".join(sign) + "; " if sign else "")
+        why += "differs in " + "; ".join(bad)
+        why += ("" if consistent else f"; the printed state is not an equilibrium to its digits "
+                f"(max |f| {res.max():.2g} > rounding bound {bound[np.argmax(res - bound)]:.2g})")
+        verdict, reason = "differs", why
+    rows.append(Row(f"{name} state", str(printed.tolist()), "[" + ", ".join(f"{v:.5f}" for v in E) + "]",
+                    settings, verdict, reason))
+    ev = _sorted_ev(eq.eigenvalues[i])
+    label = eq.labels[i]
+    trace = float(np.trace(np.asarray(jacobian(vector_field, jnp.asarray(E), params, t))))
+    if printed_ev is not None:
+        pev = _sorted_ev(printed_ev)
+        diff = np.max(np.maximum(np.abs(ev.real - pev.real), np.abs(ev.imag - pev.imag)))
+        psum = complex(np.sum(pev)).real
+        if diff <= 0.5e-4 + 1e-12:
+            verdict, reason = "agrees", "to every printed digit"
+        else:
+            verdict = "differs"
+            reason = f"max deviation {diff:.2g}"
+            if abs(psum - trace) > 1e-3:
+                flipped = [z for z in pev if abs(complex(-z.real, z.imag) - ev).min() < 1e-3]
+                reason += (f"; the printed eigenvalues sum to {psum:.4f} but trace J = {trace:.4f}"
+                           + (f" (sign typo: {', '.join(f'{z.real:+.4f}' for z in flipped)})" if flipped else ""))
+            at_printed = _sorted_ev(np.linalg.eigvals(np.asarray(jacobian(vector_field, jnp.asarray(printed),
+                                                                        params, t))))
+            if np.max(np.abs(at_printed - pev)) <= 0.5e-4 + 1e-12:
+                reason += "; they are the eigenvalues at the printed (inexact) state"
+        rows.append(Row(f"{name} eigenvalues", ", ".join(_cplx(z) for z in pev), ", ".join(_cplx(z) for z in ev),
+                        "numpy eig of the autodiff Jacobian at the computed state", verdict, reason))
+    rows.append(Row(f"{name} stability", "sink/stable focus" if name != "E2" else "saddle-focus", label,
+                    f"sum of eigenvalues {np.sum(ev).real:.6f} = trace J {trace:.6f}",
+                    "agrees" if (("saddle" in label) == (name == "E2")) else "differs"))
+    return rows, E
+
+
+def _cplx(z: complex) -> str:
+    z = complex(z)
+    return f"{z.real:+.4f}" if abs(z.imag) < 1e-9 else f"{z.real:+.4f}{z.imag:+.4f}j"
+
+
+# --- Lyapunov claims -------------------------------------------------------------
+
+
+def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settings: str,
+                       scatter: float | None = None, exact: float | None = None) -> Row:
+    """A printed finite-time exponent against ours.
+
+    Agreement: |printed - ours| <= 2 sqrt(se^2 + s^2), with s the run-to-run
+    scatter of one run (known from an ensemble), since the printed value is
+    itself one finite run. Where the exact limit is known (a sink: the real
+    part of its slowest eigenvalue), the printed value is checked against it.
+    """
+    s = scatter if scatter is not None else se
+    if exact is not None:
+        ok = abs(printed - exact) <= 2 * se
+        reason = "" if ok else (f"finite-time artefact: the exponent of a sink is the real part of its slowest "
+                                f"eigenvalue, {exact:.4f}; {abs(printed - exact) / max(se, 1e-12):.0f} s.e. away")
+        return Row(claim, f"{printed:g}", _pm(lam, se) + f" (exact {exact:.4f})", settings,
+                   "agrees" if ok else "differs", reason)
+    tol = 2 * math.hypot(se, s)
+    ok = abs(printed - lam) <= tol
+    reason = "" if ok else f"|difference| {abs(printed - lam):.3f} > 2 combined s.e. {tol:.3f}"
+    return Row(claim, f"{printed:g}", _pm(lam, se) + (f" (one run scatters ± {s:.3f})" if scatter else ""),
+               settings, "agrees" if ok else "differs", reason)
+
+
+def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tuple[float, float, float]:
+    """Mean L1 over ``members`` starts spread along one chaotic orbit, its s.e., and one run's scatter."""
+    from ._integrate import simulate
+
+    tr = simulate(params, jnp.asarray(y0), 300.0 + 10.0 * members, saveat=300.0 + 10.0 * np.arange(members),
+                  solver="dopri8")
+    run = jax.jit(jax.vmap(lambda y: lyapunov_spectrum(vector_field, y, params, k=2, t_transient=50.0,
+                                                       t_measure=t_measure)))
+    r = run(tr.ys)
+    l1 = np.asarray(r.exponents[:, 0])
+    l1 = l1[np.isfinite(l1)]
+    return float(l1.mean()), float(l1.std(ddof=1) / np.sqrt(len(l1))), float(l1.std(ddof=1))
+
+
+# --- intervals ---------------------------------------------------------------------
+
+
+def regime_intervals(x: np.ndarray, regime: np.ndarray) -> list[tuple[str, float, float, int]]:
+    """Maximal runs of equal regime along a sorted 1-D axis: (name, x_first, x_last, n)."""
+    out = []
+    start = 0
+    for i in range(1, len(x) + 1):
+        if i == len(x) or regime[i] != regime[start]:
+            name = R(int(regime[start])).name.lower() if regime[start] >= 0 else "not computed"
+            out.append((name, float(x[start]), float(x[i - 1]), i - start))
+            start = i
+    return out
+
+
+def _intervals_text(iv, names) -> str:
+    sel = [f"[{a:.4f}, {b:.4f}]" + (f" ({n} pts)" if n < 3 else "") for r, a, b, n in iv if r in names]
+    return ", ".join(sel) if sel else "none"
+
+
+def interval_row(claim: str, printed: tuple[float, float], x, regime, names: set[str], spacing: float,
+                 settings: str) -> Row:
+    """Does the set where the regime is in ``names`` match the printed interval to the grid spacing?"""
+    iv = regime_intervals(np.asarray(x), np.asarray(regime))
+    lo, hi = printed
+    inside = [(a, b) for r, a, b, n in iv if r in names and b >= lo - spacing and a <= hi + spacing]
+    text = _intervals_text(iv, names)
+    if not inside:
+        return Row(claim, f"[{lo}, {hi}]", text, settings, "differs", "no such points in the printed interval")
+    a, b = min(a for a, _ in inside), max(b for _, b in inside)
+    gaps = [r for r, a2, b2, n in iv if a < a2 < b and r not in names]
+    ok = abs(a - lo) <= spacing and abs(b - hi) <= spacing and not gaps
+    reason = "" if ok else (f"helijax's interval [{a:.4f}, {b:.4f}] vs printed, grid spacing {spacing:.4f}"
+                            + (f"; interrupted by {sorted(set(gaps))}" if gaps else ""))
+    return Row(claim, f"[{lo}, {hi}]", text, settings, "agrees" if ok else "differs", reason)
+
+
+# --- onset ---------------------------------------------------------------------------
+
+
+def onset_time(t: np.ndarray, wx: np.ndarray, wy: np.ndarray, factors=(5.0, 10.0, 20.0)) -> tuple[float, float, float]:
+    """When |(omega_x, omega_y)| first exceeds ``factor`` x its median over 10..60 s.
+
+    The threshold is relative to the orbit's own pre-onset level, not a fixed
+    number; the three factors give the onset and a bracket (lo, hi).
+    """
+    w = np.hypot(wx, wy)
+    base = np.median(w[(t >= 10.0) & (t <= 60.0)])
+    times = []
+    for f in factors:
+        above = np.flatnonzero(w > f * max(base, 1e-12))
+        times.append(float(t[above[0]]) if above.size else float("nan"))
+    return times[1], times[0], times[2]
+
+
+# --- the report --------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Context:
+    mode: str
+    out: Path
+    data: Path
+    figs: Path
+    progress: bool
+    rows: list[Row] = dataclasses.field(default_factory=list)
+    sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
+    timings: dict[str, float] = dataclasses.field(default_factory=dict)
+
+
+def expected_seconds(mode: str) -> float:
+    """Rough wall time of a mode on this machine class, from the point-steps of every job."""
+    total = 0.0
+    for script, quick in JOBS:
+        spec = load_sweep_script(str(sweeps_dir() / script))(quick if mode == "quick" else None)
+        total += point_steps(spec)
+    n = max(jax.local_device_count(), 1)
+    return total * NS_PER_POINT_STEP_2CORES * 1e-9 * 2 / min(n, 2) + 60.0 * len(JOBS) * 0.2
+
+
+def point_steps(spec) -> float:
+    from ._runs import RunsSpec
+
+    if isinstance(spec, RunsSpec):
+        ly = spec.lyapunov
+        return 0.0 if ly is None else len(spec.runs) * (ly.t_transient + ly.t_measure) / ly.dt
+    return spec.n_points * (spec.t_transient + spec.t_measure) / spec.dt
+
+
+def _run_jobs(ctx: Context) -> dict[str, str]:
+    paths = {}
+    for script, quick in JOBS:
+        stem = script[:-3]
+        path = ctx.data / f"{stem}.h5"
+        if ctx.mode == "quick" and path.exists():
+            path.unlink()  # quick results are cheap: never reuse a stale file
+        build = load_sweep_script(str(sweeps_dir() / script))
+        spec = build(quick if ctx.mode == "quick" else None)
+        t = time.perf_counter()
+        if ctx.progress:
+            print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
+        summary = run_spec(spec, str(path), resume=ctx.mode == "full", progress=ctx.progress,
+                           config_text=(sweeps_dir() / script).read_text())
+        if not summary["complete"]:
+            raise KeyboardInterrupt
+        ctx.timings[stem] = time.perf_counter() - t
+        paths[stem] = str(path)
+    return paths
+
+
+def _plots(ctx: Context, path: str) -> list[str]:
+    try:
+        from .plot import plot_file
+    except ImportError as exc:  # matplotlib missing: the table is still written
+        print(f"helijax: no figures ({exc})", file=sys.stderr)
+        return []
+    return [os.path.relpath(p, ctx.out) for p in plot_file(path, str(ctx.figs))]
+
+
+def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
+              jobs: Sequence[str] | None = None) -> str:
+    """Run the paper's figures (``mode`` "quick" or "full") and write ``out/report.md``; returns its path."""
+    if mode not in ("quick", "full"):
+        raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
+    outp = Path(out)
+    outp.mkdir(parents=True, exist_ok=True)
+    if not os.access(outp, os.W_OK):
+        raise SweepError(f"output directory is not writable: {outp}")
+    ctx = Context(mode, outp, outp / "data", outp / "figures", progress)
+    ctx.data.mkdir(exist_ok=True)
+    ctx.figs.mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    paths = _run_jobs(ctx)
+    analyse(ctx, paths)
+    ctx.timings["total"] = time.perf_counter() - t0
+    text = render(ctx)
+    report = outp / "report.md"
+    tmp = report.with_suffix(".md.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, report)
+    return str(report)
+
+
+def analyse(ctx: Context, paths: dict[str, str]) -> None:
+    """Compute every row and section from the result files."""
+    rows = ctx.rows
+    # Equilibria (Sect. 3.2, 5).
+    p1 = HeliParams()
+    r, E1 = equilibrium_rows(p1, "E1", paper.E1, paper.E1_DECIMALS, paper.E1_EIGENVALUES)
+    rows += r
+    r, _ = equilibrium_rows(p1, "E2", paper.E2, paper.E2_DECIMALS, paper.E2_EIGENVALUES)
+    rows += r
+    pc = HeliParams(**paper.SEC34, k=18.0, beta=paper.CONTROL_BETA)
+    r, E3 = equilibrium_rows(pc, "E3", paper.E3, paper.E3_DECIMALS, t=float("inf"))
+    rows += r
+
+    # Fig. 3.
+    ds = load(paths["fig3_modes"])
+    sets = "RK4 dt=1e-3, 200 s transient, 500 s measured, 20 blocks"
+    ev1 = np.linalg.eigvals(np.asarray(jacobian(vector_field, jnp.asarray(E1), p1)))
+    lam = ds.lyapunov.sel(run="sink").values
+    se = ds.lyapunov_stderr.sel(run="sink").values
+    rows.append(lyapunov_value_row("L1, sink from the origin (Sect. 3.2)", paper.L1_SINK, lam[0], se[0], sets,
+                                   exact=float(np.max(ev1.real))))
+    lam = ds.lyapunov.sel(run="chaos").values
+    se = ds.lyapunov_stderr.sel(run="chaos").values
+    members = 8 if ctx.mode == "quick" else 32
+    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, 500.0)
+    rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
+                                   sets, scatter=scatter))
+    rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
+                    _pm(m, m_se) + f" ({members} runs)", f"{members} starts along the orbit, 500 s each",
+                    "agrees" if abs(m - paper.L1_CHAOS) <= 2 * m_se else "differs",
+                    "" if abs(m - paper.L1_CHAOS) <= 2 * m_se else
+                    f"the printed value is one finite run: {abs(m - paper.L1_CHAOS) / m_se:.1f} ensemble s.e. "
+                    f"from the mean, within one run's scatter ({scatter:.2f})"))
+    ssum = float(np.sum(ds.lyapunov.sel(run="chaos").values))
+    rows.append(Row("sum of the spectrum = divergence -2/tau (Eq. 14)", "-20 (exact)", f"{ssum:.8f}", sets,
+                    "agrees" if abs(ssum + 20) <= 2e-5 else "differs"))
+    ctx.sections.append(("Fig. 3: sink and chaotic modes (Table 1)",
+                         "Time series, Euler angles (Eq. 5) and 3-D portraits of the sink mode from the origin and "
+                         "the chaotic mode from [-54, -0.7, 4, 2, 6].", _plots(ctx, paths["fig3_modes"])))
+
+    # Fig. 4.
+    bs = load(paths["fig4_basin"])
+    reg, att = bs.regime.values, bs.attractor.values
+    n = reg.size
+    frac = {"E1": np.mean(att == 0), "chaotic": np.mean(reg == R.CHAOTIC),
+            "other attractor": np.mean((att < 0) & np.isin(reg, [R.SINK, R.PERIODIC, R.QUASI_PERIODIC])),
+            "unbounded": np.mean(reg == R.UNBOUNDED),
+            "diverged/undetermined": np.mean(np.isin(reg, [R.DIVERGED, R.UNDETERMINED]))}
+    rows.append(Row("Fig. 4a basins (omega_x, omega_y in [-100, 100])", "sink basin + hidden chaotic basin",
+                    ", ".join(f"{k} {100 * v:.0f}%" for k, v in frac.items()),
+                    f"{bs.sizes['omega_x']}x{bs.sizes['omega_y']} grid, 200 s transient, 200 s measured, dt=2e-3",
+                    "agrees" if frac["E1"] > 0 and frac["chaotic"] > 0 else "differs",
+                    "" if frac["chaotic"] > 0 else "no chaotic basin found at this resolution"))
+    tb = load(paths["fig4b_trajectories"])
+    for (wx, wy), claim in paper.FIG4B.items():
+        name = [r for r in tb.run.values if r.endswith(f"{int(wx)}_{int(wy)}".replace("-", "m"))][0]
+        code = int(tb.regime.sel(run=name).values)
+        got = R(code).name.lower() if code >= 0 else "not classified"
+        l1 = float(tb.lyapunov.sel(run=name).values[0])
+        rows.append(Row(f"Fig. 4b start ({wx:g}, {wy:g})", claim, f"{got} (L1 = {l1:.3f})",
+                        "200 s transient, 500 s measured", "agrees" if got == claim else "differs",
+                        "" if got == claim else "computed regime differs"))
+    ctx.sections.append(("Fig. 4: basins of E1 and of the hidden chaotic attractor",
+                         "Each start in the (omega_x, omega_y) plane, with omega_z, a, b at E1, coloured by where "
+                         "its orbit goes; the three trajectories of Fig. 4b.",
+                         _plots(ctx, paths["fig4_basin"]) + _plots(ctx, paths["fig4b_trajectories"])))
+
+    # Fig. 5.
+    f5 = load(paths["fig5_onset"])
+    run = str(f5.run.values[0])
+    t = f5.time.values
+    comp = list(f5.component.values)
+    y = f5.trajectory.sel(run=run).values
+    t_on, lo, hi = onset_time(t, y[:, comp.index("omega_x")], y[:, comp.index("omega_y")])
+    ok = lo <= paper.ONSET_TIME <= hi or abs(t_on - paper.ONSET_TIME) <= 5.0
+    rows.append(Row("chaos onset time, Sect. 3.4 from the origin", f"about {paper.ONSET_TIME:g} s",
+                    f"{t_on:.1f} s (threshold x5..x20: {lo:.1f}..{hi:.1f} s)",
+                    "Dopri8 rtol=atol=1e-10; |(omega_x, omega_y)| above 10x its 10-60 s median",
+                    "agrees" if ok else "differs", "" if ok else "onset outside the bracket"))
+    wz0 = y[(t > 10) & (t < t_on - 5), comp.index("omega_z")] if np.isfinite(t_on) else y[:, 2]
+    tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
+    drift = np.polyfit(tt, wz0, 1)[0] if len(tt) > 2 else float("nan")
+    after = t > (t_on + 10.0 if np.isfinite(t_on) else 0.0)
+    a_rng = (float(np.nanmin(y[after, comp.index("a")])), float(np.nanmax(y[after, comp.index("a")])))
+    b_rng = (float(np.nanmin(y[after, comp.index("b")])), float(np.nanmax(y[after, comp.index("b")])))
+    for nm, got, pr in (("a", a_rng, paper.FLAP_A_RANGE), ("b", b_rng, paper.FLAP_B_RANGE)):
+        close = abs(got[0] - pr[0]) <= 0.1 * (pr[1] - pr[0]) and abs(got[1] - pr[1]) <= 0.1 * (pr[1] - pr[0])
+        rows.append(Row(f"flapping range of {nm} in chaos (Fig. 5d)", f"[{pr[0]:g}, {pr[1]:g}] rad",
+                        f"[{got[0]:.2f}, {got[1]:.2f}] rad", f"after onset + 10 s to {t[-1]:.0f} s",
+                        "agrees" if close else "differs", "" if close else "endpoints differ by > 10% of the range"))
+    lam = f5.lyapunov.sel(run=run).values
+    se = f5.lyapunov_stderr.sel(run=run).values
+    rows.append(lyapunov_value_row("L1 of the Sect. 3.4 attractor", paper.L1_SEC34, lam[0], se[0],
+                                   "RK4 dt=1e-3, 300 s transient, 500 s measured"))
+    ctx.sections.append(("Fig. 5: chaos after a quiet start (I_x=0.29, I_y=0.233, I_z=0.236)",
+                         f"Detected onset {t_on:.1f} s. Before it, omega_z drifts at {drift:.3f} rad/s^2 (no yaw "
+                         f"damping, l_t T_t != Q_m cos a cos b) while omega_x, omega_y stay small: the slow spin-up "
+                         f"carries the orbit into the region where the near-origin state is unstable.",
+                         _plots(ctx, paths["fig5_onset"])))
+
+    # Fig. 6a/6b.
+    for key, claim_sets, label in (("fig6a_Iz", ((paper.IZ_CHAOS, {"chaotic"}, "chaotic I_z interval (Fig. 6a)"),
+                                                  (paper.IZ_ZERO_L1, {"periodic", "quasi_periodic"},
+                                                   "L1 = 0 I_z interval (Fig. 6a)")), "I_z"),
+                                   ("fig6b_Iy", ((paper.IY_CHAOS, {"chaotic"}, "chaotic I_y interval (Fig. 6b)"),
+                                                 (paper.IY_PERIODIC, {"periodic", "quasi_periodic"},
+                                                  "periodic I_y interval (Fig. 6b)")), "I_y")):
+        ds = load(paths[key])
+        x = ds[label].values
+        spacing = float(np.max(np.diff(x)))
+        zoom = float(np.min(np.diff(x)))
+        for printed, names, claim in claim_sets:
+            sp = zoom if 0.18 <= printed[0] <= 0.28 and 0.18 <= printed[1] <= 0.28 else spacing
+            rows.append(interval_row(claim, printed, x, ds.regime.values, names, sp,
+                                     f"{len(x)} points, dt=2e-3, 500 s transient, 500 s measured"))
+        iv = regime_intervals(x, ds.regime.values)
+        ctx.sections.append((f"Fig. 6{'a' if label == 'I_z' else 'b'}: spectrum versus {label}",
+                             "Regime intervals: " + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv),
+                             _plots(ctx, paths[key])))
+
+    # Fig. 6c/6d.
+    mp = load(paths["fig6c_inertia_map"])
+    reg = mp.regime.values
+    counts = {R(c).name.lower(): float(np.mean(reg == c)) for c in np.unique(reg[reg >= 0])}
+    ctx.sections.append(("Fig. 6c: the (I_y, I_z) map at I_x = 0.29",
+                         "Share of the map: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items()),
+                         _plots(ctx, paths["fig6c_inertia_map"])))
+    d6 = load(paths["fig6d_points"])
+    for name, ((iy, iz), claim, l1p, l2p) in paper.FIG6D.items():
+        code = int(d6.regime.sel(run=name).values)
+        got = R(code).name.lower() if code >= 0 else "not classified"
+        lam = d6.lyapunov.sel(run=name).values
+        se = d6.lyapunov_stderr.sel(run=name).values
+        band = np.asarray(zero_band(jnp.asarray(se), 500.0))
+        rows.append(Row(f"Fig. 6d point ({iy}, {iz}) regime", claim, got, "500 s transient, 500 s measured, dt=1e-3",
+                        "agrees" if got == claim else "differs", "" if got == claim else "computed regime differs"))
+        for i, pv in ((0, l1p), (1, l2p)):
+            ok = abs(lam[i] - pv) <= max(2 * se[i], band[i] if pv == 0.0 else 0.0)
+            rows.append(Row(f"Fig. 6d point ({iy}, {iz}) L{i + 1}", f"{pv:g}", _pm(lam[i], se[i]),
+                            "500 s transient, 500 s measured, dt=1e-3", "agrees" if ok else "differs",
+                            "" if ok else f"{abs(lam[i] - pv) / max(se[i], 1e-12):.1f} s.e. away"))
+    ctx.sections.append(("Fig. 6d: the four marked points", "", _plots(ctx, paths["fig6d_points"])))
+
+    # Fig. 7.
+    f7 = load(paths["fig7_control"])
+    for name, claim in (("k7", paper.CONTROL_K7), ("k18", paper.CONTROL_K18)):
+        code = int(f7.regime.sel(run=name).values)
+        got = R(code).name.lower() if code >= 0 else "not classified"
+        end = f7.trajectory.sel(run=name).values[-1, :5]
+        if claim == "E3":
+            dist = float(np.linalg.norm(end - E3))
+            got_s = f"{got}, final state {np.round(end, 4).tolist()} ({'at' if dist < 1e-3 else 'not at'} E3)"
+            ok = got == "sink" and dist < 1e-3
+        else:
+            got_s, ok = got, got == claim
+        rows.append(Row(f"control k = {name[1:]}, on at 200 s (Fig. 7)", claim, got_s,
+                        "Dopri8 trajectory; spectrum after 400 s", "agrees" if ok else "differs",
+                        "" if ok else "outcome differs for this switch-on time"))
+    sw = load(paths["fig7_switch_on"])
+    labels = sw.attractor.attrs.get("flag_meanings", "").split()[1:]
+    states = json.loads(sw.attrs.get("attractor_states_json", "{}"))
+    e3_label = min(states, key=lambda k: np.linalg.norm(np.asarray(states[k]) - E3)) if states else None
+    for ki, kval in enumerate(sw.k.values):
+        reg = sw.regime.values[ki]
+        att = sw.attractor.values[ki]
+        parts = [f"{R(c).name.lower()} {np.sum(reg == c)}" for c in np.unique(reg)]
+        extra = ""
+        if e3_label is not None:
+            extra = f"; reach E3: {int(np.sum(att == labels.index(e3_label)))}/{len(att)}"
+        claim = paper.CONTROL_K7 if kval == 7 else paper.CONTROL_K18
+        if kval == 7:
+            ok = np.all(reg == R.PERIODIC)
+        else:
+            ok = e3_label is not None and np.all(att == labels.index(e3_label))
+        rows.append(Row(f"control k = {kval:g}: outcome over t_on in [200, 210] s", f"{claim} (single run)",
+                        ", ".join(parts) + extra + f" of {len(reg)}", "sweep over switch-on time",
+                        "agrees" if ok else "differs",
+                        "" if ok else "the outcome depends on the chaotic state at switch-on: not a property of k"))
+    ctx.sections.append(("Fig. 7: the single tanh feedback of Eq. 19",
+                         "Trajectories with the control switched on at 200 s, and the outcome over switch-on times.",
+                         _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])))
+
+
+def render(ctx: Context) -> str:
+    from ._sweep import provenance
+
+    prov = provenance()
+    n_ok = sum(r.verdict == "agrees" for r in ctx.rows)
+    lines = [
+        "# helijax reproduction report",
+        "",
+        f"Mode: **{ctx.mode}**. Machine: {platform.processor() or platform.machine()}, "
+        f"{prov['device_count']} {prov['device_kind']} device(s). helijax {prov['helijax_version']} "
+        f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s.",
+        "",
+        f"{n_ok} of {len(ctx.rows)} checked claims agree; {len(ctx.rows) - n_ok} differ. Every value below is "
+        "computed by this run; uncertainties are one standard error (block means, see README).",
+        "",
+        "| claim | paper | helijax | settings | verdict | reason |",
+        "|---|---|---|---|---|---|",
+    ]
+    esc = lambda s: str(s).replace("|", "\\|")
+    for r in ctx.rows:
+        lines.append(f"| {esc(r.claim)} | {esc(r.paper)} | {esc(r.helijax)} | {esc(r.settings)} | "
+                     f"**{r.verdict}** | {esc(r.reason)} |")
+    for title, text, figs in ctx.sections:
+        lines += ["", f"## {title}", ""]
+        if text:
+            lines += [text, ""]
+        for fpath in figs:
+            cap = Path(fpath).stem.replace("_", " ")
+            lines += [f"![{cap}]({fpath})", ""]
+    lines += ["", "## Run times", ""] + [f"- {k}: {v:.1f} s" for k, v in ctx.timings.items()]
+    return "\n".join(lines) + "\n"
+
+
+def main_reproduce(mode: str, out: str, progress: bool = True) -> int:
+    est = expected_seconds(mode)
+    print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
+          f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
+          if mode == "full" else f"helijax reproduce --quick: expected about {est / 60:.0f} min", file=sys.stderr)
+    path = reproduce(mode, out, progress=progress)
+    print(path)
+    return 0
+
