@@ -169,8 +169,8 @@ def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settin
     s = scatter if scatter is not None else se
     if exact is not None:
         ok = abs(printed - exact) <= 2 * se
-        reason = "" if ok else (f"finite-time artefact: the exponent of a sink is the real part of its slowest "
-                                f"eigenvalue, {exact:.4f}; {abs(printed - exact) / max(se, 1e-12):.0f} s.e. away")
+        reason = "" if ok else (f"the exponents of a sink are the real parts of its eigenvalues, here {exact:.4f}; "
+                                f"{abs(printed - exact) / max(se, 1e-12):.0f} s.e. away (a finite-time value?)")
         return Row(claim, f"{printed:g}", _pm(lam, se) + f" (exact {exact:.4f})", settings,
                    "agrees" if ok else "differs", reason)
     tol = 2 * math.hypot(se, s)
@@ -186,7 +186,8 @@ def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tu
 
     tr = simulate(params, jnp.asarray(y0), 300.0 + 10.0 * members, saveat=300.0 + 10.0 * np.arange(members),
                   solver="dopri8")
-    run = jax.jit(jax.vmap(lambda y: lyapunov_spectrum(vector_field, y, params, k=2, t_transient=50.0,
+    t_transient = min(50.0, t_measure)
+    run = jax.jit(jax.vmap(lambda y: lyapunov_spectrum(vector_field, y, params, k=2, t_transient=t_transient,
                                                        t_measure=t_measure)))
     r = run(tr.ys)
     l1 = np.asarray(r.exponents[:, 0])
@@ -214,21 +215,53 @@ def _intervals_text(iv, names) -> str:
     return ", ".join(sel) if sel else "none"
 
 
-def interval_row(claim: str, printed: tuple[float, float], x, regime, names: set[str], spacing: float,
-                 settings: str) -> Row:
-    """Does the set where the regime is in ``names`` match the printed interval to the grid spacing?"""
-    iv = regime_intervals(np.asarray(x), np.asarray(regime))
+def _local_spacing(x: np.ndarray, v: float) -> float:
+    """Grid spacing around v: the gap between the grid points that bracket it."""
+    i = int(np.clip(np.searchsorted(x, v), 1, len(x) - 1))
+    return float(x[i] - x[i - 1])
+
+
+def interval_row(claim: str, printed: tuple[float, float], x, regime, names: set[str], settings: str) -> Row:
+    """Does the set where the regime is in ``names`` match the printed interval, to the local grid spacing?"""
+    x, regime = np.asarray(x), np.asarray(regime)
+    iv = regime_intervals(x, regime)
     lo, hi = printed
-    inside = [(a, b) for r, a, b, n in iv if r in names and b >= lo - spacing and a <= hi + spacing]
+    s_lo, s_hi = _local_spacing(x, lo), _local_spacing(x, hi)
     text = _intervals_text(iv, names)
+    within = (x >= lo - s_lo) & (x <= hi + s_hi)
+    if within.any() and np.all(regime[within] == R.DIVERGED):
+        return Row(claim, f"[{lo}, {hi}]", "numerically diverged", settings, "unresolved",
+                   "RK4 at this step is unstable there (small inertia, fast dynamics): no regime computed")
+    inside = [(a, b) for r, a, b, n in iv if r in names and b >= lo - s_lo and a <= hi + s_hi]
     if not inside:
-        return Row(claim, f"[{lo}, {hi}]", text, settings, "differs", "no such points in the printed interval")
+        found = sorted({r for r, a, b, n in iv if b >= lo and a <= hi})
+        return Row(claim, f"[{lo}, {hi}]", text, settings, "differs",
+                   f"no such points in the printed interval; there: {', '.join(found)}")
     a, b = min(a for a, _ in inside), max(b for _, b in inside)
-    gaps = [r for r, a2, b2, n in iv if a < a2 < b and r not in names]
-    ok = abs(a - lo) <= spacing and abs(b - hi) <= spacing and not gaps
-    reason = "" if ok else (f"helijax's interval [{a:.4f}, {b:.4f}] vs printed, grid spacing {spacing:.4f}"
-                            + (f"; interrupted by {sorted(set(gaps))}" if gaps else ""))
+    gaps = sorted({r for r, a2, b2, n in iv if a < a2 < b and r not in names})
+    ok = abs(a - lo) <= s_lo and abs(b - hi) <= s_hi and not gaps
+    reason = "" if ok else (f"helijax's set spans [{a:.4f}, {b:.4f}] (grid spacing {s_lo:.4f} / {s_hi:.4f})"
+                            + (f", interrupted by {', '.join(gaps)}" if gaps else ""))
     return Row(claim, f"[{lo}, {hi}]", text, settings, "agrees" if ok else "differs", reason)
+
+
+def stable_claim_row(claim: str, x, regime, growth, excluded: list[tuple[float, float]], settings: str) -> Row:
+    """The paper's "otherwise L1 < 0: stable": what is outside its named windows?"""
+    x, regime = np.asarray(x), np.asarray(regime)
+    out = np.ones_like(x, dtype=bool)
+    for lo, hi in excluded:
+        out &= ~((x >= lo) & (x <= hi))
+    reg = regime[out & (regime >= 0)]
+    counts = {R(c).name.lower(): int(np.sum(reg == c)) for c in np.unique(reg)}
+    n_unb = counts.get("unbounded", 0)
+    text = ", ".join(f"{k} {v}" for k, v in counts.items()) + f" of {len(reg)} points"
+    if n_unb:
+        g = np.asarray(growth)[out & (regime == R.UNBOUNDED)]
+        text += f"; unbounded ones spin up at {np.median(g):.2f} rad/s^2 (median)"
+    ok = counts.get("sink", 0) == len(reg)
+    return Row(claim, "L1 < 0: sink (stable)", text, settings, "agrees" if ok else "differs",
+               "" if ok else ("a plain L1 < 0 test calls these sinks, but |omega_z| grows linearly without limit "
+                              "(no yaw damping; l_t T_t != Q_m cos a cos b)" if n_unb else "not all sinks"))
 
 
 # --- onset ---------------------------------------------------------------------------
@@ -241,7 +274,10 @@ def onset_time(t: np.ndarray, wx: np.ndarray, wy: np.ndarray, factors=(5.0, 10.0
     number; the three factors give the onset and a bracket (lo, hi).
     """
     w = np.hypot(wx, wy)
-    base = np.median(w[(t >= 10.0) & (t <= 60.0)])
+    quiet = (t >= 10.0) & (t <= 60.0)
+    if not quiet.any():  # a run shorter than the quiet window: use its first tenth
+        quiet = t <= t[0] + 0.1 * (t[-1] - t[0])
+    base = np.median(w[quiet])
     times = []
     for f in factors:
         above = np.flatnonzero(w > f * max(base, 1e-12))
@@ -283,15 +319,36 @@ def point_steps(spec) -> float:
     return spec.n_points * (spec.t_transient + spec.t_measure) / spec.dt
 
 
+def shorten(spec):
+    """A tiny, short-run version of a figure's spec: exercises the whole pipeline in seconds.
+
+    Used by the test suite only ("smoke" mode); its numbers mean nothing.
+    """
+    from ._lyapunov import Benettin
+    from ._runs import RunsSpec
+
+    if isinstance(spec, RunsSpec):
+        return dataclasses.replace(spec, t1=10.0, n_save=201,
+                                   lyapunov=Benettin(dt=1e-3, t_transient=2.0, t_measure=4.0))
+    return dataclasses.replace(spec, dt=1e-3, t_transient=2.0, t_measure=4.0)
+
+
+SMOKE_RESOLUTION = {"fig4_basin.py": 3, "fig6a_Iz.py": 4, "fig6b_Iy.py": 4, "fig6c_inertia_map.py": 3,
+                    "fig7_switch_on.py": 2}
+
+
 def _run_jobs(ctx: Context) -> dict[str, str]:
     paths = {}
     for script, quick in JOBS:
         stem = script[:-3]
         path = ctx.data / f"{stem}.h5"
-        if ctx.mode == "quick" and path.exists():
+        if ctx.mode != "full" and path.exists():
             path.unlink()  # quick results are cheap: never reuse a stale file
         build = load_sweep_script(str(sweeps_dir() / script))
-        spec = build(quick if ctx.mode == "quick" else None)
+        if ctx.mode == "smoke":
+            spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
+        else:
+            spec = build(quick if ctx.mode == "quick" else None)
         t = time.perf_counter()
         if ctx.progress:
             print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
@@ -316,7 +373,7 @@ def _plots(ctx: Context, path: str) -> list[str]:
 def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
               jobs: Sequence[str] | None = None) -> str:
     """Run the paper's figures (``mode`` "quick" or "full") and write ``out/report.md``; returns its path."""
-    if mode not in ("quick", "full"):
+    if mode not in ("quick", "full", "smoke"):
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
     outp = Path(out)
     outp.mkdir(parents=True, exist_ok=True)
@@ -360,8 +417,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                                    exact=float(np.max(ev1.real))))
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
-    members = 8 if ctx.mode == "quick" else 32
-    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, 500.0)
+    members = {"smoke": 2, "quick": 8}.get(ctx.mode, 32)
+    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, 4.0 if ctx.mode == "smoke" else 500.0)
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
     rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
@@ -420,6 +477,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
     drift = np.polyfit(tt, wz0, 1)[0] if len(tt) > 2 else float("nan")
     after = t > (t_on + 10.0 if np.isfinite(t_on) else 0.0)
+    if not after.any():
+        after = np.ones_like(t, dtype=bool)
     a_rng = (float(np.nanmin(y[after, comp.index("a")])), float(np.nanmax(y[after, comp.index("a")])))
     b_rng = (float(np.nanmin(y[after, comp.index("b")])), float(np.nanmax(y[after, comp.index("b")])))
     for nm, got, pr in (("a", a_rng, paper.FLAP_A_RANGE), ("b", b_rng, paper.FLAP_B_RANGE)):
@@ -446,12 +505,11 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                                                   "periodic I_y interval (Fig. 6b)")), "I_y")):
         ds = load(paths[key])
         x = ds[label].values
-        spacing = float(np.max(np.diff(x)))
-        zoom = float(np.min(np.diff(x)))
+        sets = f"{len(x)} points, dt=2e-3, 500 s transient, 500 s measured"
         for printed, names, claim in claim_sets:
-            sp = zoom if 0.18 <= printed[0] <= 0.28 and 0.18 <= printed[1] <= 0.28 else spacing
-            rows.append(interval_row(claim, printed, x, ds.regime.values, names, sp,
-                                     f"{len(x)} points, dt=2e-3, 500 s transient, 500 s measured"))
+            rows.append(interval_row(claim, printed, x, ds.regime.values, names, sets))
+        rows.append(stable_claim_row(f"{label} outside those intervals (Sect. 4)", x, ds.regime.values,
+                                     ds.omega_growth.values, [c[0] for c in claim_sets], sets))
         iv = regime_intervals(x, ds.regime.values)
         ctx.sections.append((f"Fig. 6{'a' if label == 'I_z' else 'b'}: spectrum versus {label}",
                              "Regime intervals: " + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv),
@@ -461,6 +519,23 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     mp = load(paths["fig6c_inertia_map"])
     reg = mp.regime.values
     counts = {R(c).name.lower(): float(np.mean(reg == c)) for c in np.unique(reg[reg >= 0])}
+    share = ", ".join(f"{k} {100 * v:.0f}%" for k, v in counts.items())
+    n_unb = counts.get("unbounded", 0.0)
+    rows.append(Row("Fig. 6c map: regimes over (I_y, I_z) in [0.01, 1]^2",
+                    "chaotic (red), periodic/quasi-periodic (yellow, green), stable (blue)", share,
+                    f"{mp.sizes['I_y']}x{mp.sizes['I_z']} grid, dt=2e-3, 500 s transient, 500 s measured",
+                    "differs" if n_unb > 0 else "agrees",
+                    f"{100 * n_unb:.0f}% of the map is an unbounded yaw spin-up, a regime the paper does not name "
+                    "(its L1 is ~0 or slightly negative)" if n_unb > 0 else ""))
+    for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
+        i = int(np.argmin(np.abs(mp.I_y.values - iy)))
+        j = int(np.argmin(np.abs(mp.I_z.values - iz)))
+        code = int(reg[i, j])
+        got = R(code).name.lower() if code >= 0 else "not computed"
+        rows.append(Row(f"Fig. 6c map at ({iy}, {iz})", claim,
+                        f"{got} at the nearest grid point ({mp.I_y.values[i]:.3f}, {mp.I_z.values[j]:.3f})",
+                        "the map's settings", "agrees" if got == claim else "differs",
+                        "" if got == claim else "see the Fig. 6d row at the exact point"))
     ctx.sections.append(("Fig. 6c: the (I_y, I_z) map at I_x = 0.29",
                          "Share of the map: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items()),
                          _plots(ctx, paths["fig6c_inertia_map"])))
@@ -473,10 +548,21 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         band = np.asarray(zero_band(jnp.asarray(se), 500.0))
         rows.append(Row(f"Fig. 6d point ({iy}, {iz}) regime", claim, got, "500 s transient, 500 s measured, dt=1e-3",
                         "agrees" if got == claim else "differs", "" if got == claim else "computed regime differs"))
+        exact = None
+        if got == "sink":  # the exponents of a sink are its eigenvalues' real parts
+            pd = HeliParams(I_x=0.29, I_y=iy, I_z=iz)
+            end = d6.trajectory.sel(run=name).values[-1, :5]
+            if np.max(np.abs(np.asarray(vector_field(0.0, jnp.asarray(end), pd)))) < 1e-6:
+                exact = np.sort(np.linalg.eigvals(np.asarray(jacobian(vector_field, jnp.asarray(end), pd))).real)[::-1]
         for i, pv in ((0, l1p), (1, l2p)):
+            sets = "500 s transient, 500 s measured, dt=1e-3"
+            if exact is not None:
+                rows.append(lyapunov_value_row(f"Fig. 6d point ({iy}, {iz}) L{i + 1}", pv, lam[i], se[i], sets,
+                                               exact=float(exact[i])))
+                continue
             ok = abs(lam[i] - pv) <= max(2 * se[i], band[i] if pv == 0.0 else 0.0)
-            rows.append(Row(f"Fig. 6d point ({iy}, {iz}) L{i + 1}", f"{pv:g}", _pm(lam[i], se[i]),
-                            "500 s transient, 500 s measured, dt=1e-3", "agrees" if ok else "differs",
+            rows.append(Row(f"Fig. 6d point ({iy}, {iz}) L{i + 1}", f"{pv:g}", _pm(lam[i], se[i]), sets,
+                            "agrees" if ok else "differs",
                             "" if ok else f"{abs(lam[i] - pv) / max(se[i], 1e-12):.1f} s.e. away"))
     ctx.sections.append(("Fig. 6d: the four marked points", "", _plots(ctx, paths["fig6d_points"])))
 
@@ -525,6 +611,7 @@ def render(ctx: Context) -> str:
 
     prov = provenance()
     n_ok = sum(r.verdict == "agrees" for r in ctx.rows)
+    n_un = sum(r.verdict == "unresolved" for r in ctx.rows)
     lines = [
         "# helijax reproduction report",
         "",
@@ -532,8 +619,10 @@ def render(ctx: Context) -> str:
         f"{prov['device_count']} {prov['device_kind']} device(s). helijax {prov['helijax_version']} "
         f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s.",
         "",
-        f"{n_ok} of {len(ctx.rows)} checked claims agree; {len(ctx.rows) - n_ok} differ. Every value below is "
-        "computed by this run; uncertainties are one standard error (block means, see README).",
+        f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un} differ"
+        + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run; "
+        "uncertainties are one standard error (block means, see README). A verdict is a rule applied to these "
+        "numbers (see helijax/_report.py), never a judgement made to match the paper.",
         "",
         "| claim | paper | helijax | settings | verdict | reason |",
         "|---|---|---|---|---|---|",

@@ -181,8 +181,16 @@ class SweepSpec:
         return int(np.prod(self.shape))
 
     def resolved_tile_size(self, n_devices: int | None = None) -> int:
+        """Points per tile: the spec's, or balanced tiles of at most 256 lanes per device.
+
+        Balanced, because the last tile is padded to full width: 576 points in
+        tiles of 512 would compute 1024 lanes, in two tiles of 288 only 576.
+        """
+        if self.tile_size:
+            return int(min(self.tile_size, self.n_points))
         n_dev = n_devices or jax.local_device_count()
-        ts = self.tile_size or LANES_PER_DEVICE * n_dev
+        n_tiles = math.ceil(self.n_points / (LANES_PER_DEVICE * n_dev))
+        ts = math.ceil(math.ceil(self.n_points / n_tiles) / n_dev) * n_dev
         return int(min(ts, self.n_points))
 
     def benettin(self) -> Benettin:

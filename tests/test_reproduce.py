@@ -1,0 +1,125 @@
+"""The paper reproduction: every sweep script on a tiny grid, report rows from computed values,
+the report end to end (smoke mode), and `helijax plot`."""
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax import _paper as paper
+from helijax import _report as rep
+from helijax._sweep import load_sweep_script
+
+SWEEPS = sorted((Path(__file__).resolve().parent.parent / "sweeps").glob("fig*.py"))
+
+
+def test_every_figure_has_a_script():
+    names = {p.stem for p in SWEEPS}
+    assert {s[:-3] for s, _ in rep.JOBS} == names
+    for fig in ("fig3", "fig4", "fig5", "fig6a", "fig6b", "fig6c", "fig6d", "fig7"):
+        assert any(n.startswith(fig) for n in names), fig
+
+
+@pytest.mark.parametrize("script", SWEEPS, ids=lambda p: p.stem)
+def test_sweep_script_on_a_tiny_grid(script, tmp_path):
+    build = load_sweep_script(str(script))
+    full = build(None)
+    spec = rep.shorten(build(rep.SMOKE_RESOLUTION.get(script.name, 201)))
+    out = str(tmp_path / f"{script.stem}.h5")
+    summary = hj.run_spec(spec, out, progress=False, config_text=script.read_text())
+    assert summary["complete"]
+    ds = hj.load(out)
+    assert ds.attrs["config_text"] == script.read_text()
+    if isinstance(spec, hj.SweepSpec):
+        assert tuple(ds.regime.dims) == tuple(a.name for a in spec.axes)
+        assert np.all(ds.regime.values >= 0) and np.all(ds.tile_done.values == 1)
+        assert ds.lyapunov.shape[-1] == spec.k
+        # The script's real settings: long enough for the ~165 s spin-up phase.
+        assert full.t_transient >= 200.0 and full.t_measure >= 200.0
+    else:
+        assert list(ds.run.values) == [r.name for r in spec.runs]
+        assert ds.trajectory.shape == (len(spec.runs), spec.n_save, 8)
+        assert np.all(np.isfinite(ds.lyapunov.values))
+
+
+def test_equilibrium_rows_are_computed_not_copied():
+    p = hj.HeliParams()
+    rows, E1 = rep.equilibrium_rows(p, "E1", paper.E1, paper.E1_DECIMALS, paper.E1_EIGENVALUES, n_starts=1024)
+    state, eigs, stab = rows
+    assert state.verdict == "differs" and "omega_z -29.54568" in state.reason
+    assert "not an equilibrium to its digits" in state.reason
+    assert eigs.verdict == "differs" and "eigenvalues at the printed (inexact) state" in eigs.reason
+    assert stab.helijax == "stable-focus" and stab.verdict == "agrees"
+    # Change a parameter: the computed row changes with it.
+    rows2, E1b = rep.equilibrium_rows(p.replace(tau=0.11), "E1", paper.E1, paper.E1_DECIMALS, paper.E1_EIGENVALUES,
+                                      n_starts=1024)
+    assert rows2[0].helijax != state.helijax and rows2[1].helijax != eigs.helijax
+    assert np.linalg.norm(E1 - E1b) > 1e-3
+    rows3, _ = rep.equilibrium_rows(p, "E2", paper.E2, paper.E2_DECIMALS, paper.E2_EIGENVALUES, n_starts=1024)
+    assert "sign typo: +12.0954" in rows3[1].reason
+
+
+def test_e3_sign_typo_is_reported():
+    pc = hj.HeliParams(**paper.SEC34, k=18.0, beta=10.0)
+    rows, E3 = rep.equilibrium_rows(pc, "E3", paper.E3, paper.E3_DECIMALS, t=float("inf"))
+    assert "sign typo in a" in rows[0].reason
+    assert E3[3] == pytest.approx(0.0308, abs=1e-4)
+
+
+def test_lyapunov_and_interval_rules():
+    sink = rep.lyapunov_value_row("x", -1.2304, -1.287, 0.012, "s", exact=-1.2940)
+    assert sink.verdict == "differs" and "real parts of its eigenvalues" in sink.reason
+    assert rep.lyapunov_value_row("x", 1.10866, 1.05, 0.11, "s").verdict == "agrees"
+    assert rep.lyapunov_value_row("x", 3.992, 0.45, 0.02, "s").verdict == "differs"
+    x = np.linspace(0.20, 0.26, 13)
+    reg = np.where((x >= 0.23) & (x <= 0.245), hj.Regime.CHAOTIC, hj.Regime.SINK).astype(np.int8)
+    ok = rep.interval_row("c", (0.231, 0.245), x, reg, {"chaotic"}, "s")
+    assert ok.verdict == "agrees"
+    bad = rep.interval_row("c", (0.231, 0.255), x, reg, {"chaotic"}, "s")
+    assert bad.verdict == "differs"
+    div = np.where(x < 0.22, hj.Regime.DIVERGED, reg).astype(np.int8)
+    assert rep.interval_row("c", (0.20, 0.21), x, div, {"chaotic"}, "s").verdict == "unresolved"
+    unb = np.where(reg == hj.Regime.SINK, hj.Regime.UNBOUNDED, reg).astype(np.int8)
+    st = rep.stable_claim_row("s", x, unb, np.full(x.shape, 0.8), [(0.231, 0.245)], "s")
+    assert st.verdict == "differs" and "grows linearly" in st.reason and "0.80 rad/s^2" in st.helijax
+    iv = rep.regime_intervals(x, reg)
+    assert [r for r, *_ in iv] == ["sink", "chaotic", "sink"]
+
+
+def test_onset_time_from_the_orbit_itself():
+    t = np.linspace(0, 300, 30001)
+    quiet = 0.5 + 0.01 * np.sin(t)
+    w = np.where(t < 170.0, quiet, 40.0 * (1 + np.sin(7 * t) ** 2))
+    t_on, lo, hi = rep.onset_time(t, w, 0 * w)
+    assert 169.9 < t_on < 170.1 and lo <= t_on <= hi
+
+
+def test_reproduce_smoke_end_to_end(tmp_path):
+    report = rep.reproduce("smoke", str(tmp_path / "r"), progress=False)
+    text = Path(report).read_text()
+    assert text.count("| E1 ") >= 3 and "| control k = 18" in text and "Fig. 6d point (0.55, 0.5) regime" in text
+    assert "| claim | paper | helijax | settings | verdict | reason |" in text
+    figs = [line.split("](")[1][:-1] for line in text.splitlines() if line.startswith("![")]
+    assert len(figs) >= 15
+    for f in figs:
+        assert (Path(report).parent / f).is_file(), f
+
+
+def test_plot_cli_writes_the_figures(tmp_path):
+    spec = hj.SweepSpec("p", axes=(hj.Axis.linspace("I_y", 0.2, 0.4, 3), hj.Axis.linspace("I_z", 0.2, 0.4, 3)),
+                        params={"I_x": 0.29}, k=2, t_transient=2.0, t_measure=4.0)
+    path = str(tmp_path / "p.h5")
+    hj.run_sweep(spec, path, progress=False)
+    r = subprocess.run([sys.executable, "-m", "helijax.cli", "plot", path, "--out", str(tmp_path / "figs")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    written = r.stdout.split()
+    assert {Path(w).name for w in written} == {"p_lyapunov_map.png", "p_regime_map.png"}
+    assert all(Path(w).stat().st_size > 10_000 for w in written)
+    bad = subprocess.run([sys.executable, "-m", "helijax.cli", "plot", str(tmp_path / "none.h5")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "no such file" in bad.stderr
