@@ -188,6 +188,11 @@ def lyapunov_kernel(
         raise ValueError(f"k must be an integer in 1..{n}, got {k!r}")
     if not jnp.issubdtype(y0.dtype, jnp.floating):
         y0 = y0.astype(jnp.result_type(float))
+    # Python-number leaves would be static under filter_jit, and derived
+    # quantities (e.g. Q_m = C_m T_m^1.5 + D_m) then folded in Python rather
+    # than computed by XLA: an ulp apart from a batched run, which chaos
+    # amplifies. As arrays they are computed the same way alone and in a sweep.
+    args = jax.tree_util.tree_map(lambda x: jnp.asarray(x) if isinstance(x, (int, float)) else x, args)
     return _benettin(f, spec, int(k), y0, args, jnp.asarray(t0, y0.dtype))
 
 

@@ -303,11 +303,15 @@ def vector_field(t: ArrayLike, y: Float[Array, " 5"], params: HeliParams) -> Flo
     T_m, T_t, Q_m = p.T_m, p.T_t, p.Q_m
     Q_t = p.C_t * T_t**1.5 + p.D_t
     stiff = p.K_beta + p.h_m * T_m
-    dwx = ((p.I_y - p.I_z) * wy * wz + stiff * sb - Q_m * sa * cb - p.h_t * T_t) / p.I_x
-    dwy = ((p.I_z - p.I_x) * wx * wz + stiff * sa + Q_m * sb * ca - Q_t) / p.I_y
-    dwz = ((p.I_x - p.I_y) * wx * wy - Q_m * ca * cb + p.l_t * T_t) / p.I_z
-    da = -wy - a / p.tau + p.A_b * b
-    db = -wx - b / p.tau + p.B_a * a
+    # Multiply by reciprocals rather than divide: XLA rewrites a division by a
+    # shared scalar into this multiplication but keeps a per-lane division, so
+    # a point would round differently alone and inside a parameter sweep.
+    inv_x, inv_y, inv_z, inv_tau = 1.0 / p.I_x, 1.0 / p.I_y, 1.0 / p.I_z, 1.0 / p.tau
+    dwx = ((p.I_y - p.I_z) * wy * wz + stiff * sb - Q_m * sa * cb - p.h_t * T_t) * inv_x
+    dwy = ((p.I_z - p.I_x) * wx * wz + stiff * sa + Q_m * sb * ca - Q_t) * inv_y
+    dwz = ((p.I_x - p.I_y) * wx * wy - Q_m * ca * cb + p.l_t * T_t) * inv_z
+    da = -wy - a * inv_tau + p.A_b * b
+    db = -wx - b * inv_tau + p.B_a * a
     # Control is traced only for a nonzero gain's channel; k = 0 multiplies it out.
     u = control_input(t, y, p)
     if p.channel == "u_lon":

@@ -229,6 +229,9 @@ def interval_row(claim: str, printed: tuple[float, float], x, regime, names: set
     s_lo, s_hi = _local_spacing(x, lo), _local_spacing(x, hi)
     text = _intervals_text(iv, names)
     within = (x >= lo - s_lo) & (x <= hi + s_hi)
+    if not np.any((x >= lo) & (x <= hi)):
+        return Row(claim, f"[{lo}, {hi}]", "no grid point inside", settings, "unresolved",
+                   f"the grid (spacing {s_lo:.4f} there) is too coarse for this interval; run --full")
     if within.any() and np.all(regime[within] == R.DIVERGED):
         return Row(claim, f"[{lo}, {hi}]", "numerically diverged", settings, "unresolved",
                    "RK4 at this step is unstable there (small inertia, fast dynamics): no regime computed")

@@ -44,7 +44,10 @@ from ._status import Status
 from ._store import StoreError
 
 #: Outputs a sweep can store per point.
-OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor")
+OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor",
+           "dt")
+#: A point whose run diverged is recomputed at dt / REFINE_FACTOR, up to ``refine`` times.
+REFINE_FACTOR = 4
 #: A final state within this distance (relative to |E|, floor 1) of a known
 #: equilibrium E, on an orbit classified as a sink, has converged to E. Sinks
 #: contract at rate |L1| >= 3 se + 3/T, so after the run the distance is
@@ -132,6 +135,9 @@ class SweepSpec:
     #: Known equilibria, label -> state: the ``attractor`` output says which one
     #: each orbit converged to (-1: none), e.g. ``{"E1": E1}`` for a basin map.
     attractors: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
+    #: Diverged points (RK4 unstable at dt, e.g. at small inertias) are
+    #: recomputed at dt/4, dt/16, ... up to ``refine`` times; ``dt`` records the step used.
+    refine: int = 2
 
     def __post_init__(self):
         object.__setattr__(self, "axes", tuple(self.axes))
@@ -158,7 +164,10 @@ class SweepSpec:
             raise SweepError(f"unknown output {bad[0]!r}{did_you_mean(bad[0], OUTPUTS)}; choose from {OUTPUTS}")
         try:
             object.__setattr__(self, "y0", tuple(parse_state(self.y0).tolist()))
-            self.benettin()  # validates dt, times, blocks
+            if not (isinstance(self.refine, int) and 0 <= self.refine <= 4):
+                raise SweepError(f"refine must be an integer in 0..4, got {self.refine!r}")
+            for level in range(self.refine + 1):
+                self.benettin(level)  # validates dt (and each refined dt), times, blocks
             base = HeliParams(**self.params)
             # Every swept parameter value must be valid too: check the whole axis now.
             for a in self.axes:
@@ -193,9 +202,11 @@ class SweepSpec:
         ts = math.ceil(math.ceil(self.n_points / n_tiles) / n_dev) * n_dev
         return int(min(ts, self.n_points))
 
-    def benettin(self) -> Benettin:
+    def benettin(self, level: int = 0) -> Benettin:
+        """The Lyapunov settings, at refinement ``level`` (step dt / 4**level)."""
         # norm_dims=3: the block norms are |omega|, for the run-away test.
-        return Benettin(self.dt, self.t_transient, self.t_measure, self.t_renorm, self.n_blocks, norm_dims=3)
+        return Benettin(self.dt / REFINE_FACTOR**level, self.t_transient, self.t_measure, self.t_renorm,
+                        self.n_blocks, norm_dims=3)
 
     def config(self) -> dict[str, Any]:
         """Everything that determines the results: compared on resume, stored as JSON."""
@@ -216,6 +227,7 @@ class SweepSpec:
             "outputs": list(self.outputs),
             "tile_size": self.tile_size,
             "attractors": {k: list(v) for k, v in self.attractors.items()},
+            "refine": self.refine,
         }
 
     def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -276,31 +288,59 @@ class TileRunner:
         # Pad every tile to a multiple of the device count: one compile, even shards.
         self.lanes = int(math.ceil(self.tile_size / nd) * nd)
         self._fn = None
+        self._sub: dict[int, TileRunner] = {}
 
     def _compile(self, params: HeliParams):
-        from jax.sharding import Mesh, PartitionSpec as P
-
         spec = self.spec
-        axes = batch_axes(params)
-        kernel = jax.vmap(lambda y, p: point_kernel(spec, y, p), in_axes=(0, axes))
-        if len(self.devices) == 1:
-            return jax.jit(kernel)
-        mesh = Mesh(np.asarray(self.devices), ("p",))
-        pspec = jax.tree_util.tree_map(lambda a: P() if a is None else P("p"), axes, is_leaf=lambda x: x is None)
-        # check_vma=False: the constant initial tangent frame is replicated, the states
-        # are sharded; per-lane code never communicates, so the check adds nothing.
-        sharded = jax.shard_map(kernel, mesh=mesh, in_specs=(P("p"), pspec), out_specs=P("p"), check_vma=False)
-        return jax.jit(sharded)
+        return jax.jit(jax.vmap(lambda y, p: point_kernel(spec, y, p), in_axes=(0, batch_axes(params))))
 
-    def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+    def _run(self, flat: np.ndarray) -> dict[str, np.ndarray]:
         n = len(flat)
         padded = np.concatenate([flat, np.full(self.lanes - n, flat[-1])]) if n < self.lanes else flat
         y0, pvals = self.spec.point_inputs(padded)
-        params = HeliParams(**self.spec.params, **{k: jnp.asarray(v) for k, v in pvals.items()})
         if self._fn is None:
-            self._fn = self._compile(params)
-        out = self._fn(jnp.asarray(y0), params)
-        return {k: np.asarray(v)[:n] for k, v in out.items()}
+            self._fn = self._compile(HeliParams(**self.spec.params, **{k: jnp.asarray(v[:1]) for k, v in pvals.items()}))
+        # One shard per device, each the same single-device program, dispatched
+        # asynchronously so the devices run in parallel. (shard_map compiles the
+        # shards as one SPMD program that rounds differently from a single-device
+        # run; this way a point's result does not depend on the device count.)
+        nd = len(self.devices)
+        m = self.lanes // nd
+        # All inputs go to their devices straight from host memory before any
+        # dispatch: an array made on device 0 while device 0 computes would
+        # queue behind that computation and serialise the devices.
+        inputs = []
+        for d, dev in enumerate(self.devices):
+            sl = slice(d * m, (d + 1) * m)
+            params = HeliParams(**self.spec.params, **{k: jax.device_put(v[sl], dev) for k, v in pvals.items()})
+            inputs.append((jax.device_put(y0[sl], dev), params))
+        futures = [self._fn(y, p) for y, p in inputs]
+        out = {k: np.concatenate([np.asarray(f[k]) for f in futures]) for k in futures[0]}
+        return {k: v[:n].copy() for k, v in out.items()}
+
+    def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        out = self._run(flat)
+        out["dt"] = np.full(len(flat), self.spec.dt)
+        for level in range(1, self.spec.refine + 1):
+            bad = np.flatnonzero(out["status"] != Status.OK)
+            if bad.size == 0:
+                break
+            sub = self._refined(level)
+            for i in range(0, bad.size, sub.tile_size):
+                idx = bad[i:i + sub.tile_size]
+                res = sub._run(flat[idx])
+                for k, v in res.items():
+                    out[k][idx] = v
+                out["dt"][idx] = sub.spec.dt
+        return out
+
+    def _refined(self, level: int) -> TileRunner:
+        if level not in self._sub:
+            nd = len(self.devices)
+            spec = dataclasses.replace(self.spec, dt=self.spec.dt / REFINE_FACTOR**level, refine=0,
+                                       tile_size=min(self.lanes, 8 * nd))
+            self._sub[level] = TileRunner(spec, self.devices)
+        return self._sub[level]
 
 
 # --- the file layout -------------------------------------------------------------
@@ -330,6 +370,8 @@ def _variables(spec: SweepSpec):
             "flag_values": [-1] + list(range(len(spec.attractors))),
             "flag_meanings": " ".join(["none", *spec.attractors]),
             "description": f"final state within {ATTRACTOR_RTOL:g} relative of the equilibrium, on a sink"}, -1)],
+        "dt": [Variable("dt", "float64", (), "s", "RK4 step used (dt/4, dt/16 where the spec's step diverged)",
+                        {}, nanf)],
         "omega_growth": [
             Variable("omega_growth", "float64", (), "rad/s^2", "growth rate of block-mean |omega| (LSQ slope)", {}, nanf),
             Variable("omega_growth_stderr", "float64", (), "rad/s^2", "standard error of omega_growth", {}, nanf),

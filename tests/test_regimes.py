@@ -84,9 +84,26 @@ def test_unbounded_trimmed_tail_thrust():
 
 
 def test_diverged_with_a_step_far_too_large():
-    out = run_point({}, CHAOS_Y0, k=2, dt=0.5, t_transient=0.0, t_measure=100.0, t_renorm=0.5)
+    out = run_point({}, CHAOS_Y0, k=2, dt=0.5, t_transient=0.0, t_measure=100.0, t_renorm=0.5, refine=0)
     assert R(int(out["regime"])) == R.DIVERGED
     assert int(out["status"]) != hj.Status.OK
+
+
+def test_diverged_points_are_recomputed_at_a_finer_step(tmp_path):
+    """A sweep retries a diverged point at dt/4, dt/16 and records the step it used."""
+    spec = hj.SweepSpec("fine", axes=(hj.Axis.of("I_z", [0.005, 0.28]),), k=2, dt=0.02, t_transient=10.0,
+                        t_measure=20.0, t_renorm=0.2)
+    path = str(tmp_path / "f.h5")
+    hj.run_sweep(spec, path, progress=False)
+    ds = hj.load(path)
+    assert ds.dt.values[1] == 0.02  # Table 1 inertias: fine at the coarse step
+    assert ds.dt.values[0] == 0.02 / 16 and int(ds.status.values[0]) == hj.Status.OK  # dt/4 diverges too
+    coarse = hj.lyapunov_spectrum(hj.vector_field, np.zeros(5), hj.HeliParams(I_z=0.005), k=2, dt=0.02,
+                                  t_transient=10.0, t_measure=20.0, t_renorm=0.2)
+    assert int(coarse.status) != hj.Status.OK  # ... where the coarse step alone diverges
+    fine = hj.lyapunov_spectrum(hj.vector_field, np.zeros(5), hj.HeliParams(I_z=0.005), k=2,
+                                dt=float(ds.dt.values[0]), t_transient=10.0, t_measure=20.0, t_renorm=0.2)
+    np.testing.assert_allclose(ds.lyapunov.values[0], fine.exponents, atol=1e-12)
 
 
 def test_zero_band_comes_from_errors_and_run_length():
