@@ -11,8 +11,6 @@ so the ensemble mean's error is ~sqrt(N) smaller and the bias shows.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import time
 
 import jax
@@ -22,6 +20,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import helijax as hj  # noqa: E402
+from _common import finish  # noqa: E402
 
 
 def main(argv=None):
@@ -53,12 +52,7 @@ def main(argv=None):
                      "sum_mean": float(lam.sum(1).mean()), "wall_s": wall})
         print(f"dt={dt:<7g} N={ok.sum():3d}  L1={mean[0]:.4f}±{sem[0]:.4f}  L2={mean[1]:+.4f}±{sem[1]:.4f}  "
               f"L3={mean[2]:.4f}  L4={mean[3]:.4f}  L5={mean[4]:.4f}  sum={lam.sum(1).mean():.8f}  ({wall:.1f}s)")
-    out = {"machine": platform.platform(), "processor": platform.processor(), "cpu_count": jax.local_device_count(),
-           "t_measure": a.t_measure, "rows": rows}
-    if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=2)
-    return out
+    return finish({"t_measure": a.t_measure, "rows": rows}, a.json)
 
 
 if __name__ == "__main__":

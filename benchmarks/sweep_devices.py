@@ -10,14 +10,13 @@ device and with all of them, after compilation, and prints the ratio.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import time
 
 import numpy as np
 
 import helijax as hj
 from helijax._sweep import TileRunner
+from _common import cpu_model, finish
 
 
 def measure(runner: TileRunner, tiles: list[np.ndarray], repeats: int) -> tuple[float, float]:
@@ -57,19 +56,14 @@ def main(argv=None):
                      "compile_s": compile_s, "wall_s": wall, "points_per_s": spec.n_points / wall,
                      "ns_per_point_step": wall / (spec.n_points * steps) * 1e9})
     ratio = rows[1]["points_per_s"] / rows[0]["points_per_s"]
-    print(f"machine: {platform.processor() or platform.machine()}, {len(devices)} CPU devices, "
+    print(f"machine: {cpu_model()}, {len(devices)} CPU devices, "
           f"k={a.k}, float64, {steps:.0f} RK4 steps per point")
     print(f"{'devices':>8} {'tile':>6} {'compile s':>10} {'wall s':>8} {'points/s':>10} {'ns/pt-step':>11}")
     for r in rows:
         print(f"{r['devices']:>8} {r['tile_size']:>6} {r['compile_s']:>10.2f} {r['wall_s']:>8.2f} "
               f"{r['points_per_s']:>10.1f} {r['ns_per_point_step']:>11.0f}")
     print(f"speed-up {len(devices)} devices / 1 device: {ratio:.2f}x")
-    out = {"machine": platform.platform(), "processor": platform.processor(), "rows": rows, "speedup": ratio,
-           "k": a.k, "steps_per_point": steps}
-    if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=2)
-    return out
+    return finish({"rows": rows, "speedup": ratio, "k": a.k, "steps_per_point": steps}, a.json)
 
 
 if __name__ == "__main__":

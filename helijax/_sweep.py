@@ -88,6 +88,14 @@ class Axis:
         return cls(name, tuple(float(x) for x in np.linspace(start, stop, int(num))))
 
     @classmethod
+    def zoomed(cls, name: str, start: float, stop: float, num: int, zoom: tuple[float, float],
+               zoom_num: int) -> Axis:
+        """A linspace plus a denser linspace over ``zoom``, merged: a coarse axis that resolves a narrow window."""
+        coarse = cls.linspace(name, start, stop, num).values
+        fine = cls.linspace(name, zoom[0], zoom[1], zoom_num).values
+        return cls(name, tuple(float(x) for x in np.unique(np.round(np.concatenate([coarse, fine]), 12))))
+
+    @classmethod
     def of(cls, name: str, values: Sequence[float]) -> Axis:
         return cls(name, tuple(float(x) for x in np.asarray(values, dtype=float).ravel()))
 

@@ -7,24 +7,17 @@ I_z in [0.231, 0.245]. The 500 s transient covers the ~165 s spin-up phase.
     python sweeps/fig6a_Iz.py --out fig6a.h5 [--resolution N] [--resume]
 """
 
-import numpy as np
-
 import helijax as hj
 
 DEFAULT_RESOLUTION = 400
 
 
-def axis_values(n: int) -> np.ndarray:
-    coarse = np.linspace(0.001, 1.0, n)
-    zoom = np.linspace(0.20, 0.28, max(n // 2, 8))
-    return np.unique(np.round(np.concatenate([coarse, zoom]), 12))
-
-
 def build(resolution: int | None = None) -> hj.SweepSpec:
     """Fig. 6a: spectrum versus I_z."""
     n = resolution or DEFAULT_RESOLUTION
-    return hj.SweepSpec(name="fig6a_Iz", description=__doc__, axes=(hj.Axis.of("I_z", axis_values(n)),),
-                        params={"I_x": 0.29, "I_y": 0.233}, k=3, dt=2e-3, t_transient=500.0, t_measure=500.0)
+    axis = hj.Axis.zoomed("I_z", 0.001, 1.0, n, zoom=(0.20, 0.28), zoom_num=max(n // 2, 8))
+    return hj.SweepSpec(name="fig6a_Iz", description=__doc__, axes=(axis,), params={"I_x": 0.29, "I_y": 0.233}, k=3,
+                        dt=2e-3, t_transient=500.0, t_measure=500.0)
 
 
 if __name__ == "__main__":

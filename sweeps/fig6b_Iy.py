@@ -6,24 +6,17 @@ window at (0.22, 0.236]; the zoom axis resolves 0.18..0.28.
     python sweeps/fig6b_Iy.py --out fig6b.h5 [--resolution N] [--resume]
 """
 
-import numpy as np
-
 import helijax as hj
 
 DEFAULT_RESOLUTION = 400
 
 
-def axis_values(n: int) -> np.ndarray:
-    coarse = np.linspace(0.01, 1.0, n)
-    zoom = np.linspace(0.18, 0.28, max(n // 2, 8))
-    return np.unique(np.round(np.concatenate([coarse, zoom]), 12))
-
-
 def build(resolution: int | None = None) -> hj.SweepSpec:
     """Fig. 6b: spectrum versus I_y."""
     n = resolution or DEFAULT_RESOLUTION
-    return hj.SweepSpec(name="fig6b_Iy", description=__doc__, axes=(hj.Axis.of("I_y", axis_values(n)),),
-                        params={"I_x": 0.29, "I_z": 0.236}, k=3, dt=2e-3, t_transient=500.0, t_measure=500.0)
+    axis = hj.Axis.zoomed("I_y", 0.01, 1.0, n, zoom=(0.18, 0.28), zoom_num=max(n // 2, 8))
+    return hj.SweepSpec(name="fig6b_Iy", description=__doc__, axes=(axis,), params={"I_x": 0.29, "I_z": 0.236}, k=3,
+                        dt=2e-3, t_transient=500.0, t_measure=500.0)
 
 
 if __name__ == "__main__":
