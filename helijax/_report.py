@@ -17,7 +17,6 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -303,12 +302,21 @@ class Context:
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
-def expected_seconds(mode: str) -> float:
-    """Rough wall time of a mode on this machine class, from the point-steps of every job."""
-    total = 0.0
+def build_specs(mode: str) -> dict[str, Any]:
+    """Every figure's spec for ``mode``, built once (some scripts solve for equilibria first)."""
+    specs = {}
     for script, quick in JOBS:
-        spec = load_sweep_script(str(sweeps_dir() / script))(quick if mode == "quick" else None)
-        total += point_steps(spec)
+        build = load_sweep_script(str(sweeps_dir() / script))
+        if mode == "smoke":
+            specs[script] = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
+        else:
+            specs[script] = build(quick if mode == "quick" else None)
+    return specs
+
+
+def expected_seconds(specs: dict[str, Any]) -> float:
+    """Rough wall time on this machine class, from the point-steps of every job."""
+    total = sum(point_steps(spec) for spec in specs.values())
     n = max(jax.local_device_count(), 1)
     return total * NS_PER_POINT_STEP_2CORES * 1e-9 * 2 / min(n, 2) + 60.0 * len(JOBS) * 0.2
 
@@ -340,18 +348,13 @@ SMOKE_RESOLUTION = {"fig4_basin.py": 3, "fig6a_Iz.py": 4, "fig6b_Iy.py": 4, "fig
                     "fig7_switch_on.py": 2}
 
 
-def _run_jobs(ctx: Context) -> dict[str, str]:
+def _run_jobs(ctx: Context, specs: dict[str, Any]) -> dict[str, str]:
     paths = {}
-    for script, quick in JOBS:
+    for script, spec in specs.items():
         stem = script[:-3]
         path = ctx.data / f"{stem}.h5"
         if ctx.mode != "full" and path.exists():
             path.unlink()  # quick results are cheap: never reuse a stale file
-        build = load_sweep_script(str(sweeps_dir() / script))
-        if ctx.mode == "smoke":
-            spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
-        else:
-            spec = build(quick if ctx.mode == "quick" else None)
         t = time.perf_counter()
         if ctx.progress:
             print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
@@ -373,20 +376,28 @@ def _plots(ctx: Context, path: str) -> list[str]:
     return [os.path.relpath(p, ctx.out) for p in plot_file(path, str(ctx.figs))]
 
 
+def _prepare_out(out: str) -> Path:
+    outp = Path(out)
+    try:
+        outp.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SweepError(f"cannot create output directory {out}: {exc.strerror}") from None
+    if not os.access(outp, os.W_OK):
+        raise SweepError(f"output directory is not writable: {outp}")
+    return outp
+
+
 def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
-              jobs: Sequence[str] | None = None) -> str:
+              specs: dict[str, Any] | None = None) -> str:
     """Run the paper's figures (``mode`` "quick" or "full") and write ``out/report.md``; returns its path."""
     if mode not in ("quick", "full", "smoke"):
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
-    outp = Path(out)
-    outp.mkdir(parents=True, exist_ok=True)
-    if not os.access(outp, os.W_OK):
-        raise SweepError(f"output directory is not writable: {outp}")
+    outp = _prepare_out(out)
     ctx = Context(mode, outp, outp / "data", outp / "figures", progress)
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    paths = _run_jobs(ctx)
+    paths = _run_jobs(ctx, specs if specs is not None else build_specs(mode))
     analyse(ctx, paths)
     ctx.timings["total"] = time.perf_counter() - t0
     text = render(ctx)
@@ -646,11 +657,13 @@ def render(ctx: Context) -> str:
 
 
 def main_reproduce(mode: str, out: str, progress: bool = True) -> int:
-    est = expected_seconds(mode)
+    _prepare_out(out)  # fail on a bad path before the specs are even built
+    specs = build_specs(mode)
+    est = expected_seconds(specs)
     print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
           f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
           if mode == "full" else f"helijax reproduce --quick: expected about {est / 60:.0f} min", file=sys.stderr)
-    path = reproduce(mode, out, progress=progress)
+    path = reproduce(mode, out, progress=progress, specs=specs)
     print(path)
     return 0
 
