@@ -451,7 +451,6 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     # Fig. 4.
     bs = load(paths["fig4_basin"])
     reg, att = bs.regime.values, bs.attractor.values
-    n = reg.size
     frac = {"E1": np.mean(att == 0), "chaotic": np.mean(reg == R.CHAOTIC),
             "other attractor": np.mean((att < 0) & np.isin(reg, [R.SINK, R.PERIODIC, R.QUASI_PERIODIC])),
             "unbounded": np.mean(reg == R.UNBOUNDED),

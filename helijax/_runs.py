@@ -12,7 +12,7 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -151,5 +151,3 @@ def runs_exist(out: str, spec: RunsSpec) -> bool:
     except (OSError, KeyError, ValueError):
         return False
 
-
-__all__: Sequence[str] = ("Run", "RunsSpec", "run_runs")

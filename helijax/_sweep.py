@@ -453,7 +453,10 @@ class _StopFlag:
         self._old = None
 
     def __enter__(self):
-        if threading_main():
+        import threading
+
+        # signal handlers can only be installed from the main thread.
+        if threading.current_thread() is threading.main_thread():
             self._old = signal.signal(signal.SIGINT, self._handle)
         return self
 
@@ -466,12 +469,6 @@ class _StopFlag:
     def __exit__(self, *exc):
         if self._old is not None:
             signal.signal(signal.SIGINT, self._old)
-
-
-def threading_main() -> bool:
-    import threading
-
-    return threading.current_thread() is threading.main_thread()
 
 
 def run_sweep(

@@ -1,7 +1,6 @@
 """The paper reproduction: every sweep script on a tiny grid, report rows from computed values,
 the report end to end (smoke mode), and `helijax plot`."""
 
-import dataclasses
 import subprocess
 import sys
 from pathlib import Path
