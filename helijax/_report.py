@@ -93,8 +93,9 @@ def _sorted_ev(ev) -> np.ndarray:
 
 
 def equilibrium_rows(params: HeliParams, name: str, printed, decimals, printed_ev=None, t=0.0,
-                     n_starts: int = 4096) -> tuple[list[Row], np.ndarray]:
-    eq = find_equilibria(params, n_starts=n_starts, t=t)
+                     n_starts: int = 4096, eq=None) -> tuple[list[Row], np.ndarray]:
+    """Rows for one printed equilibrium; ``eq`` reuses a search already done for ``params``."""
+    eq = find_equilibria(params, n_starts=n_starts, t=t) if eq is None else eq
     settings = f"multi-start Newton, {n_starts} Halton starts, |f(E)| < 1e-8"
     printed = np.asarray(printed, float)
     if len(eq) == 0:
@@ -413,9 +414,10 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     rows = ctx.rows
     # Equilibria (Sect. 3.2, 5).
     p1 = HeliParams()
-    r, E1 = equilibrium_rows(p1, "E1", paper.E1, paper.E1_DECIMALS, paper.E1_EIGENVALUES)
+    eq1 = find_equilibria(p1)
+    r, E1 = equilibrium_rows(p1, "E1", paper.E1, paper.E1_DECIMALS, paper.E1_EIGENVALUES, eq=eq1)
     rows += r
-    r, _ = equilibrium_rows(p1, "E2", paper.E2, paper.E2_DECIMALS, paper.E2_EIGENVALUES)
+    r, _ = equilibrium_rows(p1, "E2", paper.E2, paper.E2_DECIMALS, paper.E2_EIGENVALUES, eq=eq1)
     rows += r
     pc = HeliParams(**paper.SEC34, k=18.0, beta=paper.CONTROL_BETA)
     r, E3 = equilibrium_rows(pc, "E3", paper.E3, paper.E3_DECIMALS, t=float("inf"))
