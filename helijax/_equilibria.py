@@ -83,6 +83,19 @@ def jacobian(f: Callable, y: Float[Array, " n"], args: PyTree, t: float = 0.0) -
     return jax.jacfwd(lambda u: f(t, u, args))(jnp.asarray(y))
 
 
+def exact_exponents(f: Callable, y: Float[Array, " n"], args: PyTree, t: float = 0.0,
+                    tol: float = 1e-8) -> np.ndarray | None:
+    """Exact Lyapunov exponents at a state that is an equilibrium (``max|f| < tol``), else None.
+
+    They are the real parts of the Jacobian's eigenvalues there, descending:
+    the limit that a finite-time estimate of a sink approaches as 1/T.
+    """
+    y = jnp.asarray(y)
+    if not (float(jnp.max(jnp.abs(f(t, y, args)))) < tol):
+        return None
+    return np.sort(np.linalg.eigvals(np.asarray(jacobian(f, y, args, t))).real)[::-1]
+
+
 @eqx.filter_jit
 def _newton_batch(f, args, starts, t, rtol, atol, max_steps):
     solver = optx.Newton(rtol=rtol, atol=atol)

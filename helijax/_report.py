@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _paper as paper
-from ._equilibria import find_equilibria, jacobian
+from ._equilibria import exact_exponents, find_equilibria, jacobian
 from ._lyapunov import lyapunov_spectrum
 from ._model import HeliParams, vector_field
 from ._regimes import Regime, zero_band
@@ -426,11 +426,10 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     # Fig. 3.
     ds = load(paths["fig3_modes"])
     sets = "RK4 dt=1e-3, 200 s transient, 500 s measured, 20 blocks"
-    ev1 = np.linalg.eigvals(np.asarray(jacobian(vector_field, jnp.asarray(E1), p1)))
     lam = ds.lyapunov.sel(run="sink").values
     se = ds.lyapunov_stderr.sel(run="sink").values
     rows.append(lyapunov_value_row("L1, sink from the origin (Sect. 3.2)", paper.L1_SINK, lam[0], se[0], sets,
-                                   exact=float(np.max(ev1.real))))
+                                   exact=float(exact_exponents(vector_field, E1, p1)[0])))
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
     members = {"smoke": 2, "quick": 8}.get(ctx.mode, 32)
@@ -566,9 +565,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         exact = None
         if got == "sink":  # the exponents of a sink are its eigenvalues' real parts
             pd = HeliParams(I_x=0.29, I_y=iy, I_z=iz)
-            end = d6.trajectory.sel(run=name).values[-1, :5]
-            if np.max(np.abs(np.asarray(vector_field(0.0, jnp.asarray(end), pd)))) < 1e-6:
-                exact = np.sort(np.linalg.eigvals(np.asarray(jacobian(vector_field, jnp.asarray(end), pd))).real)[::-1]
+            exact = exact_exponents(vector_field, d6.trajectory.sel(run=name).values[-1, :5], pd, tol=1e-6)
         for i, pv in ((0, l1p), (1, l2p)):
             sets = "500 s transient, 500 s measured, dt=1e-3"
             if exact is not None:

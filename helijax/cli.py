@@ -107,7 +107,7 @@ def _params_from_args(args) -> Any:
 def _cmd_point(args) -> int:
     import jax.numpy as jnp
 
-    from ._equilibria import find_equilibria
+    from ._equilibria import exact_exponents, find_equilibria
     from ._lyapunov import Benettin, lyapunov_spectrum
     from ._model import divergence, parse_state, vector_field
     from ._status import Status
@@ -165,15 +165,12 @@ def _cmd_point(args) -> int:
         # finite-time estimate so the reader sees its O(1/T) error.
         y_end = jnp.asarray(r.final_state)
         t_end = spec.t_transient + spec.t_measure
-        f_end = float(jnp.max(jnp.abs(vector_field(t_end, y_end, params)))) if int(r.status) == 0 else np.inf
-        if f_end < 1e-8:
-            from ._equilibria import jacobian
-
-            ev = np.linalg.eigvals(np.asarray(jacobian(vector_field, y_end, params, t_end)))
+        exact = exact_exponents(vector_field, y_end, params, t_end) if int(r.status) == 0 else None
+        if exact is not None:
             out["lyapunov"]["converged_to_equilibrium"] = {
                 "state": np.asarray(y_end).tolist(),
-                "residual": f_end,
-                "exact_exponents": np.sort(ev.real)[::-1][: args.n_exponents].tolist(),
+                "residual": float(jnp.max(jnp.abs(vector_field(t_end, y_end, params)))),
+                "exact_exponents": exact[: args.n_exponents].tolist(),
             }
     if args.json:
         print(json.dumps(out, allow_nan=True))

@@ -167,3 +167,12 @@ def test_bad_search_box():
         hj.find_equilibria(hj.HeliParams(), lower=(0,) * 5, upper=(0,) * 5)
     with pytest.raises(ValueError, match="n_starts"):
         hj.find_equilibria(hj.HeliParams(), n_starts=0)
+
+
+def test_exact_exponents_only_at_an_equilibrium():
+    from helijax._equilibria import exact_exponents
+
+    A = jnp.array([[-1.0, 2.0], [-2.0, -1.0]])
+    lin = lambda t, y, a: a @ y
+    np.testing.assert_allclose(exact_exponents(lin, jnp.zeros(2), A), [-1.0, -1.0], atol=1e-12)
+    assert exact_exponents(lin, jnp.ones(2), A) is None
