@@ -97,23 +97,31 @@ class LyapunovResult(eqx.Module):
     max_abs: Float[Array, "*batch"]  # max |y|_inf over the measured run
     block_exponents: Float[Array, "*batch blocks k"]
     block_norm: Float[Array, "*batch blocks"]  # per-block mean of |y[:norm_dims]| at the QR times
+    #: How the lane ended: 0 ran to t_measure; 1 converged to an equilibrium
+    #: (exponents are the Jacobian's eigenvalues there); 2 unbounded growth
+    #: detected after ``blocks_used`` blocks. Only the batch engine exits early.
+    exit: Int[Array, "*batch"]
+    blocks_used: Int[Array, "*batch"]  # blocks the statistics are over
 
 
-def kaplan_yorke(exponents: Float[Array, "*batch k"]) -> Float[Array, "*batch"]:
+def kaplan_yorke(exponents: Float[ArrayLike, "*batch k"]) -> Float[Array, "*batch"]:
     """Kaplan-Yorke dimension ``j + S_j / |L_{j+1}|`` of descending exponents.
 
     ``j`` is the largest index with partial sum ``S_j >= 0``; 0 if ``L1 < 0``;
     ``k`` if no partial sum turns negative (then it is only a lower bound).
+    NumPy in, NumPy out (lane by lane, so a lane's value never depends on its batch).
     """
-    lam = jnp.asarray(exponents)
+    xp = np if isinstance(exponents, np.ndarray) else jnp
+    lam = xp.asarray(exponents)
     k = lam.shape[-1]
-    csum = jnp.cumsum(lam, axis=-1)
+    csum = xp.cumsum(lam, axis=-1)
     nonneg = csum >= 0
-    j = jnp.sum(jnp.cumprod(nonneg, axis=-1), axis=-1)  # leading run of S_i >= 0
-    s_j = jnp.where(j > 0, jnp.take_along_axis(csum, jnp.clip(j - 1, 0)[..., None], -1)[..., 0], 0.0)
-    nxt = jnp.take_along_axis(lam, jnp.clip(j, 0, k - 1)[..., None], -1)[..., 0]
-    d = jnp.where(j >= k, float(k), j + s_j / jnp.abs(nxt))
-    return jnp.where(jnp.all(jnp.isfinite(lam), axis=-1), d, jnp.nan)
+    j = xp.sum(xp.cumprod(nonneg, axis=-1), axis=-1)  # leading run of S_i >= 0
+    s_j = xp.where(j > 0, xp.take_along_axis(csum, xp.clip(j - 1, 0, None)[..., None], -1)[..., 0], 0.0)
+    nxt = xp.take_along_axis(lam, xp.clip(j, 0, k - 1)[..., None], -1)[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = xp.where(j >= k, float(k), j + s_j / xp.abs(nxt))
+    return xp.where(xp.all(xp.isfinite(lam), axis=-1), d, xp.nan)
 
 
 def rk4_step(f: VectorField, t, y, args, dt):
@@ -248,23 +256,48 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         block, carry0, None, length=spec.n_blocks
     )
     t_block = spec.renorms_per_block * spec.t_renorm
-    blocks = block_logs / t_block  # (n_blocks, k)
-    lam = jnp.mean(blocks, axis=0)
-    err = jnp.std(blocks, axis=0, ddof=1) / math.sqrt(spec.n_blocks)
-    order = jnp.argsort(-lam)
-    lam, err, blocks = lam[order], err[order], blocks[:, order]
-    ok = status == Status.OK
-    nan = jnp.asarray(jnp.nan, dtype)
-    lam = jnp.where(ok, lam, nan)
-    err = jnp.where(ok, err, nan)
-    blocks = jnp.where(ok, blocks, nan)
+    return summarise(block_logs, block_norm, status, y_end, vmax, t_block)
+
+
+def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float[ArrayLike, "*batch blocks"],
+              status: Int[ArrayLike, "*batch"], final_state: Float[ArrayLike, "*batch n"],
+              max_abs: Float[ArrayLike, "*batch"], t_block: float,
+              blocks_used: Int[ArrayLike, "*batch"] | None = None,
+              exit: Int[ArrayLike, "*batch"] | None = None) -> LyapunovResult:
+    """Exponents and standard errors from per-block sums of ``log|R_jj|``; shared by both backends.
+
+    ``blocks_used`` (default: all) counts the leading blocks a lane ran
+    before an early exit; the mean and the standard error are over those.
+    """
+    xp = np if isinstance(block_logs, np.ndarray) else jnp
+    dtype = block_logs.dtype
+    nb = block_logs.shape[-2]
+    used = xp.full(block_logs.shape[:-2], nb) if blocks_used is None else xp.asarray(blocks_used)
+    mask = xp.arange(nb) < used[..., None]  # (*batch, blocks)
+    cnt = xp.maximum(used, 1).astype(dtype)[..., None]
+    blocks = block_logs / t_block
+    lam = xp.sum(xp.where(mask[..., None], blocks, 0.0), axis=-2) / cnt
+    dev = xp.where(mask[..., None], blocks - lam[..., None, :], 0.0)
+    err = xp.sqrt(xp.sum(dev**2, axis=-2) / xp.maximum(cnt - 1, 1) / cnt)
+    order = xp.argsort(-lam, axis=-1)
+    lam = xp.take_along_axis(lam, order, -1)
+    err = xp.take_along_axis(err, order, -1)
+    blocks = xp.take_along_axis(blocks, order[..., None, :], -1)
+    status = xp.asarray(status)
+    ok = (status == Status.OK)[..., None]
+    nan = xp.asarray(xp.nan, dtype)
+    lam = xp.where(ok, lam, nan)
+    err = xp.where(ok & (used[..., None] >= 2), err, nan)
+    blocks = xp.where(ok[..., None] & mask[..., None], blocks, nan)
     return LyapunovResult(
         exponents=lam,
         stderr=err,
         kaplan_yorke=kaplan_yorke(lam),
         status=status,
-        final_state=y_end,
-        max_abs=vmax,
+        final_state=xp.asarray(final_state),
+        max_abs=xp.asarray(max_abs),
         block_exponents=blocks,
-        block_norm=block_norm,
+        block_norm=xp.where(mask, xp.asarray(block_norm), nan),
+        exit=xp.zeros(status.shape, xp.int8) if exit is None else xp.asarray(exit).astype(xp.int8),
+        blocks_used=used.astype(xp.int32),
     )

@@ -286,6 +286,11 @@ def batch_axes(tree: Any) -> Any:
 
 def control_input(t: ArrayLike, y: Float[Array, " 5"], params: HeliParams):
     """Eq. 18/19: ``u = -k tanh(beta * x)`` with x the sensed flapping angle, for t >= t_on."""
+    if isinstance(params.k, (int, float)) and params.k == 0:
+        # A literal zero gain (not a traced or swept one): the open loop, with
+        # no tanh to evaluate and no dependence on t. Bitwise the same as the
+        # traced k = 0, whose u = -0 * tanh(...) = +-0 adds nothing.
+        return 0.0
     x = y[3] if params.sensor == "a" else y[4]
     u = -params.k * jnp.tanh(params.beta * x)
     return jnp.where(t >= params.t_on, u, 0.0)
@@ -312,9 +317,10 @@ def vector_field(t: ArrayLike, y: Float[Array, " 5"], params: HeliParams) -> Flo
     dwz = ((p.I_x - p.I_y) * wx * wy - Q_m * ca * cb + p.l_t * T_t) * inv_z
     da = -wy - a * inv_tau + p.A_b * b
     db = -wx - b * inv_tau + p.B_a * a
-    # Control is traced only for a nonzero gain's channel; k = 0 multiplies it out.
     u = control_input(t, y, p)
-    if p.channel == "u_lon":
+    if isinstance(u, float):  # the open loop: a literal k = 0
+        pass
+    elif p.channel == "u_lon":
         da = da + p.A_lon * u
     else:
         db = db + p.B_lat * u

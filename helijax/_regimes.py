@@ -64,26 +64,44 @@ def zero_band(stderr: Float[Array, "*b k"], t_measure: float) -> Float[Array, "*
     return Z_SIGMA * stderr + C_BIAS / t_measure
 
 
-def trend(y: Float[Array, "*b m"], t: Float[Array, " m"]):
-    """Least-squares slope of y(t), its standard error and the residual scatter."""
-    tc = t - jnp.mean(t)
-    sxx = jnp.sum(tc**2)
-    slope = jnp.sum(tc * (y - jnp.mean(y, axis=-1, keepdims=True)), axis=-1) / sxx
-    fit = jnp.mean(y, axis=-1, keepdims=True) + slope[..., None] * tc
-    resid = y - fit
-    dof = max(t.shape[-1] - 2, 1)
+def trend(y: Float[Array, "*b m"], t: Float[Array, " m"], mask=None):
+    """Least-squares slope of y(t), its standard error and the residual scatter.
+
+    ``mask`` (default: the finite entries of y) selects the points fitted.
+    """
+    y = jnp.asarray(y)
+    mask = jnp.isfinite(y) if mask is None else mask
+    w = mask.astype(y.dtype)
+    yw = jnp.where(mask, y, 0.0)
+    cnt = jnp.sum(w, axis=-1, keepdims=True)
+    tm = jnp.sum(w * t, axis=-1, keepdims=True) / cnt
+    ym = jnp.sum(yw, axis=-1, keepdims=True) / cnt
+    tc = jnp.where(mask, t - tm, 0.0)
+    sxx = jnp.sum(tc**2, axis=-1)
+    slope = jnp.sum(tc * (yw - ym), axis=-1) / sxx
+    resid = jnp.where(mask, yw - ym - slope[..., None] * tc, 0.0)
+    dof = jnp.maximum(cnt[..., 0] - 2, 1)
     scatter = jnp.sqrt(jnp.sum(resid**2, axis=-1) / dof)
     return slope, scatter / jnp.sqrt(sxx), scatter
 
 
 def growth(block_norm: Float[Array, "*b m"], t_block: float):
-    """(slope, slope s.e., is_unbounded) of the per-block norms; slope in units/s."""
+    """(slope, slope s.e., is_unbounded) of the per-block norms; slope in units/s.
+
+    Blocks with a NaN norm (not run: an early exit) are left out; the
+    "second half" is that of the blocks that were run.
+    """
+    block_norm = jnp.asarray(block_norm)
     m = block_norm.shape[-1]
     t = (jnp.arange(m) + 0.5) * t_block
-    slope, se, scatter = trend(block_norm, t)
-    h = m // 2
-    late, _, _ = trend(block_norm[..., h:], t[h:])
-    rise = slope * (t[-1] - t[0])
+    mask = jnp.isfinite(block_norm)
+    slope, se, scatter = trend(block_norm, t, mask)
+    cnt = jnp.sum(mask, axis=-1, keepdims=True)
+    idx = jnp.arange(m)
+    late, _, _ = trend(block_norm, t, mask & (idx >= cnt // 2))
+    last = jnp.max(jnp.where(mask, t, -jnp.inf), axis=-1)
+    first = jnp.min(jnp.where(mask, t, jnp.inf), axis=-1)
+    rise = slope * (last - first)
     unbounded = (slope > Z_SIGMA * se) & (rise > DOMINANCE * scatter) & (late >= 0.5 * slope)
     return slope, se, unbounded
 
