@@ -26,7 +26,8 @@ import numpy as np
 
 from . import _paper as paper
 from ._equilibria import exact_exponents, find_equilibria, jacobian
-from ._lyapunov import lyapunov_spectrum
+from ._engine import lyapunov_batch
+from ._lyapunov import Benettin
 from ._model import HeliParams, vector_field
 from ._regimes import Regime, zero_band
 from ._store import load
@@ -187,10 +188,9 @@ def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tu
     tr = simulate(params, jnp.asarray(y0), 300.0 + 10.0 * members, saveat=300.0 + 10.0 * np.arange(members),
                   solver="dopri8")
     t_transient = min(50.0, t_measure)
-    run = jax.jit(jax.vmap(lambda y: lyapunov_spectrum(vector_field, y, params, k=2, t_transient=t_transient,
-                                                       t_measure=t_measure)))
-    r = run(tr.ys)
-    l1 = np.asarray(r.exponents[:, 0])
+    r = lyapunov_batch(vector_field, np.asarray(tr.ys), params, k=2,
+                       spec=Benettin(t_transient=t_transient, t_measure=t_measure))
+    l1 = r.exponents[:, 0]
     l1 = l1[np.isfinite(l1)]
     return float(l1.mean()), float(l1.std(ddof=1) / np.sqrt(len(l1))), float(l1.std(ddof=1))
 

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from ._integrate import simulate
-from ._lyapunov import Benettin, lyapunov_kernel
+from ._engine import lyapunov_batch
+from ._lyapunov import Benettin
 from ._regimes import Regime, classify
 from ._model import EULER_NAMES, STATE_NAMES, STATE_UNITS, HeliParams, parse_state, vector_field
 from ._status import Status
@@ -111,11 +112,11 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
         data[i] = np.asarray(tr.ys)
         status[i] = int(tr.status)
         if ben is not None:
-            r = lyapunov_kernel(vector_field, ben, np.asarray(run.y0), p, k=spec.k)
-            lam[i], err[i] = np.asarray(r.exponents), np.asarray(r.stderr)
-            status[i] = max(status[i], int(r.status))
+            r = lyapunov_batch(vector_field, np.asarray(run.y0)[None], p, k=spec.k, spec=ben)
+            lam[i], err[i] = r.exponents[0], r.stderr[0]
+            status[i] = max(status[i], int(r.status[0]))
             if spec.k >= 2:
-                regime[i] = int(classify(r, ben.t_measure))
+                regime[i] = int(classify(r, ben.t_measure)[0])
         if progress:
             print(f"{spec.name}: run {run.name} done ({i + 1}/{len(spec.runs)}, "
                   f"{time.perf_counter() - t_start:.1f} s)", file=sys.stderr, flush=True)

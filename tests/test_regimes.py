@@ -1,13 +1,12 @@
 """Regime classification on known cases of the paper's model, and its tolerances."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import helijax as hj
 from helijax._regimes import C_BIAS, Z_SIGMA, growth, zero_band
-from helijax._sweep import point_kernel
+from helijax._sweep import TileRunner
 from conftest import CHAOS_Y0, SEC34
 
 R = hj.Regime
@@ -18,9 +17,7 @@ def run_point(params: dict, y0, **settings):
     params = dict(params)
     ix = params.pop("I_x", 0.18)
     spec = hj.SweepSpec("one", axes=(hj.Axis.of("I_x", [ix]),), params=params, y0=tuple(y0), **settings)
-    p, y = spec.point((0,))
-    out = jax.jit(lambda y, p: point_kernel(spec, y, p))(jnp.asarray(y), p)
-    return {k: np.asarray(v) for k, v in out.items()}
+    return {k: v[0] for k, v in TileRunner(spec)(np.array([0])).items()}
 
 
 def test_sink_table1_from_origin():
@@ -101,9 +98,11 @@ def test_diverged_points_are_recomputed_at_a_finer_step(tmp_path):
     coarse = hj.lyapunov_spectrum(hj.vector_field, np.zeros(5), hj.HeliParams(I_z=0.005), k=2, dt=0.02,
                                   t_transient=10.0, t_measure=20.0, t_renorm=0.2)
     assert int(coarse.status) != hj.Status.OK  # ... where the coarse step alone diverges
-    fine = hj.lyapunov_spectrum(hj.vector_field, np.zeros(5), hj.HeliParams(I_z=0.005), k=2,
-                                dt=float(ds.dt.values[0]), t_transient=10.0, t_measure=20.0, t_renorm=0.2)
-    np.testing.assert_allclose(ds.lyapunov.values[0], fine.exponents, atol=1e-12)
+    # The stored values are those of the batch engine at the refined step.
+    fine = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), hj.HeliParams(I_z=0.005), k=2,
+                             spec=spec.benettin(2), early_exit=hj.EarlyExit())
+    assert spec.benettin(2).dt == ds.dt.values[0]
+    np.testing.assert_array_equal(ds.lyapunov.values[0], fine.exponents[0])
 
 
 def test_zero_band_comes_from_errors_and_run_length():

@@ -38,10 +38,19 @@ def test_point_in_grid_equals_core_engine(grid32):
     for idx in [(0, 0), (3, 17), (16, 16), (31, 5), (31, 31)]:
         p, y0 = spec.point(idx)
         assert float(p.I_y) == float(ds.I_y[idx[0]]) and float(p.I_z) == float(ds.I_z[idx[1]])
-        r = hj.lyapunov_spectrum(hj.vector_field, y0, p, k=2, t_transient=4.0, t_measure=6.0)
-        np.testing.assert_allclose(ds.lyapunov.values[idx], r.exponents, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(ds.lyapunov_stderr.values[idx], r.stderr, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(ds.final_state.values[idx], r.final_state, rtol=0, atol=1e-12)
+        # The batch engine on this one point, with the sweep's settings: the
+        # same bits (a lane's result does not depend on its batch).
+        r = hj.lyapunov_batch(hj.vector_field, y0[None], p, k=2, spec=spec.benettin(), early_exit=hj.EarlyExit())
+        np.testing.assert_array_equal(ds.lyapunov.values[idx], r.exponents[0])
+        np.testing.assert_array_equal(ds.lyapunov_stderr.values[idx], r.stderr[0])
+        np.testing.assert_array_equal(ds.final_state.values[idx], r.final_state[0])
+        np.testing.assert_array_equal(ds.exit.values[idx], r.exit[0])
+        # Without early exits, the native backend agrees with the reference
+        # kernel (XLA, Householder QR) to rounding over this short run.
+        full = hj.lyapunov_batch(hj.vector_field, y0[None], p, k=2, spec=spec.benettin())
+        ref = hj.lyapunov_spectrum(hj.vector_field, y0, p, k=2, t_transient=4.0, t_measure=6.0)
+        np.testing.assert_allclose(full.exponents[0], ref.exponents, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(full.final_state[0], ref.final_state, rtol=0, atol=1e-9)
 
 
 def test_tile_size_does_not_change_results(grid32, tmp_path):

@@ -1,0 +1,163 @@
+"""The native CPU backend and the batch engine: agreement with the reference kernel, early exits, fallbacks."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax import _native
+from helijax._regimes import Regime, classify
+
+from conftest import CHAOS_Y0
+
+SHORT = hj.Benettin(dt=0.01, t_transient=5.0, t_measure=20.0, t_renorm=0.5, n_blocks=4)
+
+
+def lorenz(t, y, args):
+    s, r, b = args
+    return jnp.stack([s * (y[1] - y[0]), y[0] * (r - y[2]) - y[1], y[0] * y[1] - b * y[2]])
+
+
+def linear(t, y, A):
+    return A @ y
+
+
+def forced(t, y, w):
+    # A damped Duffing oscillator with forcing: non-autonomous, uses cos(w t).
+    return jnp.array([y[1], -0.2 * y[1] + y[0] - y[0] ** 3 + 0.3 * jnp.cos(w * t)])
+
+
+HELI = hj.Benettin(dt=1e-3, t_transient=1.0, t_measure=4.0, t_renorm=0.1, n_blocks=4)
+
+
+@pytest.mark.parametrize("f, y0, args, k, spec", [
+    (lorenz, [1.0, 1.0, 1.0], (10.0, 28.0, 8 / 3), 3, SHORT),
+    (linear, [1.0, 0.5, -0.2], np.array([[-1.0, 2.0, 0.0], [-2.0, -1.0, 0.0], [0.0, 0.0, 0.3]]), 3, SHORT),
+    (forced, [0.1, 0.0], 1.2, 2, SHORT),
+    (hj.vector_field, CHAOS_Y0, hj.HeliParams(), 5, HELI),
+    (hj.vector_field, CHAOS_Y0, hj.HeliParams(k=18.0, t_on=2.0), 3, HELI),  # with the tanh feedback
+])
+def test_native_matches_reference_kernel(f, y0, args, k, spec):
+    """Same algorithm, JAX-derived tangents either way: equal to rounding over a short (chaotic) run."""
+    ref = hj.lyapunov_spectrum(f, jnp.asarray(y0), args, k=k, dt=spec.dt, t_transient=spec.t_transient,
+                               t_measure=spec.t_measure, t_renorm=spec.t_renorm, n_blocks=spec.n_blocks)
+    nat = hj.lyapunov_batch(f, np.asarray(y0)[None], args, k=k, spec=spec, backend="native")
+    np.testing.assert_allclose(nat.exponents[0], ref.exponents, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(nat.final_state[0], ref.final_state, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(nat.block_norm[0], ref.block_norm, rtol=1e-9)
+    assert int(nat.status[0]) == int(ref.status) == hj.Status.OK
+
+
+def test_linear_system_exponents_are_eigenvalue_real_parts():
+    A = np.array([[-1.0, 2.0, 0.0], [-2.0, -1.0, 0.0], [0.0, 0.0, 0.3]])
+    r = hj.lyapunov_batch(linear, np.array([[1.0, 0.0, 0.0]]), A, k=3, backend="native",
+                          spec=hj.Benettin(dt=0.01, t_transient=0.0, t_measure=200.0, t_renorm=0.5, n_blocks=4))
+    np.testing.assert_allclose(r.exponents[0], [0.3, -1.0, -1.0], atol=0.02)
+    # RK4 at dt = 0.01 preserves volume to O(dt^4): 1e-8 relative here.
+    assert r.exponents[0].sum() == pytest.approx(np.trace(A), rel=1e-7)
+
+
+def test_lane_result_does_not_depend_on_batch_or_threads():
+    L = 9
+    p = hj.HeliParams(I_x=0.29, I_y=np.linspace(0.2, 0.3, L), I_z=0.236)
+    y0 = np.tile(CHAOS_Y0, (L, 1))
+    spec = hj.Benettin(dt=2e-3, t_transient=2.0, t_measure=4.0, t_renorm=0.1, n_blocks=4)
+    both = hj.lyapunov_batch(hj.vector_field, y0, p, in_axes=hj.batch_axes(p), k=3, spec=spec, threads=2)
+    one = hj.lyapunov_batch(hj.vector_field, y0, p, in_axes=hj.batch_axes(p), k=3, spec=spec, threads=1)
+    for name in ("exponents", "stderr", "final_state", "block_norm", "max_abs"):
+        np.testing.assert_array_equal(getattr(both, name), getattr(one, name), err_msg=name)
+    # Lane 4 alone, with its parameters as constants rather than per-lane inputs.
+    alone = hj.lyapunov_batch(hj.vector_field, y0[4:5], hj.HeliParams(I_x=0.29, I_y=float(p.I_y[4]), I_z=0.236),
+                              k=3, spec=spec)
+    np.testing.assert_array_equal(alone.exponents[0], both.exponents[4])
+    np.testing.assert_array_equal(alone.final_state[0], both.final_state[4])
+
+
+def test_full_spectrum_sums_to_divergence_native():
+    p = hj.HeliParams(I_x=0.29, I_y=0.55, I_z=0.5)
+    r = hj.lyapunov_batch(hj.vector_field, CHAOS_Y0[None], p, k=5, spec=HELI)
+    assert r.exponents[0].sum() == pytest.approx(-2.0 / p.tau, rel=1e-6)
+
+
+def test_unsupported_primitive_falls_back_to_xla():
+    def odd(t, y, args):
+        return -jax.lax.cumsum(y) * 0.1  # cumsum has no scalar transcription
+
+    with pytest.warns(UserWarning, match="using XLA"):
+        r = hj.lyapunov_batch(odd, np.ones((2, 3)), None, k=2, spec=SHORT)
+    ref = hj.lyapunov_spectrum(odd, jnp.ones(3), None, k=2, dt=SHORT.dt, t_transient=SHORT.t_transient,
+                               t_measure=SHORT.t_measure, t_renorm=SHORT.t_renorm, n_blocks=SHORT.n_blocks)
+    np.testing.assert_allclose(r.exponents[0], ref.exponents, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="cannot compile this field.*cumsum"):
+        hj.lyapunov_batch(odd, np.ones((2, 3)), None, k=2, spec=SHORT, backend="native")
+
+
+def test_bad_batch_input_is_refused():
+    with pytest.raises(ValueError, match="dtype"):
+        hj.lyapunov_batch(lorenz, np.ones((1, 3)), (10.0, 28.0, 8 / 3), dtype="float16")
+    with pytest.raises(ValueError, match="backend"):
+        hj.lyapunov_batch(lorenz, np.ones((1, 3)), (10.0, 28.0, 8 / 3), backend="cuda")
+    with pytest.raises(ValueError, match="lanes, n"):
+        hj.lyapunov_batch(lorenz, np.ones(3), (10.0, 28.0, 8 / 3))
+
+
+FULL = hj.Benettin(dt=2e-3, t_transient=200.0, t_measure=300.0, t_renorm=0.1, n_blocks=20, norm_dims=3)
+
+
+@pytest.fixture(scope="module")
+def exits():
+    """A sink (Table 1 from the origin), a yaw run-away and a chaotic point; with and without early exits."""
+    p = hj.HeliParams(I_y=np.array([0.34, 0.3, 0.233]), I_z=np.array([0.28, 0.3, 0.236]),
+                      I_x=np.array([0.18, 0.29, 0.29]))
+    y0 = np.zeros((3, 5))
+    kw = dict(in_axes=hj.batch_axes(p), k=3, spec=FULL)
+    early = hj.lyapunov_batch(hj.vector_field, y0, p, early_exit=hj.EarlyExit(), **kw)
+    full = hj.lyapunov_batch(hj.vector_field, y0, p, **kw)
+    return p, early, full
+
+
+def test_sink_stops_with_eigenvalue_exponents_and_same_label(exits):
+    p, early, full = exits
+    assert early.exit[0] == _native.EXIT_SINK and full.exit[0] == 0
+    E = early.final_state[0]
+    p0 = hj.HeliParams()
+    assert np.max(np.abs(np.asarray(hj.vector_field(0.0, jnp.asarray(E), p0)))) < 1e-8
+    re = np.sort(np.linalg.eigvals(np.asarray(hj.jacobian(hj.vector_field, jnp.asarray(E), p0))).real)[::-1][:3]
+    np.testing.assert_allclose(early.exponents[0], re, rtol=1e-10)
+    # The full run's finite-time estimate tends to the same limit.
+    np.testing.assert_allclose(full.exponents[0], re, atol=5 * np.max(full.stderr[0]) + 3 / FULL.t_measure)
+    assert classify(early, FULL.t_measure)[0] == classify(full, FULL.t_measure)[0] == Regime.SINK
+
+
+def test_runaway_stops_early_with_same_label(exits):
+    _, early, full = exits
+    assert early.exit[1] == _native.EXIT_UNBOUNDED
+    assert FULL.n_blocks // 2 <= early.blocks_used[1] < FULL.n_blocks
+    assert np.isnan(early.block_norm[1, early.blocks_used[1]:]).all()
+    assert classify(early, FULL.t_measure)[1] == classify(full, FULL.t_measure)[1] == Regime.UNBOUNDED
+
+
+def test_undecided_points_run_in_full(exits):
+    _, early, full = exits
+    assert early.exit[2] == 0 and early.blocks_used[2] == FULL.n_blocks
+    np.testing.assert_array_equal(early.exponents[2], full.exponents[2])
+
+
+def test_diverged_lane_stops_and_reports_status():
+    spec = hj.Benettin(dt=0.2, t_transient=50.0, t_measure=10.0, t_renorm=0.2, n_blocks=2)
+    r = hj.lyapunov_batch(hj.vector_field, CHAOS_Y0[None], hj.HeliParams(I_z=0.01), k=2, spec=spec)
+    assert r.status[0] in (hj.Status.NONFINITE, hj.Status.ESCAPED)
+    assert np.isnan(r.exponents[0]).all()
+    assert np.isfinite(r.final_state[0]).all()  # the last good state
+
+
+def test_float32_agrees_with_float64_on_a_sink():
+    p = hj.HeliParams()
+    spec = hj.Benettin(dt=2e-3, t_transient=100.0, t_measure=100.0, t_renorm=0.1, n_blocks=10, norm_dims=3)
+    r64 = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), p, k=2, spec=spec)
+    r32 = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), p, k=2, spec=spec, dtype="float32")
+    assert r32.exponents.dtype == np.float32
+    err = np.hypot(r64.stderr[0], r32.stderr[0])
+    assert np.all(np.abs(r32.exponents[0] - r64.exponents[0]) < 3 * err + 1e-3)
+    assert classify(r32, spec.t_measure)[0] == classify(r64, spec.t_measure)[0] == Regime.SINK
