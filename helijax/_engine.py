@@ -30,7 +30,6 @@ from jaxtyping import ArrayLike, Float, PyTree
 
 from . import _native
 from ._lyapunov import Benettin, LyapunovResult, kaplan_yorke, lyapunov_kernel, summarise
-from ._status import Status
 
 BACKENDS = ("auto", "native", "xla")
 DTYPES = ("float64", "float32")
