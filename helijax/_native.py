@@ -313,6 +313,29 @@ def one_lane(lane, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, nor
                         ss += e * e
                     scatter = math.sqrt(ss / max(nblk - 2, 1))
                     se = scatter / math.sqrt(sxx)
+                    # Dominance against the scatter about a parabola (as _regimes.curved_scatter).
+                    mu = 0.0
+                    for i in range(nblk):
+                        mu += (i + 0.5 - mt) ** 2
+                    mu /= nblk
+                    pu = 0.0
+                    for i in range(nblk):
+                        pu += ((i + 0.5 - mt) ** 2 - mu) * (i + 0.5 - mt)
+                    pu /= sxx
+                    uu = 0.0
+                    ru = 0.0
+                    for i in range(nblk):
+                        u = (i + 0.5 - mt) ** 2 - mu - pu * (i + 0.5 - mt)
+                        e = out_bnorm[lane, i] - (my + slope * (i + 0.5 - mt))
+                        uu += u * u
+                        ru += e * u
+                    c2 = ru / uu if uu > 0 else 0.0
+                    sq = 0.0
+                    for i in range(nblk):
+                        u = (i + 0.5 - mt) ** 2 - mu - pu * (i + 0.5 - mt)
+                        e = out_bnorm[lane, i] - (my + slope * (i + 0.5 - mt)) - c2 * u
+                        sq += e * e
+                    qscatter = math.sqrt(sq / max(nblk - 3, 1))
                     h = nblk // 2
                     lt = 0.0
                     ly = 0.0
@@ -328,7 +351,7 @@ def one_lane(lane, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, nor
                         lxy += (i + 0.5 - lt) * (out_bnorm[lane, i] - ly)
                     late = lxy / lxx
                     rise = slope * (nblk - 1)
-                    if slope > unb_sigma * se and rise > unb_dom * scatter and late >= unb_late * slope:
+                    if slope > unb_sigma * se and rise > unb_dom * qscatter and late >= unb_late * slope:
                         ext = {EXIT_UNBOUNDED}
                         break
         out_status[lane] = status

@@ -85,6 +85,24 @@ def trend(y: Float[Array, "*b m"], t: Float[Array, " m"], mask=None):
     return slope, scatter / jnp.sqrt(sxx), scatter
 
 
+def curved_scatter(y: Float[Array, "*b m"], t: Float[Array, " m"], mask) -> Float[Array, "*b"]:
+    """Residual scatter of y(t) about its least-squares parabola: the noise, not the curvature."""
+    y = jnp.asarray(y)
+    w = mask.astype(y.dtype)
+    cnt = jnp.sum(w, axis=-1, keepdims=True)
+    tm = jnp.sum(w * t, axis=-1, keepdims=True) / cnt
+    ym = jnp.sum(jnp.where(mask, y, 0.0), axis=-1, keepdims=True) / cnt
+    tc = jnp.where(mask, t - tm, 0.0)
+    sxx = jnp.sum(tc**2, axis=-1, keepdims=True)
+    r = jnp.where(mask, y - ym - jnp.sum(tc * jnp.where(mask, y - ym, 0.0), axis=-1, keepdims=True) / sxx * tc, 0.0)
+    u = jnp.where(mask, tc**2 - jnp.sum(tc**2, axis=-1, keepdims=True) / cnt, 0.0)
+    u = u - jnp.sum(u * tc, axis=-1, keepdims=True) / sxx * tc
+    uu = jnp.sum(u**2, axis=-1, keepdims=True)
+    c2 = jnp.where(uu > 0, jnp.sum(r * u, axis=-1, keepdims=True) / jnp.where(uu > 0, uu, 1.0), 0.0)
+    rq = jnp.where(mask, r - c2 * u, 0.0)
+    return jnp.sqrt(jnp.sum(rq**2, axis=-1) / jnp.maximum(cnt[..., 0] - 3, 1))
+
+
 def growth(block_norm: Float[Array, "*b m"], t_block: float):
     """(slope, slope s.e., is_unbounded) of the per-block norms; slope in units/s.
 
@@ -95,7 +113,11 @@ def growth(block_norm: Float[Array, "*b m"], t_block: float):
     m = block_norm.shape[-1]
     t = (jnp.arange(m) + 0.5) * t_block
     mask = jnp.isfinite(block_norm)
-    slope, se, scatter = trend(block_norm, t, mask)
+    slope, se, _ = trend(block_norm, t, mask)
+    # Dominance is judged against the noise about a parabola, so that an
+    # accelerating run-away (whose curvature a straight line misfits) is not
+    # mistaken for a bounded orbit.
+    scatter = curved_scatter(block_norm, t, mask)
     cnt = jnp.sum(mask, axis=-1, keepdims=True)
     idx = jnp.arange(m)
     late, _, _ = trend(block_norm, t, mask & (idx >= cnt // 2))
