@@ -117,5 +117,11 @@ def test_growth_detects_sustained_trends_only():
     linear = 30.0 + 0.5 * t + rng.normal(scale=0.5, size=20)
     noisy_flat = 30.0 + rng.normal(scale=5.0, size=20)
     saturating = 30.0 + 100.0 * (1 - np.exp(-t / 60.0))  # settles onto an attractor
-    _, _, unb = growth(jnp.asarray(np.stack([linear, noisy_flat, saturating])), t_block)
-    assert unb.tolist() == [True, False, False]
+    # An accelerating spin-up, as at (I_y, I_z) = (0.975, 1.0) of Fig. 6c (|omega| 24 -> 38
+    # over 500 s): a straight line misfits its curvature by more than a tenth of its rise.
+    accelerating = 24.0 + 14.0 * (t / t[-1]) ** 3 + rng.normal(scale=0.01, size=20)
+    _, _, unb = growth(jnp.asarray(np.stack([linear, noisy_flat, saturating, accelerating])), t_block)
+    assert unb.tolist() == [True, False, False, True]
+    # Blocks not run (NaN, an early exit) are left out: the first half alone still decides.
+    half = np.where(np.arange(20) < 10, linear, np.nan)
+    assert bool(growth(jnp.asarray(half[None]), t_block)[2][0])
