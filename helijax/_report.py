@@ -46,9 +46,10 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig7_control.py", 20001),
     ("fig7_switch_on.py", 8),
 )
-#: Measured cost of the sweep kernel on this machine class (2 AMD EPYC cores,
-#: float64, k = 2-3): used only to announce the expected time of --full.
-NS_PER_POINT_STEP_2CORES = 400.0
+#: Measured cost of a point-step of the native backend on this machine class
+#: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
+#: make sweeps cheaper): used only to announce the expected time of --full.
+NS_PER_POINT_STEP_2CORES = 100.0
 R = Regime
 
 
