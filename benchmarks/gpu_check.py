@@ -45,14 +45,16 @@ def throughput(devices, lanes: int, steps: int, k: int, dtype: str) -> dict:
             "tangent_steps_per_s": lanes * steps / wall, "ok": int(np.sum(r.status == 0))}
 
 
-def agreement(devices, n: int, k: int) -> dict:
+def agreement(devices, n: int, k: int, backend: str = "xla") -> dict:
+    """float32 against float64 on an n x n (I_y, I_z) grid from the origin (I_x = 0.29)."""
     iy, iz = np.meshgrid(np.linspace(0.05, 1.0, n), np.linspace(0.05, 1.0, n), indexing="ij")
     p = hj.HeliParams(I_x=0.29, I_y=iy.ravel(), I_z=iz.ravel())
     spec = hj.Benettin(dt=2e-3, t_transient=200.0, t_measure=200.0, t_renorm=0.1, n_blocks=20, norm_dims=3)
     res = {}
     for dtype in ("float64", "float32"):
         res[dtype] = hj.lyapunov_batch(hj.vector_field, np.zeros((n * n, 5)), p, in_axes=hj.batch_axes(p), k=k,
-                                       spec=spec, backend="xla", dtype=dtype, devices=devices)
+                                       spec=spec, backend=backend, dtype=dtype, devices=devices,
+                                       early_exit=hj.EarlyExit() if backend == "native" else None)
     lab = {d: np.asarray(classify(r, spec.t_measure)) for d, r in res.items()}
     calm = lab["float64"] != Regime.CHAOTIC
     same = lab["float64"] == lab["float32"]
@@ -60,7 +62,13 @@ def agreement(devices, n: int, k: int) -> dict:
     d = np.abs(res["float32"].exponents[:, 0] - res["float64"].exponents[:, 0])
     se = np.hypot(res["float32"].stderr[:, 0], res["float64"].stderr[:, 0])
     z = d[both_ok] / np.maximum(se[both_ok], 1e-12)
-    return {"points": n * n, "non_chaotic": int(calm.sum()),
+    names = [m.name.lower() for m in Regime]
+    differ = [{"I_y": float(iy.ravel()[i]), "I_z": float(iz.ravel()[i]), "float64": names[lab["float64"][i]],
+               "float32": names[lab["float32"][i]], "L1_64": float(res["float64"].exponents[i, 0]),
+               "L1_32": float(res["float32"].exponents[i, 0]),
+               "exit_64": int(res["float64"].exit[i]), "exit_32": int(res["float32"].exit[i])}
+              for i in np.flatnonzero(~same)]
+    return {"points": n * n, "non_chaotic": int(calm.sum()), "label_differs": differ,
             "label_agreement_non_chaotic": float(same[calm].mean()) if calm.any() else float("nan"),
             "label_agreement_all": float(same.mean()), "max_abs_dL1": float(np.max(d[both_ok])),
             "frac_within_3se": float(np.mean(z <= 3.0)),
