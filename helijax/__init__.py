@@ -44,6 +44,8 @@ from ._runs import RunsSpec as RunsSpec  # noqa: E402
 from ._sweep import run_spec as run_spec  # noqa: E402
 from ._sweep import run_sweep as run_sweep  # noqa: E402
 from ._sweep import sweep_main as sweep_main  # noqa: E402
+from ._dask import ClusterError as ClusterError  # noqa: E402
+from ._dask import DaskExecutor as DaskExecutor  # noqa: E402
 from ._status import Status as Status  # noqa: E402
 
 try:

@@ -226,11 +226,17 @@ def _add_run(sub) -> None:
         help="run a sweep script (sweeps/NAME.py) into an HDF5 file",
         description="Run a sweep script: the same as `python SCRIPT --out FILE.h5 ...`.",
         epilog="example:\n  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --resolution 32\n"
-        "  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --resume   # after Ctrl-C or a crash",
+        "  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --resume   # after Ctrl-C or a crash\n"
+        "  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --executor dask-local --workers 2\n"
+        "  helijax run sweeps/fig6c_inertia_map.py --out fig6c.h5 --executor dask --scheduler tls://HOST:8786 \\\n"
+        "      --tls-ca-file ca.pem --tls-cert client.pem --tls-key client.key\n"
+        "`helijax run SCRIPT --help` lists every option of the script.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("script", help="a sweep script defining build(resolution) -> SweepSpec")
-    p.add_argument("args", nargs=argparse.REMAINDER, help="--out FILE.h5 [--resolution N] [--resume]")
+    p.add_argument("args", nargs=argparse.REMAINDER,
+                   help="--out FILE.h5 [--resolution N] [--resume] [--executor {in-process,dask-local,dask}] "
+                   "[--workers N] [--scheduler ADDRESS] [--tls-ca-file F --tls-cert F --tls-key F]")
     p.set_defaults(func=_cmd_run)
 
 
