@@ -19,6 +19,8 @@ from ._equilibria import jacobian as jacobian  # noqa: E402
 from ._integrate import RK4 as RK4  # noqa: E402
 from ._integrate import Trajectory as Trajectory  # noqa: E402
 from ._integrate import simulate as simulate  # noqa: E402
+from ._engine import EarlyExit as EarlyExit  # noqa: E402
+from ._engine import lyapunov_batch as lyapunov_batch  # noqa: E402
 from ._lyapunov import Benettin as Benettin  # noqa: E402
 from ._lyapunov import LyapunovResult as LyapunovResult  # noqa: E402
 from ._lyapunov import kaplan_yorke as kaplan_yorke  # noqa: E402

@@ -215,6 +215,16 @@ import numba
 F = np.{dtype}
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def status_of(finite, vabs, max_norm):
+    # As _lyapunov._benettin: non-finite first, then the escape bound.
+    if not finite:
+        return {NONFINITE}
+    if vabs > max_norm:
+        return {ESCAPED}
+    return 0
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def one_lane(lane, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm_dims, sink_tol, sink_exit,
              unb_exit, unb_min, unb_sigma, unb_dom, unb_late, out_y, out_blogs, out_bnorm, out_status,
@@ -236,12 +246,8 @@ def one_lane(lane, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, nor
                 t = t0 + F(s + j) * dt
 {state_code}
             s += m
-            fin = {all_finite}
             vabs = {vabs}
-            if not fin:
-                status = {NONFINITE}
-            elif vabs > max_norm:
-                status = {ESCAPED}
+            status = status_of({all_finite}, vabs, max_norm)
             if status != 0:
 {restore_good}
                 break
@@ -267,12 +273,8 @@ def one_lane(lane, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, nor
 {tan_code}
                     it += spr
 {mgs}
-                    fin = {all_finite} and {logs_finite}
                     vabs = {vabs}
-                    if not fin:
-                        status = {NONFINITE}
-                    elif vabs > max_norm:
-                        status = {ESCAPED}
+                    status = status_of({all_finite} and {logs_finite}, vabs, max_norm)
                     if status != 0:
 {restore_good_r}
                         failed = True

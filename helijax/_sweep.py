@@ -24,9 +24,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array
 
-from ._lyapunov import Benettin, lyapunov_kernel
+from ._engine import BACKENDS, DTYPES, EarlyExit, lyapunov_batch, resolve_backend
+from ._lyapunov import Benettin, LyapunovResult
 from ._model import (
     PARAM_NAMES,
     PARAM_UNITS,
@@ -45,7 +46,7 @@ from ._store import StoreError
 
 #: Outputs a sweep can store per point.
 OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor",
-           "dt")
+           "dt", "exit")
 #: A point whose run diverged is recomputed at dt / REFINE_FACTOR, up to ``refine`` times.
 REFINE_FACTOR = 4
 #: A final state within this distance (relative to |E|, floor 1) of a known
@@ -146,6 +147,13 @@ class SweepSpec:
     #: Diverged points (RK4 unstable at dt, e.g. at small inertias) are
     #: recomputed at dt/4, dt/16, ... up to ``refine`` times; ``dt`` records the step used.
     refine: int = 2
+    #: "auto" (native on CPU where numba is installed, else XLA), "native" or "xla"; see ``helijax._engine``.
+    backend: str = "auto"
+    #: "float64" or "float32" (faster on GPUs; see the README for where it differs).
+    dtype: str = "float64"
+    #: Stop points that converged to a sink or run away early (native backend);
+    #: the ``exit`` output says which did. Off: every point runs the full time.
+    early_exit: bool = True
 
     def __post_init__(self):
         object.__setattr__(self, "axes", tuple(self.axes))
@@ -187,6 +195,17 @@ class SweepSpec:
             raise SweepError(f"k must be an integer in 2..5 (regimes need L1 and L2), got {self.k!r}")
         if self.tile_size is not None and not (isinstance(self.tile_size, int) and self.tile_size >= 1):
             raise SweepError(f"tile_size must be a positive integer, got {self.tile_size!r}")
+        if self.backend not in BACKENDS:
+            raise SweepError(f"backend must be one of {BACKENDS}, got {self.backend!r}"
+                             f"{did_you_mean(str(self.backend), BACKENDS)}")
+        if self.dtype not in DTYPES:
+            raise SweepError(f"dtype must be one of {DTYPES}, got {self.dtype!r}{did_you_mean(str(self.dtype), DTYPES)}")
+        if not isinstance(self.early_exit, bool):
+            raise SweepError(f"early_exit must be True or False, got {self.early_exit!r}")
+        try:
+            resolve_backend(self.backend)
+        except ValueError as exc:
+            raise SweepError(str(exc)) from None
 
     # Grid geometry.
     @property
@@ -236,6 +255,11 @@ class SweepSpec:
             "tile_size": self.tile_size,
             "attractors": {k: list(v) for k, v in self.attractors.items()},
             "refine": self.refine,
+            # The backend that runs it here ("auto" resolved): the two round
+            # differently, so a file is never continued on the other one.
+            "backend": resolve_backend(self.backend),
+            "dtype": self.dtype,
+            "early_exit": self.early_exit,
         }
 
     def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -258,12 +282,10 @@ class SweepSpec:
         return HeliParams(**self.params, **{k: float(v[0]) for k, v in pv.items()}), y0[0]
 
 
-def point_kernel(spec: SweepSpec, y0: Float[Array, " 5"], params: HeliParams) -> dict[str, Array]:
-    """Everything a sweep stores for one point: exponents, regime, diagnostics. Jittable, vmappable."""
-    ben = spec.benettin()
-    r = lyapunov_kernel(vector_field, ben, y0, params, k=spec.k)
-    slope, slope_se, _ = growth(r.block_norm, ben.t_measure / ben.n_blocks)
-    regime = classify(r, ben.t_measure)
+def point_outputs(spec: SweepSpec, r: LyapunovResult, t_measure: float) -> dict[str, Array]:
+    """Everything a sweep stores for one point, from its Lyapunov run. Jittable, vmappable."""
+    slope, slope_se, _ = growth(r.block_norm, t_measure / spec.n_blocks)
+    regime = classify(r, t_measure)
     attractor = jnp.asarray(-1, jnp.int8)
     if spec.attractors:
         E = jnp.asarray(list(spec.attractors.values()))
@@ -282,73 +304,43 @@ def point_kernel(spec: SweepSpec, y0: Float[Array, " 5"], params: HeliParams) ->
         "max_abs": r.max_abs,
         "omega_growth": slope,
         "omega_growth_stderr": slope_se,
+        "exit": r.exit.astype(jnp.int8),
     }
 
 
 class TileRunner:
-    """Computes tiles of one spec: a jitted, vmapped kernel sharded over local devices."""
+    """Computes tiles of one spec: the batch engine on the tile's lanes, then the per-point outputs."""
 
     def __init__(self, spec: SweepSpec, devices: Sequence[Any] | None = None):
         self.spec = spec
         self.devices = list(devices or jax.local_devices())
+        self.backend = resolve_backend(spec.backend, self.devices)
         self.tile_size = spec.resolved_tile_size(len(self.devices))
-        nd = len(self.devices)
-        # Pad every tile to a multiple of the device count: one compile, even shards.
-        self.lanes = int(math.ceil(self.tile_size / nd) * nd)
-        self._fn = None
-        self._sub: dict[int, TileRunner] = {}
+        self._post = jax.jit(jax.vmap(lambda r: point_outputs(spec, r, spec.t_measure)))
 
-    def _compile(self, params: HeliParams):
-        spec = self.spec
-        return jax.jit(jax.vmap(lambda y, p: point_kernel(spec, y, p), in_axes=(0, batch_axes(params))))
-
-    def _run(self, flat: np.ndarray) -> dict[str, np.ndarray]:
-        n = len(flat)
-        padded = np.concatenate([flat, np.full(self.lanes - n, flat[-1])]) if n < self.lanes else flat
-        y0, pvals = self.spec.point_inputs(padded)
-        if self._fn is None:
-            self._fn = self._compile(HeliParams(**self.spec.params, **{k: jnp.asarray(v[:1]) for k, v in pvals.items()}))
-        # One shard per device, each the same single-device program, dispatched
-        # asynchronously so the devices run in parallel. (shard_map compiles the
-        # shards as one SPMD program that rounds differently from a single-device
-        # run; this way a point's result does not depend on the device count.)
-        nd = len(self.devices)
-        m = self.lanes // nd
-        # All inputs go to their devices straight from host memory before any
-        # dispatch: an array made on device 0 while device 0 computes would
-        # queue behind that computation and serialise the devices.
-        inputs = []
-        for d, dev in enumerate(self.devices):
-            sl = slice(d * m, (d + 1) * m)
-            params = HeliParams(**self.spec.params, **{k: jax.device_put(v[sl], dev) for k, v in pvals.items()})
-            inputs.append((jax.device_put(y0[sl], dev), params))
-        futures = [self._fn(y, p) for y, p in inputs]
-        out = {k: np.concatenate([np.asarray(f[k]) for f in futures]) for k in futures[0]}
-        return {k: v[:n].copy() for k, v in out.items()}
+    def _run(self, flat: np.ndarray, level: int = 0) -> dict[str, np.ndarray]:
+        y0, pvals = self.spec.point_inputs(flat)
+        params = HeliParams(**self.spec.params, **pvals)
+        r = lyapunov_batch(vector_field, y0, params, in_axes=batch_axes(params), k=self.spec.k,
+                           spec=self.spec.benettin(level), backend=self.backend, dtype=self.spec.dtype,
+                           early_exit=EarlyExit() if self.spec.early_exit else None, devices=self.devices)
+        out = self._post(jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64) if
+                                                jnp.issubdtype(np.asarray(x).dtype, np.floating) else x, r))
+        return {k: np.asarray(v).copy() for k, v in out.items()}
 
     def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        flat = np.asarray(flat)
         out = self._run(flat)
         out["dt"] = np.full(len(flat), self.spec.dt)
         for level in range(1, self.spec.refine + 1):
             bad = np.flatnonzero(out["status"] != Status.OK)
             if bad.size == 0:
                 break
-            sub = self._refined(level)
-            for i in range(0, bad.size, sub.tile_size):
-                idx = bad[i:i + sub.tile_size]
-                res = sub._run(flat[idx])
-                for k, v in res.items():
-                    out[k][idx] = v
-                out["dt"][idx] = sub.spec.dt
+            res = self._run(flat[bad], level)
+            for k, v in res.items():
+                out[k][bad] = v
+            out["dt"][bad] = self.spec.dt / REFINE_FACTOR**level
         return out
-
-    def _refined(self, level: int) -> TileRunner:
-        if level not in self._sub:
-            nd = len(self.devices)
-            spec = dataclasses.replace(self.spec, dt=self.spec.dt / REFINE_FACTOR**level, refine=0,
-                                       tile_size=min(self.lanes, 8 * nd))
-            self._sub[level] = TileRunner(spec, self.devices)
-        return self._sub[level]
 
 
 # --- the file layout -------------------------------------------------------------
@@ -380,6 +372,11 @@ def _variables(spec: SweepSpec):
             "description": f"final state within {ATTRACTOR_RTOL:g} relative of the equilibrium, on a sink"}, -1)],
         "dt": [Variable("dt", "float64", (), "s", "RK4 step used (dt/4, dt/16 where the spec's step diverged)",
                         {}, nanf)],
+        "exit": [Variable("exit", "int8", (), "1", "how the point's run ended", {
+            "flag_values": [0, 1, 2], "flag_meanings": "full_run equilibrium unbounded_early",
+            "description": "equilibrium: converged, exponents are the Jacobian's eigenvalues there; "
+                           "unbounded_early: run-away detected after part of t_measure (see helijax._engine.EarlyExit)"},
+            -1)],
         "omega_growth": [
             Variable("omega_growth", "float64", (), "rad/s^2", "growth rate of block-mean |omega| (LSQ slope)", {}, nanf),
             Variable("omega_growth_stderr", "float64", (), "rad/s^2", "standard error of omega_growth", {}, nanf),
@@ -486,25 +483,44 @@ def run_sweep(
     finished ones kept; a file whose config differs is refused. Every tile is
     written and flushed as it finishes, so a crash loses at most the tile in
     flight. Ctrl-C stops after the current tile and leaves a resumable file.
+
+    ``executor`` says where the tiles run: in this process by default, on a
+    dask.distributed cluster with a :class:`helijax.DaskExecutor`; any callable
+    ``(runner, todo) -> iterator of (tile, data)`` works. One with ``open() ->
+    (name, workers)`` and ``close()`` is opened before the file is touched and
+    closed at the end; its name and worker count go to the progress bar and
+    the file's provenance. This process stays the only writer of the file.
     """
+    check_output_path(out)
+    if os.path.exists(out) and not resume:
+        raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
+    ex = executor or _in_process
+    if not hasattr(ex, "open"):
+        return _run_sweep(spec, out, resume, progress, config_text, ex, getattr(ex, "name", "in-process"), 1)
+    name, workers = ex.open()
+    try:
+        return _run_sweep(spec, out, resume, progress, config_text, ex, name, workers)
+    finally:
+        ex.close()
+
+
+def _run_sweep(spec, out, resume, progress, config_text, executor, executor_name, workers) -> dict[str, Any]:
     from ._store import Axis as StoreAxis
     from ._store import SweepStore
 
-    check_output_path(out)
     runner = TileRunner(spec)
     config = spec.config()
     if resume and os.path.exists(out):
         store = SweepStore.resume(out, config=config)
     else:
-        if os.path.exists(out):
-            raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
         axes = [StoreAxis(a.name, np.asarray(a.values), PARAM_UNITS.get(a.name) or STATE_UNITS[a.name],
                           _LONG_NAMES.get(a.name, a.name)) for a in spec.axes]
         extra = {
             "exponent": (np.arange(1, spec.k + 1), "1", "exponent index (1 = largest)"),
             "state": (list(STATE_NAMES), "1", "state component of Eq. 12"),
         }
-        attrs = {**provenance(), "start_time": _now(), "sweep_name": spec.name, "description": spec.description,
+        attrs = {**provenance(executor_name, workers), "start_time": _now(), "sweep_name": spec.name,
+                 "description": spec.description,
                  "attractor_states_json": json.dumps({k: list(v) for k, v in spec.attractors.items()})}
         store = SweepStore.create(out, axes=axes, variables=_variables(spec), extra_coords=extra,
                                   tile_size=runner.tile_size, config=config,
@@ -518,8 +534,11 @@ def run_sweep(
         pending = store.pending()
         todo = [(t, np.arange(*store.tile_range(t))) for t in pending]
         total = sum(len(f) for _, f in todo)
-        bar = _progress(total, spec.name, progress)
-        tiles = (executor or _in_process)(runner, todo)
+        on = "" if executor_name == "in-process" else f" on {executor_name} ({workers} worker{'s' * (workers != 1)})"
+        bar = _progress(total, spec.name + on, progress)
+        if on and not progress:
+            print(f"{spec.name}: {len(todo)} tiles{on}", file=sys.stderr, flush=True)
+        tiles = executor(runner, todo)
         try:
             for tile, data in tiles:
                 store.write_tile(tile, {k: v for k, v in data.items() if k in names})
@@ -538,18 +557,20 @@ def run_sweep(
             left = len(store.pending())
             store.set_attrs(wall_time_s=prev + wall, end_time=_now(), complete=int(left == 0))
     return {"path": out, "points": done_points, "wall_s": wall, "complete": left == 0,
-            "interrupted": interrupted, "tiles_left": left}
+            "interrupted": interrupted, "tiles_left": left, "executor": executor_name, "workers": workers}
 
 
 def run_spec(spec, out: str, *, resume: bool = False, progress: bool = True,
-             config_text: str | None = None) -> dict[str, Any]:
+             config_text: str | None = None, executor=None) -> dict[str, Any]:
     """Run a :class:`SweepSpec` (grid) or a ``RunsSpec`` (trajectories) into ``out``."""
     from ._runs import RunsSpec, run_runs, runs_exist
 
     if isinstance(spec, SweepSpec):
-        return run_sweep(spec, out, resume=resume, progress=progress, config_text=config_text)
+        return run_sweep(spec, out, resume=resume, progress=progress, config_text=config_text, executor=executor)
     if not isinstance(spec, RunsSpec):
         raise SweepError(f"build() must return a SweepSpec or RunsSpec, got {type(spec).__name__}")
+    if executor is not None:
+        raise SweepError(f"{spec.name} is a RunsSpec (trajectories), which runs in-process; drop --executor")
     check_output_path(out)
     if os.path.exists(out):
         if not resume:
@@ -611,12 +632,17 @@ def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | N
     ap.add_argument("--resolution", type=int, default=None, help="points per axis (default: the script's)")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from . import _dask
+
+    _dask.add_cli_options(ap)
     args = ap.parse_args(argv)
     try:
         if args.resolution is not None and args.resolution < 1:
             raise SweepError(f"--resolution must be >= 1, got {args.resolution}")
+        executor = _dask.from_cli(args)
         spec = build(args.resolution)
-        summary = run_spec(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source)
+        summary = run_spec(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source,
+                           executor=executor)
     except (ValueError, OSError, StoreError) as exc:
         print(f"helijax: error: {exc}", file=sys.stderr)
         return 2

@@ -108,7 +108,10 @@ def _cmd_point(args) -> int:
     import jax.numpy as jnp
 
     from ._equilibria import exact_exponents, find_equilibria
-    from ._lyapunov import Benettin, lyapunov_spectrum
+    import jax
+
+    from ._engine import lyapunov_batch, resolve_backend
+    from ._lyapunov import Benettin
     from ._model import divergence, parse_state, vector_field
     from ._status import Status
 
@@ -142,11 +145,11 @@ def _cmd_point(args) -> int:
         out["equilibria_search"] = {"n_starts": args.n_starts, "wall_s": time.perf_counter() - t}
     if want_ly:
         t = time.perf_counter()
-        r = lyapunov_spectrum(
-            vector_field, jnp.asarray(y0), params, k=args.n_exponents, dt=spec.dt,
-            t_transient=spec.t_transient, t_measure=spec.t_measure, t_renorm=spec.t_renorm,
-            n_blocks=spec.n_blocks,
-        )
+        # The batch engine on one lane: the same code, hence the same bits, as
+        # this point inside a sweep with the same settings (no early exit here:
+        # a single point runs its full time).
+        r = lyapunov_batch(vector_field, y0[None], params, k=args.n_exponents, spec=spec)
+        r = jax.tree_util.tree_map(lambda x: x[0], r)
         lam = np.asarray(r.exponents)
         out["lyapunov"] = {
             "exponents": lam.tolist(),
@@ -157,7 +160,8 @@ def _cmd_point(args) -> int:
             "divergence": float(divergence(params)) if float(params.k) == 0.0 else None,
             "final_state": np.asarray(r.final_state).tolist(),
             "settings": {"dt": spec.dt, "t_transient": spec.t_transient, "t_measure": spec.t_measure,
-                         "t_renorm": spec.t_renorm, "n_blocks": spec.n_blocks, "method": "Benettin QR, RK4"},
+                         "t_renorm": spec.t_renorm, "n_blocks": spec.n_blocks, "method": "Benettin QR, RK4",
+                         "backend": resolve_backend("auto")},
             "wall_s": time.perf_counter() - t,
         }
         # An orbit that ends on an equilibrium has exact exponents: the real
