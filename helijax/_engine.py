@@ -143,7 +143,7 @@ def _run_xla(f, y0, args, in_axes, k, spec, t0, devices) -> LyapunovResult:
     nd = min(len(devs), L)
     # Lanes per device padded to a power of two: a bounded set of shapes, so
     # tiles of any size (refinement reruns, the last tile) compile a few times at most.
-    m = 1 << max(3, math.ceil(math.log2(math.ceil(L / nd))))
+    m = len(bucket(math.ceil(L / nd)))
     pad = np.concatenate([np.arange(L), np.full(m * nd - L, L - 1)])
     # One shard per device, each the same single-device program, dispatched
     # asynchronously so the devices run in parallel. (shard_map compiles the
@@ -180,13 +180,27 @@ def _run_native(f, y0, args, in_axes, k, spec, t0, dtype, early, threads) -> Lya
     return r
 
 
+_jac_cache: dict[Any, Callable] = {}
+
+
+def bucket(n: int) -> np.ndarray:
+    """Indices 0..n-1 padded (repeating the last) to the next power of two >= 8."""
+    m = 1 << max(3, math.ceil(math.log2(max(n, 1))))
+    return np.concatenate([np.arange(n), np.full(m - n, n - 1)])
+
+
 def _fill_sinks(f, r, t_end, lanes, args, in_axes, k, spec, t0, dtype, ee, threads, y0) -> LyapunovResult:
     """Exponents of lanes that converged: Jacobian eigenvalues; marginal ones rerun in full."""
     from ._regimes import C_BIAS
 
-    sub = _take(args, in_axes, lanes)
-    J = np.asarray(jax.vmap(lambda t, y, a: jax.jacfwd(lambda u: f(t, u, a))(y), in_axes=(0, 0, in_axes))(
-        jnp.asarray(t_end[lanes]), jnp.asarray(r.final_state[lanes]), sub), dtype=float)
+    # Padded to a power of two: a bounded set of shapes to compile.
+    padded = lanes[bucket(len(lanes))]
+    key = (f, str(in_axes), jax.tree_util.tree_structure(args))
+    jac = _jac_cache.get(key)
+    if jac is None:
+        jac = _jac_cache[key] = jax.jit(jax.vmap(lambda t, y, a: jax.jacfwd(lambda u: f(t, u, a))(y),
+                                                 in_axes=(0, 0, in_axes)))
+    J = np.asarray(jac(t_end[padded], r.final_state[padded], _take(args, in_axes, padded)), dtype=float)[:len(lanes)]
     re = np.sort(np.linalg.eigvals(J).real, axis=-1)[:, ::-1][:, :k]
     ok = re[:, 0] < -2.0 * C_BIAS / spec.t_measure
     acc = lanes[ok]

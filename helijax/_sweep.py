@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from ._engine import BACKENDS, DTYPES, EarlyExit, lyapunov_batch, resolve_backend
+from ._engine import BACKENDS, DTYPES, EarlyExit, bucket, lyapunov_batch, resolve_backend
 from ._lyapunov import Benettin, LyapunovResult
 from ._model import (
     PARAM_NAMES,
@@ -324,9 +324,12 @@ class TileRunner:
         r = lyapunov_batch(vector_field, y0, params, in_axes=batch_axes(params), k=self.spec.k,
                            spec=self.spec.benettin(level), backend=self.backend, dtype=self.spec.dtype,
                            early_exit=EarlyExit() if self.spec.early_exit else None, devices=self.devices)
-        out = self._post(jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64) if
-                                                jnp.issubdtype(np.asarray(x).dtype, np.floating) else x, r))
-        return {k: np.asarray(v).copy() for k, v in out.items()}
+        # Padded to a power of two (refinement reruns have any size): few compiles.
+        idx = bucket(len(flat))
+        out = self._post(jax.tree_util.tree_map(
+            lambda x: np.asarray(x, np.float64)[idx] if np.issubdtype(np.asarray(x).dtype, np.floating)
+            else np.asarray(x)[idx], r))
+        return {k: np.asarray(v)[:len(flat)].copy() for k, v in out.items()}
 
     def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
         flat = np.asarray(flat)
