@@ -259,6 +259,18 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
     return summarise(block_logs, block_norm, status, y_end, vmax, t_block)
 
 
+def _block_sum(xp, x):
+    """Sum over the blocks axis (-2); with NumPy in a fixed order, block by block,
+    so a lane's sum does not depend on how many lanes share the array (NumPy
+    picks pairwise or strided loops by shape)."""
+    if xp is jnp:
+        return jnp.sum(x, axis=-2)
+    acc = np.zeros(x.shape[:-2] + x.shape[-1:], x.dtype)
+    for b in range(x.shape[-2]):
+        acc = acc + x[..., b, :]
+    return acc
+
+
 def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float[ArrayLike, "*batch blocks"],
               status: Int[ArrayLike, "*batch"], final_state: Float[ArrayLike, "*batch n"],
               max_abs: Float[ArrayLike, "*batch"], t_block: float,
@@ -276,9 +288,9 @@ def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float
     mask = xp.arange(nb) < used[..., None]  # (*batch, blocks)
     cnt = xp.maximum(used, 1).astype(dtype)[..., None]
     blocks = block_logs / t_block
-    lam = xp.sum(xp.where(mask[..., None], blocks, 0.0), axis=-2) / cnt
+    lam = _block_sum(xp, xp.where(mask[..., None], blocks, 0.0)) / cnt
     dev = xp.where(mask[..., None], blocks - lam[..., None, :], 0.0)
-    err = xp.sqrt(xp.sum(dev**2, axis=-2) / xp.maximum(cnt - 1, 1) / cnt)
+    err = xp.sqrt(_block_sum(xp, dev**2) / xp.maximum(cnt - 1, 1) / cnt)
     order = xp.argsort(-lam, axis=-1)
     lam = xp.take_along_axis(lam, order, -1)
     err = xp.take_along_axis(err, order, -1)

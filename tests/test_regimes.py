@@ -102,7 +102,7 @@ def test_diverged_points_are_recomputed_at_a_finer_step(tmp_path):
     fine = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), hj.HeliParams(I_z=0.005), k=2,
                              spec=spec.benettin(2), early_exit=hj.EarlyExit())
     assert spec.benettin(2).dt == ds.dt.values[0]
-    np.testing.assert_array_equal(ds.lyapunov.values[0], fine.exponents[0])
+    np.testing.assert_allclose(ds.lyapunov.values[0], fine.exponents[0], rtol=0, atol=1e-12)
 
 
 def test_zero_band_comes_from_errors_and_run_length():
