@@ -74,18 +74,25 @@ def test_dask_local_equals_in_process_to_the_last_bit(local2, reference, tmp_pat
     assert ds.attrs["executor"] == "dask-local" and ds.attrs["workers"] == 2
 
 
-class KillWorkerAfterFirstTile:
-    """Runs a DaskExecutor and SIGKILLs a worker that holds a tile, once the first tile is written."""
+class Wrapped:
+    """An executor around a DaskExecutor: same name, opened and closed with it."""
 
     def __init__(self, ex):
         self.ex, self.name = ex, ex.name
-        self.yielded, self.victim = [], None
 
     def open(self):
         return self.ex.open()
 
     def close(self):
         self.ex.close()
+
+
+class KillWorkerAfterFirstTile(Wrapped):
+    """Runs a DaskExecutor and SIGKILLs a worker that holds a tile, once the first tile is written."""
+
+    def __init__(self, ex):
+        super().__init__(ex)
+        self.yielded, self.victim = [], None
 
     def __call__(self, runner, todo):
         tiles = self.ex(runner, todo)
@@ -221,15 +228,10 @@ def test_tls_scheduler_refuses_strangers_and_runs_the_cli_sweep(tls_cluster, ref
     assert ds.attrs["executor"] == "dask" and ds.attrs["workers"] == 1
 
 
-class KillSchedulerAfterFirstTile:
+class KillSchedulerAfterFirstTile(Wrapped):
     def __init__(self, ex, cluster):
-        self.ex, self.cluster, self.name = ex, cluster, ex.name
-
-    def open(self):
-        return self.ex.open()
-
-    def close(self):
-        self.ex.close()
+        super().__init__(ex)
+        self.cluster = cluster
 
     def __call__(self, runner, todo):
         tiles = self.ex(runner, todo)
