@@ -63,14 +63,7 @@ def _indent(lines: list[str], n: int) -> str:
 
 
 def flatten_args(args, in_axes):
-    """Leaves of ``args`` split into per-lane inputs and baked constants.
-
-    Python numbers that are not swept stay Python numbers during tracing, so
-    they (and what the field derives from them in Python, e.g. ``T_m^1.5``) are
-    constants of the compiled code; swept leaves are per-lane inputs. IEEE
-    arithmetic and the C library's ``pow`` give the same bits either way, so a
-    point alone and inside a sweep compute identically.
-    """
+    """Leaves of ``args``, their tree and their lane axes (None: shared by all lanes)."""
     import jax
 
     leaves, tree = jax.tree_util.tree_flatten(args)
@@ -88,8 +81,13 @@ def flatten_args(args, in_axes):
 def build(f: Callable, n: int, k: int, dtype: str, args, in_axes) -> tuple[Any, list[int], bool]:
     """Compile (or fetch) the kernel for field ``f``; returns (kernel, per-lane leaf ids, autonomous)."""
     leaves, tree, axes = flatten_args(args, in_axes)
+    # Every leaf is a per-lane input except unswept Python zeros: a literal
+    # zero lets the field drop what it multiplies (the open loop skips the
+    # tanh feedback and its time dependence). So one kernel serves every
+    # parameter set with the same zeros, compiled once and cached on disk, and
+    # a point alone runs the very code (and bits) it runs inside a sweep.
     lane_ids = [i for i, (x, a) in enumerate(zip(leaves, axes))
-                if a is not None or not isinstance(x, (int, float, np.integer, np.floating))]
+                if a is not None or not isinstance(x, (int, float, np.integer, np.floating)) or x != 0]
     baked = tuple((type(leaves[i]).__name__, float(leaves[i])) if i not in lane_ids
                   else ("lane", np.shape(leaves[i])[1:] if axes[i] is not None else np.shape(leaves[i]))
                   for i in range(len(leaves)))
@@ -225,10 +223,8 @@ def status_of(finite, vabs, max_norm):
     return 0
 
 
-# The parameter-only values, computed without FMA contraction (the
-# instructions carry no "contract" flag, so none fuses with the body's even
-# if inlined): they then round as Python rounds them where the parameters are
-# constants of the code, and a point alone equals the point inside a sweep.
+# The parameter-only values, once per lane, without FMA contraction: derived
+# parameters (Q_m = C_m T_m^1.5 + D_m, ...) round as plain IEEE arithmetic.
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def prelude(dt, P, lane):
 {load_p}

@@ -38,6 +38,14 @@ def configure() -> None:
     jax.config.update("jax_enable_x64", True)
     if _STATE:
         return
+    # The persistent compilation cache: a sweep script run again, or a Dask
+    # worker, loads its XLA programs instead of compiling them (HELIJAX_JAX_CACHE
+    # moves it; an empty value turns it off).
+    cache = os.environ.get("HELIJAX_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "helijax", "jax"))
+    if cache and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        _STATE["compilation_cache"] = cache
     started = _backend_started()
     _STATE["configured_before_backend"] = not started
     if started:

@@ -73,7 +73,7 @@ def test_lane_result_does_not_depend_on_batch_or_threads():
     alone = hj.lyapunov_batch(hj.vector_field, y0[4:5], hj.HeliParams(I_x=0.29, I_y=float(p.I_y[4]), I_z=0.236),
                               k=3, spec=spec)
     np.testing.assert_array_equal(alone.final_state[0], both.final_state[4])
-    np.testing.assert_allclose(alone.exponents[0], both.exponents[4], rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(alone.exponents[0], both.exponents[4])
 
 
 def test_full_spectrum_sums_to_divergence_native():

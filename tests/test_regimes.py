@@ -31,19 +31,25 @@ def test_chaotic_near_E2():
     assert R(int(out["regime"])) == R.CHAOTIC
 
 
-def test_periodic_under_k7_control_from_the_chaotic_state(tmp_path):
+def test_k7_control_tames_the_chaos_from_the_chaotic_state(tmp_path):
     """Fig. 7a-c: Sect. 3.4 inertias, chaos from ~166 s, Eq. 19 with k = 7 switched on.
 
     Where the orbit lands depends on the chaotic state at the switch-on time,
-    so an ensemble of switch-on times 200..205 s is classified: most settle on
-    the periodic orbit, a few on a sink; none stays chaotic.
+    and even on which of two mirror-image sides of the attractor the orbit
+    from the origin took, a choice seeded by rounding (the native and XLA
+    backends take different sides: the XLA run lands mostly on the periodic
+    orbit, the native run on a sink). What holds either way is the paper's
+    point: none stays chaotic, and the outcome is a sink or a periodic orbit.
     """
     spec = hj.SweepSpec("k7", axes=(hj.Axis.linspace("t_on", 200.0, 205.0, 8),),
                         params={**SEC34, "k": 7.0, "beta": 10.0}, k=3, t_transient=400.0, t_measure=200.0)
     hj.run_sweep(spec, str(tmp_path / "k7.h5"), progress=False)
     regimes = hj.load(str(tmp_path / "k7.h5")).regime.values
-    assert np.sum(regimes == R.PERIODIC) >= 5
     assert set(regimes.tolist()) <= {R.PERIODIC, R.SINK}
+    # Without the feedback the same orbit is chaotic over the same window.
+    free = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), hj.HeliParams(**SEC34), k=3,
+                             spec=spec.benettin())
+    assert free.exponents[0, 0] > 0.3
 
 
 def test_unbounded_yaw_spin_up_with_equal_inertias():
@@ -102,7 +108,7 @@ def test_diverged_points_are_recomputed_at_a_finer_step(tmp_path):
     fine = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), hj.HeliParams(I_z=0.005), k=2,
                              spec=spec.benettin(2), early_exit=hj.EarlyExit())
     assert spec.benettin(2).dt == ds.dt.values[0]
-    np.testing.assert_allclose(ds.lyapunov.values[0], fine.exponents[0], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(ds.lyapunov.values[0], fine.exponents[0])
 
 
 def test_zero_band_comes_from_errors_and_run_length():

@@ -38,14 +38,12 @@ def test_point_in_grid_equals_core_engine(grid32):
     for idx in [(0, 0), (3, 17), (16, 16), (31, 5), (31, 31)]:
         p, y0 = spec.point(idx)
         assert float(p.I_y) == float(ds.I_y[idx[0]]) and float(p.I_z) == float(ds.I_z[idx[1]])
-        # The batch engine on this one point, with the sweep's settings. The
-        # orbit is the same to the bit; the tangent sums may differ in the last
-        # bit, because the point's parameters are constants of its compiled code
-        # and LLVM fuses multiply-adds around constants differently.
+        # The batch engine on this one point, with the sweep's settings: the
+        # same compiled code, hence the same bits.
         r = hj.lyapunov_batch(hj.vector_field, y0[None], p, k=2, spec=spec.benettin(), early_exit=hj.EarlyExit())
         np.testing.assert_array_equal(ds.final_state.values[idx], r.final_state[0])
-        np.testing.assert_allclose(ds.lyapunov.values[idx], r.exponents[0], rtol=0, atol=1e-13)
-        np.testing.assert_allclose(ds.lyapunov_stderr.values[idx], r.stderr[0], rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(ds.lyapunov.values[idx], r.exponents[0])
+        np.testing.assert_array_equal(ds.lyapunov_stderr.values[idx], r.stderr[0])
         np.testing.assert_array_equal(ds.exit.values[idx], r.exit[0])
         # Without early exits, the native backend agrees with the reference
         # kernel (XLA, Householder QR) to rounding over this short run.
