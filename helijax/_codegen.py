@@ -19,6 +19,7 @@ the code rounds like the jaxpr (up to the libm used for transcendental functions
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -54,8 +55,7 @@ class Unsupported(NotImplementedError):
 class Emitter:
     """Accumulates scalar assignments; names invariant (parameter-only) values once, in a prelude."""
 
-    def __init__(self, dtype: str):
-        self.dtype = dtype
+    def __init__(self):
         self.prelude: list[str] = []
         self.body: list[str] = []
         self.invariant: set[str] = set()
@@ -72,9 +72,7 @@ class Emitter:
     def const(self, value: Any) -> str:
         if isinstance(value, (bool, np.bool_)):
             return "True" if value else "False"
-        if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
-            return self.assign(f"F({float(value)!r})", (), )
-        v = float(value)
+        v = float(value)  # ints too: the code computes in F, the float dtype
         if math.isnan(v):
             text = "F(np.nan)"
         elif math.isinf(v):
@@ -285,15 +283,12 @@ def names(prefix: str, shape) -> np.ndarray:
     return out
 
 
-_NAME = None
+_NAME = re.compile(r"[A-Za-z_][A-Za-z_0-9]*")
+_TEMP = re.compile(r"^v\d+$")
 
 
 def used_names(lines: list[str]) -> set[str]:
     """Names read by the right-hand sides of ``lines`` (and by bare statements)."""
-    import re
-
-    global _NAME
-    _NAME = _NAME or re.compile(r"[A-Za-z_][A-Za-z_0-9]*")
     out: set[str] = set()
     for line in lines:
         lhs, eq, rhs = line.partition(" = ")
@@ -308,14 +303,11 @@ def dce(lines: list[str], needed: set[str] | None = None) -> list[str]:
     (an assignment of the outputs) and every other statement are roots. With
     ``needed``, also keep the temporaries that set names (for a prelude read by other blocks).
     """
-    import re
-
-    temp = re.compile(r"^v\d+$")
     live = set(needed or ())
     keep = []
-    for i, line in enumerate(reversed(lines)):
+    for line in reversed(lines):
         lhs, eq, rhs = line.partition(" = ")
-        if eq and temp.match(lhs) and lhs not in live:
+        if eq and _TEMP.match(lhs) and lhs not in live:
             continue
         keep.append(line)
         live |= used_names([line])

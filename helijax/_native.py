@@ -142,7 +142,7 @@ def _build(f, n, k, dtype, leaves, tree, axes, lane_ids):
         j_tan = jax.make_jaxpr(tan_step)(sc, sc, yv, Qv, *lane_avals)
         j_field = jax.make_jaxpr(field)(sc, yv, *lane_avals)
 
-    em = cg.Emitter(dtype)
+    em = cg.Emitter()
     p_names = []
     p_arrays = []
     for j, i in enumerate(lane_ids):
