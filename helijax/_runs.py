@@ -50,7 +50,9 @@ class RunsSpec:
     """A set of runs on one time grid ``[0, t1]`` with ``n_save`` samples.
 
     ``lyapunov`` (a :class:`Benettin` spec, or None) adds each run's k
-    exponents from its own initial state, measured after ``t_transient``.
+    exponents, measured after ``t_transient`` on the orbit the file holds:
+    the RK4 run starts from the trajectory's state at ``t_transient`` (or at
+    ``t1`` if that is earlier) rather than from the initial state again.
     Trajectories use Dopri8 with tolerances ``rtol``/``atol``.
     """
 
@@ -88,6 +90,25 @@ class RunsSpec:
         }
 
 
+def _lyapunov_start(ts, ys, y0, ben: Benettin) -> tuple[np.ndarray, float, Benettin]:
+    """Where a run's spectrum starts: on the plotted orbit, not on a second integration from y0.
+
+    From a chaotic transient two integrations part within seconds (and, from
+    the Sect. 3.4 origin, may even turn chaotic on mirror-image sides of the
+    attractor), so a spectrum integrated afresh from y0 need not describe the
+    orbit in the figure. The RK4 run instead starts from the trajectory's last
+    saved state at or before ``t_transient``, and runs the rest of the
+    transient (whole RK4 steps) from there.
+    """
+    ok = np.all(np.isfinite(ys), axis=1)
+    j = np.flatnonzero(ok & (ts <= ben.t_transient + 1e-9))
+    if j.size == 0:
+        return y0, 0.0, ben
+    j = j[-1]
+    rest = int(np.floor((ben.t_transient - ts[j]) / ben.dt + 1e-9))
+    return ys[j], float(ts[j]), dataclasses.replace(ben, t_transient=rest * ben.dt)
+
+
 def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: str | None = None) -> dict[str, Any]:
     """Integrate every run of ``spec`` and write the runs file ``out``."""
     import sys
@@ -112,7 +133,8 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
         data[i] = np.asarray(tr.ys)
         status[i] = int(tr.status)
         if ben is not None:
-            r = lyapunov_batch(vector_field, np.asarray(run.y0)[None], p, k=spec.k, spec=ben)
+            y_start, t_start_ly, ben_i = _lyapunov_start(ts, data[i, :, :5], np.asarray(run.y0, float), ben)
+            r = lyapunov_batch(vector_field, y_start[None], p, k=spec.k, spec=ben_i, t0=t_start_ly)
             lam[i], err[i] = r.exponents[0], r.stderr[0]
             status[i] = max(status[i], int(r.status[0]))
             if spec.k >= 2:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+import helijax as hj
 from helijax import _store
 from helijax._store import RUNS_FORMAT, StoreError, load, write_runs
 
@@ -200,3 +201,20 @@ def test_load_refuses_other_files(tmp_path):
         f.attrs["helijax_format"] = "helijax-runs-0"
     with pytest.raises(StoreError, match="not a helijax sweep file .* or runs file"):
         load(path)
+
+
+def test_run_spectra_start_on_the_stored_orbit():
+    """A run's spectrum continues the trajectory in the file, not a second integration from y0."""
+    from helijax._runs import _lyapunov_start
+
+    ts = np.linspace(0.0, 10.0, 101)
+    ys = np.arange(101.0)[:, None] * np.ones((1, 5))
+    ben = hj.Benettin(dt=1e-3, t_transient=4.05, t_measure=2.0, t_renorm=0.1, n_blocks=2)
+    y, t0, b = _lyapunov_start(ts, ys, np.full(5, -1.0), ben)
+    assert t0 == pytest.approx(4.0) and y[0] == 40.0 and b.transient_steps == 50 and b.t_measure == 2.0
+    # A trajectory shorter than the transient: start at its end, run the rest.
+    y, t0, b = _lyapunov_start(ts[:31], ys[:31], np.full(5, -1.0), ben)
+    assert t0 == pytest.approx(3.0) and y[0] == 30.0 and b.transient_steps == 1050
+    # A trajectory that failed from the start: back to y0.
+    y, t0, b = _lyapunov_start(ts, np.full_like(ys, np.nan), np.full(5, -1.0), ben)
+    assert t0 == 0.0 and y[0] == -1.0 and b == ben
