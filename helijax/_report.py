@@ -504,7 +504,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     lam = f5.lyapunov.sel(run=run).values
     se = f5.lyapunov_stderr.sel(run=run).values
     rows.append(lyapunov_value_row("L1 of the Sect. 3.4 attractor", paper.L1_SEC34, lam[0], se[0],
-                                   "RK4 dt=1e-3, 300 s transient, 500 s measured"))
+                                   "RK4 dt=1e-3 from the Dopri8 orbit's state at 300 s, 500 s measured"))
     ctx.sections.append(("Fig. 5: chaos after a quiet start (I_x=0.29, I_y=0.233, I_z=0.236)",
                          f"Detected onset {t_on:.1f} s. Before it, omega_z drifts at {drift:.3f} rad/s^2 (no yaw "
                          f"damping, l_t T_t != Q_m cos a cos b) while omega_x, omega_y stay small: the slow spin-up "
@@ -592,7 +592,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         else:
             got_s, ok = got, got == claim
         rows.append(Row(f"control k = {name[1:]}, on at 200 s (Fig. 7)", claim, got_s,
-                        "Dopri8 trajectory; spectrum after 400 s", "agrees" if ok else "differs",
+                        "Dopri8 trajectory; RK4 spectrum from its state at 400 s", "agrees" if ok else "differs",
                         "" if ok else "outcome differs for this switch-on time"))
     sw = load(paths["fig7_switch_on"])
     labels = sw.attractor.attrs.get("flag_meanings", "").split()[1:]
