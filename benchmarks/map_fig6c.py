@@ -25,7 +25,8 @@ import numpy as np
 import helijax as hj
 from helijax._engine import resolve_backend
 from helijax._regimes import Regime
-from helijax._sweep import TileRunner, load_sweep_script
+from helijax._scripts import load_sweep_script
+from helijax._sweep import TileRunner
 from _common import cpu_model, finish
 
 HERE = os.path.dirname(os.path.abspath(__file__))

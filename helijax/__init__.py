@@ -39,13 +39,13 @@ from ._regimes import Regime as Regime  # noqa: E402
 from ._runtime import runtime_info as runtime_info  # noqa: E402
 from ._store import load as load  # noqa: E402
 from ._sweep import Axis as Axis  # noqa: E402
-from ._sweep import SweepError as SweepError  # noqa: E402
+from ._errors import SweepError as SweepError  # noqa: E402
 from ._sweep import SweepSpec as SweepSpec  # noqa: E402
 from ._runs import Run as Run  # noqa: E402
 from ._runs import RunsSpec as RunsSpec  # noqa: E402
-from ._sweep import run_spec as run_spec  # noqa: E402
+from ._scripts import run_spec as run_spec  # noqa: E402
 from ._sweep import run_sweep as run_sweep  # noqa: E402
-from ._sweep import sweep_main as sweep_main  # noqa: E402
+from ._scripts import sweep_main as sweep_main  # noqa: E402
 from ._dask import ClusterError as ClusterError  # noqa: E402
 from ._dask import DaskExecutor as DaskExecutor  # noqa: E402
 from ._status import Status as Status  # noqa: E402

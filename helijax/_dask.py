@@ -41,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from ._sweep import Axis, SweepError, SweepSpec, TileRunner
+from ._errors import SweepError
+from ._sweep import Axis, SweepSpec, TileRunner
 
 #: Executor names, as the ``--executor`` option spells them.
 EXECUTORS = ("in-process", "dask-local", "dask")
@@ -443,50 +444,3 @@ class DaskExecutor:
                 yield tile, data
         finally:
             self._cancel_pending()
-
-
-# --- options of sweep scripts and `helijax run` ----------------------------------
-
-
-def add_cli_options(parser) -> None:
-    """The executor options of a sweep script's command line."""
-    g = parser.add_argument_group("where the tiles run (Dask: see the README, 'Running on a cluster')")
-    g.add_argument("--executor", choices=EXECUTORS, default="in-process",
-                   help="in-process (default); dask-local: a LocalCluster here; dask: an existing cluster")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="dask-local: worker processes (default: one per core); dask: wait for N workers (default 1)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="dask: the scheduler, tcp://HOST:8786 or tls://HOST:8786, or a scheduler file (JSON)")
-    g.add_argument("--worker-timeout", type=float, default=WORKER_TIMEOUT, metavar="S",
-                   help="dask: seconds to wait for the workers (default %(default)g)")
-    g.add_argument("--tls-ca-file", default=None, metavar="PEM", help="TLS: the CA that signed every certificate")
-    g.add_argument("--tls-cert", default=None, metavar="PEM", help="TLS: this process's certificate")
-    g.add_argument("--tls-key", default=None, metavar="PEM", help="TLS: its private key (if not in --tls-cert)")
-
-
-def from_cli(args) -> DaskExecutor | None:
-    """The executor the options ask for (``None``: in-process), every option checked first."""
-    tls = [o for o, v in (("--tls-ca-file", args.tls_ca_file), ("--tls-cert", args.tls_cert),
-                          ("--tls-key", args.tls_key)) if v is not None]
-    if args.executor == "in-process":
-        given = [o for o, v in (("--workers", args.workers), ("--scheduler", args.scheduler)) if v is not None] + tls
-        if given:
-            raise SweepError(f"{given[0]} needs --executor dask or dask-local")
-        return None
-    if args.executor == "dask-local" and args.scheduler is not None:
-        raise SweepError("--scheduler is for --executor dask; dask-local starts its own")
-    if args.executor == "dask" and args.scheduler is None:
-        import dask
-
-        if not dask.config.get("scheduler-address", None):
-            raise SweepError("--executor dask needs --scheduler ADDRESS (or DASK_SCHEDULER_ADDRESS)")
-        args.scheduler = dask.config.get("scheduler-address")
-    if args.workers is not None and args.workers < 1:
-        raise SweepError(f"--workers must be >= 1, got {args.workers}")
-    security = None
-    if tls:
-        if args.tls_ca_file is None or args.tls_cert is None:
-            raise SweepError("TLS needs --tls-ca-file and --tls-cert (and --tls-key unless the key is in the cert)")
-        security = tls_security(args.tls_ca_file, args.tls_cert, args.tls_key)
-    return DaskExecutor(args.scheduler if args.executor == "dask" else None, workers=args.workers,
-                        security=security, worker_timeout=args.worker_timeout)

@@ -31,7 +31,8 @@ from ._lyapunov import Benettin
 from ._model import HeliParams, vector_field
 from ._regimes import Regime, zero_band
 from ._store import load
-from ._sweep import SweepError, load_sweep_script, run_spec
+from ._errors import SweepError
+from ._scripts import load_sweep_script, run_spec
 
 #: Per-figure jobs: sweep script, resolution in quick mode (None: the script's default = full).
 JOBS: tuple[tuple[str, int | None], ...] = (
@@ -620,7 +621,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
 
 
 def render(ctx: Context) -> str:
-    from ._sweep import provenance
+    from ._provenance import provenance
 
     prov = provenance()
     n_ok = sum(r.verdict == "agrees" for r in ctx.rows)

@@ -23,7 +23,8 @@ from ._lyapunov import Benettin
 from ._regimes import Regime, classify
 from ._model import EULER_NAMES, STATE_NAMES, STATE_UNITS, HeliParams, parse_state, vector_field
 from ._status import Status
-from ._sweep import SweepError, _now, check_output_path, provenance
+from ._errors import SweepError
+from ._provenance import _now, check_output_path, provenance
 
 
 @dataclasses.dataclass(frozen=True)

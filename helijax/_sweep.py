@@ -8,14 +8,10 @@ Nothing here is helicopter physics: the model is looked up by name.
 from __future__ import annotations
 
 import dataclasses
-import datetime as _dt
 import json
 import math
 import os
-import platform
 import signal
-import socket
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -41,8 +37,9 @@ from ._model import (
     vector_field,
 )
 from ._regimes import Regime, classify, growth
+from ._errors import SweepError
+from ._provenance import _now, check_output_path, provenance
 from ._status import Status
-from ._store import StoreError
 
 #: Outputs a sweep can store per point.
 OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor",
@@ -64,10 +61,6 @@ _LONG_NAMES = {
     "omega_x": "initial roll rate", "omega_y": "initial pitch rate", "omega_z": "initial yaw rate",
     "a": "initial longitudinal flapping angle", "b": "initial lateral flapping angle",
 }
-
-
-class SweepError(ValueError):
-    """Bad sweep input; the message is one line and names the culprit."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -389,62 +382,6 @@ def _variables(spec: SweepSpec):
     return [v for o in outs for v in allv[o]]
 
 
-def _git_revision() -> str:
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        out = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        rev = out.stdout.strip()
-        if out.returncode == 0 and rev:
-            dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
-                                   capture_output=True, text=True, timeout=5).stdout.strip()
-            return rev + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return "unknown"
-
-
-def provenance(executor: str = "in-process", workers: int = 1) -> dict[str, Any]:
-    """Versions, revision, devices and host, for the file's root attributes."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    def ver(pkg):
-        try:
-            return version(pkg)
-        except PackageNotFoundError:
-            return "not installed"
-
-    devs = jax.local_devices()
-    return {
-        "helijax_version": ver("helijax"),
-        "git_revision": _git_revision(),
-        **{f"{p}_version": ver(p) for p in ("jax", "jaxlib", "diffrax", "equinox", "numpy", "h5py")},
-        "python_version": platform.python_version(),
-        "platform": platform.platform(),
-        "hostname": socket.gethostname(),
-        "device_kind": devs[0].device_kind,
-        "device_platform": devs[0].platform,
-        "device_count": len(devs),
-        "executor": executor,
-        "workers": workers,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-    }
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def check_output_path(out: str) -> None:
-    """Fail before any compute if the result file cannot be written."""
-    d = os.path.dirname(os.path.abspath(out)) or "."
-    if not os.path.isdir(d):
-        raise SweepError(f"output directory does not exist: {d}")
-    if not os.access(d, os.W_OK):
-        raise SweepError(f"output directory is not writable: {d}")
-    if os.path.isdir(out):
-        raise SweepError(f"output path is a directory: {out}")
-
-
 class _StopFlag:
     """Ctrl-C stops after the current tile; a second Ctrl-C stops at once."""
 
@@ -563,27 +500,6 @@ def _run_sweep(spec, out, resume, progress, config_text, executor, executor_name
             "interrupted": interrupted, "tiles_left": left, "executor": executor_name, "workers": workers}
 
 
-def run_spec(spec, out: str, *, resume: bool = False, progress: bool = True,
-             config_text: str | None = None, executor=None) -> dict[str, Any]:
-    """Run a :class:`SweepSpec` (grid) or a ``RunsSpec`` (trajectories) into ``out``."""
-    from ._runs import RunsSpec, run_runs, runs_exist
-
-    if isinstance(spec, SweepSpec):
-        return run_sweep(spec, out, resume=resume, progress=progress, config_text=config_text, executor=executor)
-    if not isinstance(spec, RunsSpec):
-        raise SweepError(f"build() must return a SweepSpec or RunsSpec, got {type(spec).__name__}")
-    if executor is not None:
-        raise SweepError(f"{spec.name} is a RunsSpec (trajectories), which runs in-process; drop --executor")
-    check_output_path(out)
-    if os.path.exists(out):
-        if not resume:
-            raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
-        if runs_exist(out, spec):
-            return {"path": out, "points": 0, "wall_s": 0.0, "complete": True, "interrupted": False, "tiles_left": 0}
-        raise SweepError(f"{out} holds runs of a different config; remove it to recompute")
-    return run_runs(spec, out, progress=progress, config_text=config_text)
-
-
 def _in_process(runner: TileRunner, todo):
     for tile, flat in todo:
         yield tile, runner(flat)
@@ -600,55 +516,3 @@ def _progress(total: int, name: str, enabled: bool):
             def close(self): ...
         return _Null()
     return tqdm(total=total, desc=name, unit="pt", unit_scale=True, dynamic_ncols=True, smoothing=0.1)
-
-
-# --- scripts -------------------------------------------------------------------
-
-
-def load_sweep_script(path: str) -> Callable[[int | None], Any]:
-    """The ``build`` function of a sweep script (it runs as a module, not as __main__)."""
-    import runpy
-
-    if not os.path.isfile(path):
-        raise SweepError(f"sweep script not found: {path}")
-    module = runpy.run_path(path, run_name="helijax_sweep_script")
-    build = module.get("build")
-    if not callable(build):
-        raise SweepError(f"{path} defines no build(resolution) function")
-    return build
-
-
-def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | None = None,
-               script: str | None = None, prog: str | None = None) -> int:
-    """Entry point of a sweep script: ``python sweeps/NAME.py --out F.h5 [--resolution N] [--resume]``.
-
-    ``build(resolution)`` returns the :class:`SweepSpec` (``None``: the
-    script's default resolution). The script's source text is stored in the
-    file as its ``config_text``.
-    """
-    import argparse
-
-    source = open(script, encoding="utf-8").read() if script else None
-    doc = (build.__doc__ or "").strip().splitlines()
-    ap = argparse.ArgumentParser(prog=prog, description=doc[0] if doc else None)
-    ap.add_argument("--out", required=True, help="result file (HDF5)")
-    ap.add_argument("--resolution", type=int, default=None, help="points per axis (default: the script's)")
-    ap.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    from . import _dask
-
-    _dask.add_cli_options(ap)
-    args = ap.parse_args(argv)
-    try:
-        if args.resolution is not None and args.resolution < 1:
-            raise SweepError(f"--resolution must be >= 1, got {args.resolution}")
-        executor = _dask.from_cli(args)
-        spec = build(args.resolution)
-        summary = run_spec(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source,
-                           executor=executor)
-    except (ValueError, OSError, StoreError) as exc:
-        print(f"helijax: error: {exc}", file=sys.stderr)
-        return 2
-    state = "complete" if summary["complete"] else "interrupted: rerun with --resume"
-    print(f"{summary['path']}: {summary['points']} points in {summary['wall_s']:.1f} s ({state})")
-    return 0 if summary["complete"] else 130

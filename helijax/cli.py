@@ -245,7 +245,7 @@ def _add_run(sub) -> None:
 
 
 def _cmd_run(args) -> int:
-    from ._sweep import load_sweep_script, sweep_main
+    from ._scripts import load_sweep_script, sweep_main
 
     build = load_sweep_script(args.script)
     return sweep_main(build, args.args, script=args.script, prog=f"helijax run {args.script}")
