@@ -24,7 +24,6 @@ import numpy as np
 
 import helijax as hj
 from helijax._paper import CHAOS_Y0
-from helijax._regimes import Regime, classify
 from _common import finish
 
 
@@ -55,14 +54,14 @@ def agreement(devices, n: int, k: int, backend: str = "xla") -> dict:
         res[dtype] = hj.lyapunov_batch(hj.vector_field, np.zeros((n * n, 5)), p, in_axes=hj.batch_axes(p), k=k,
                                        spec=spec, backend=backend, dtype=dtype, devices=devices,
                                        early_exit=hj.EarlyExit() if backend == "native" else None)
-    lab = {d: np.asarray(classify(r, spec.t_measure)) for d, r in res.items()}
-    calm = lab["float64"] != Regime.CHAOTIC
+    lab = {d: np.asarray(hj.classify(r)) for d, r in res.items()}
+    calm = lab["float64"] != hj.Regime.CHAOTIC
     same = lab["float64"] == lab["float32"]
     both_ok = (res["float64"].status == 0) & (res["float32"].status == 0)
     d = np.abs(res["float32"].exponents[:, 0] - res["float64"].exponents[:, 0])
     se = np.hypot(res["float32"].stderr[:, 0], res["float64"].stderr[:, 0])
     z = d[both_ok] / np.maximum(se[both_ok], 1e-12)
-    names = [m.name.lower() for m in Regime]
+    names = [m.name.lower() for m in hj.Regime]
     differ = [{"I_y": float(iy.ravel()[i]), "I_z": float(iz.ravel()[i]), "float64": names[lab["float64"][i]],
                "float32": names[lab["float32"][i]], "L1_64": float(res["float64"].exponents[i, 0]),
                "L1_32": float(res["float32"].exponents[i, 0]),

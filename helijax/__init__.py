@@ -13,10 +13,12 @@ from ._runtime import configure as _configure
 _configure()
 
 from ._equilibria import Equilibria as Equilibria  # noqa: E402
+from ._equilibria import Stability as Stability  # noqa: E402
 from ._equilibria import classify_eigenvalues as classify_eigenvalues  # noqa: E402
 from ._equilibria import find_equilibria as find_equilibria  # noqa: E402
 from ._equilibria import jacobian as jacobian  # noqa: E402
 from ._integrate import RK4 as RK4  # noqa: E402
+from ._integrate import Solver as Solver  # noqa: E402
 from ._integrate import Trajectory as Trajectory  # noqa: E402
 from ._integrate import simulate as simulate  # noqa: E402
 from ._engine import EarlyExit as EarlyExit  # noqa: E402
@@ -36,6 +38,8 @@ from ._model import euler_rates as euler_rates  # noqa: E402
 from ._model import vector_field as vector_field  # noqa: E402
 from ._model import vector_field_euler as vector_field_euler  # noqa: E402
 from ._regimes import Regime as Regime  # noqa: E402
+from ._regimes import classify as classify  # noqa: E402
+from ._regimes import regime_outputs as regime_outputs  # noqa: E402
 from ._runtime import runtime_info as runtime_info  # noqa: E402
 from ._store import load as load  # noqa: E402
 from ._sweep import Axis as Axis  # noqa: E402
@@ -46,8 +50,11 @@ from ._runs import RunsSpec as RunsSpec  # noqa: E402
 from ._scripts import run_spec as run_spec  # noqa: E402
 from ._sweep import run_sweep as run_sweep  # noqa: E402
 from ._scripts import sweep_main as sweep_main  # noqa: E402
-from ._dask import ClusterError as ClusterError  # noqa: E402
+from ._errors import ClusterError as ClusterError  # noqa: E402
+from ._errors import FieldError as FieldError  # noqa: E402
+from ._errors import HelijaxError as HelijaxError  # noqa: E402
 from ._dask import DaskExecutor as DaskExecutor  # noqa: E402
+from ._status import Exit as Exit  # noqa: E402
 from ._status import Status as Status  # noqa: E402
 
 try:

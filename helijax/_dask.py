@@ -41,17 +41,14 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import SweepError
+from ._errors import ClusterError, SweepError
+from ._runtime import cpu_cores
 from ._sweep import Axis, SweepSpec, TileRunner
 
 #: Executor names, as the ``--executor`` option spells them.
 EXECUTORS = ("in-process", "dask-local", "dask")
 #: Seconds to wait for a scheduler's first worker(s) before giving up.
 WORKER_TIMEOUT = 60.0
-
-
-class ClusterError(OSError):
-    """The cluster failed the sweep (scheduler lost, worker mismatch, task error); the message is one line."""
 
 
 class WorkerMismatch(ClusterError):
@@ -224,10 +221,6 @@ class _QuietReconnect(logging.Filter):
         return record.exc_info is None and "reconnect" not in record.getMessage()
 
 
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
@@ -326,8 +319,8 @@ class DaskExecutor:
             raise SweepError("the Dask executors need dask.distributed: pip install 'helijax[dask]'") from None
         try:
             if self.local:
-                n = self.n_workers or _cores()
-                self._cores = max(1, _cores() // n)
+                n = self.n_workers or cpu_cores()
+                self._cores = max(1, cpu_cores() // n)
                 kw: dict[str, Any] = {}
                 if self.security is not None:
                     kw.update(security=self.security, protocol="tls://")

@@ -17,6 +17,7 @@ what the run would conclude; see :class:`EarlyExit`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -28,7 +29,8 @@ import numpy as np
 from jaxtyping import ArrayLike, Float, PyTree
 
 from . import _native
-from ._lyapunov import Benettin, LyapunovResult, kaplan_yorke, lyapunov_kernel, summarise
+from ._status import Exit
+from ._lyapunov import Benettin, LyapunovResult, check_k, kaplan_yorke, lyapunov_kernel, summarise, traceable
 
 BACKENDS = ("auto", "native", "xla")
 DTYPES = ("float64", "float32")
@@ -105,19 +107,18 @@ def lyapunov_batch(
     if y0.ndim != 2 or y0.shape[0] == 0:
         raise ValueError(f"y0 must be (lanes, n) with at least one lane, got shape {y0.shape}")
     n = y0.shape[1]
-    k = n if k is None else int(k)
-    if not 1 <= k <= n:
-        raise ValueError(f"k must be an integer in 1..{n}, got {k!r}")
+    k = n if k is None else check_k(k, n)
     which = resolve_backend(backend, devices)
     args = _cast(args, dtype, keep_numbers=which == "native")
-    if which == "native":
-        try:
-            return _run_native(f, y0, args, in_axes, k, spec, t0, dtype, early_exit, threads)
-        except _native.Unsupported as exc:
-            if backend == "native":
-                raise ValueError(f"backend 'native' cannot compile this field: {exc}") from None
-            warnings.warn(f"helijax: native backend unavailable for this field ({exc}); using XLA", stacklevel=2)
-    return _run_xla(f, y0, args, in_axes, k, spec, t0, devices)
+    with traceable(f):
+        if which == "native":
+            try:
+                return _run_native(f, y0, args, in_axes, k, spec, t0, dtype, early_exit, threads)
+            except _native.Unsupported as exc:
+                if backend == "native":
+                    raise ValueError(f"backend 'native' cannot compile this field: {exc}") from None
+                warnings.warn(f"helijax: native backend unavailable for this field ({exc}); using XLA", stacklevel=2)
+        return _run_xla(f, y0, args, in_axes, k, spec, t0, devices)
 
 
 # --- XLA ------------------------------------------------------------------------
@@ -167,13 +168,11 @@ def _run_native(f, y0, args, in_axes, k, spec, t0, dtype, early, threads) -> Lya
     ee = early or EarlyExit(sinks=False, unbounded=False)
     raw = _native.run(f, spec, y0, args, in_axes, k=k, t0=t0, dtype=dtype, sink_exit=ee.sinks,
                       unbounded_exit=ee.unbounded, threads=threads)
-    t_block = spec.renorms_per_block * spec.t_renorm
     ext = raw["exit"]
-    used = np.where(ext == _native.EXIT_SINK, 0, np.where(ext == _native.EXIT_UNBOUNDED, raw["nblocks"],
-                                                           spec.n_blocks))
-    r = summarise(raw["blogs"], raw["bnorm"], raw["status"], raw["y"], raw["vmax"], t_block,
+    used = np.where(ext == Exit.EQUILIBRIUM, 0, np.where(ext == Exit.UNBOUNDED_EARLY, raw["nblocks"], spec.n_blocks))
+    r = summarise(raw["blogs"], raw["bnorm"], raw["status"], raw["y"], raw["vmax"], spec,
                   blocks_used=used, exit=ext)
-    sink = np.flatnonzero(ext == _native.EXIT_SINK)
+    sink = np.flatnonzero(ext == Exit.EQUILIBRIUM)
     if sink.size:
         r = _fill_sinks(f, r, raw["t_end"], sink, args, in_axes, k, spec, t0, dtype, ee, threads, y0)
     return r
@@ -202,18 +201,23 @@ def _fill_sinks(f, r, t_end, lanes, args, in_axes, k, spec, t0, dtype, ee, threa
     J = np.asarray(jac(t_end[padded], r.final_state[padded], _take(args, in_axes, padded)), dtype=float)[:len(lanes)]
     re = np.sort(np.linalg.eigvals(J).real, axis=-1)[:, ::-1][:, :k]
     ok = re[:, 0] < -2.0 * C_BIAS / spec.t_measure
-    acc = lanes[ok]
+    acc, again = lanes[ok], lanes[~ok]
+    # A new result, never the old one mutated: r may be shared with the caller.
+    fields = {name: np.array(getattr(r, name)) for name in _ARRAY_FIELDS}
     if acc.size:
         nd = spec.norm_dims or r.final_state.shape[-1]
-        r.exponents[acc] = re[ok]
-        r.stderr[acc] = 0.0
-        r.kaplan_yorke[acc] = kaplan_yorke(re[ok])
-        r.block_exponents[acc] = np.nan
-        r.block_norm[acc] = np.linalg.norm(r.final_state[acc, :nd], axis=-1)[:, None]
-    again = lanes[~ok]
+        fields["exponents"][acc] = re[ok]
+        fields["stderr"][acc] = 0.0
+        fields["kaplan_yorke"][acc] = kaplan_yorke(re[ok])
+        fields["block_exponents"][acc] = np.nan
+        fields["block_norm"][acc] = np.linalg.norm(r.final_state[acc, :nd], axis=-1)[:, None]
     if again.size:
         full = _run_native(f, y0[again], _take(args, in_axes, again), in_axes, k, spec, t0, dtype,
                            EarlyExit(sinks=False, unbounded=ee.unbounded), threads)
-        for name in r.__dataclass_fields__:
-            getattr(r, name)[again] = getattr(full, name)
-    return r
+        for name in _ARRAY_FIELDS:
+            fields[name][again] = getattr(full, name)
+    return LyapunovResult(**fields, benettin=r.benettin)
+
+
+#: The per-lane array fields of a result (all but the static settings ``benettin``).
+_ARRAY_FIELDS = tuple(f.name for f in dataclasses.fields(LyapunovResult) if f.name != "benettin")

@@ -7,6 +7,7 @@ scrambled Halton design over the box, never seeded with the paper's values.
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Callable
 
 import equinox as eqx
@@ -24,6 +25,28 @@ DEFAULT_LOWER = (-100.0, -100.0, -100.0, -8.0, -8.0)
 DEFAULT_UPPER = (100.0, 100.0, 100.0, 8.0, 8.0)
 
 
+class Stability(enum.StrEnum):
+    """The linear stability type of an equilibrium, from its Jacobian's eigenvalues."""
+
+    STABLE_NODE = "stable-node"
+    STABLE_FOCUS = "stable-focus"
+    UNSTABLE_NODE = "unstable-node"
+    UNSTABLE_FOCUS = "unstable-focus"
+    SADDLE = "saddle"
+    SADDLE_FOCUS = "saddle-focus"
+    NON_HYPERBOLIC = "non-hyperbolic"
+
+    @property
+    def is_sink(self) -> bool:
+        """Every eigenvalue in the open left half-plane."""
+        return self in (Stability.STABLE_NODE, Stability.STABLE_FOCUS)
+
+    @property
+    def is_saddle(self) -> bool:
+        """Eigenvalues on both sides of the imaginary axis."""
+        return self in (Stability.SADDLE, Stability.SADDLE_FOCUS)
+
+
 class Equilibria(eqx.Module):
     """Distinct equilibria found, sorted by distance from the origin."""
 
@@ -31,7 +54,7 @@ class Equilibria(eqx.Module):
     eigenvalues: Complex[Array, "m n"]  # sorted by descending real part
     residual: Float[Array, " m"]  # max |f(E)| after polishing
     hits: Int[Array, " m"]  # how many starts converged to each
-    labels: tuple[str, ...] = eqx.field(static=True)
+    labels: tuple[Stability, ...] = eqx.field(static=True)
     n_starts: int = eqx.field(static=True)
 
     def __len__(self) -> int:
@@ -39,7 +62,7 @@ class Equilibria(eqx.Module):
 
     def stable(self) -> Float[Array, "s n"]:
         """States of the stable equilibria (sinks: every eigenvalue in the left half-plane)."""
-        idx = [i for i, lab in enumerate(self.labels) if lab.startswith("stable")]
+        idx = [i for i, lab in enumerate(self.labels) if Stability(lab).is_sink]
         return self.states[np.asarray(idx, dtype=int)]
 
     def nearest(self, y: Float[Array, " n"]) -> int:
@@ -63,19 +86,25 @@ def halton(n: int, d: int, seed: int = 0) -> np.ndarray:
     return (out + shift) % 1.0
 
 
-def classify_eigenvalues(ev: np.ndarray, rtol: float = 1e-9) -> str:
-    """Stability label: stable-node/-focus (sink), source, saddle, saddle-focus, non-hyperbolic."""
+def classify_eigenvalues(ev: np.ndarray, rtol: float = 1e-9) -> Stability:
+    """The stability type of an equilibrium with Jacobian eigenvalues ``ev`` (a :class:`Stability`, a str).
+
+    Arguments:
+        ev: the eigenvalues, any order.
+        rtol: a real part within ``rtol * max(1, max|ev|)`` of zero is zero
+            (non-hyperbolic); an imaginary part beyond it makes a focus.
+    """
     ev = np.asarray(ev)
     scale = max(1.0, float(np.max(np.abs(ev))))
     re = ev.real
     if np.any(np.abs(re) <= rtol * scale):
-        return "non-hyperbolic"
+        return Stability.NON_HYPERBOLIC
     complex_ = bool(np.any(np.abs(ev.imag) > rtol * scale))
     if np.all(re < 0):
-        return "stable-focus" if complex_ else "stable-node"
+        return Stability.STABLE_FOCUS if complex_ else Stability.STABLE_NODE
     if np.all(re > 0):
-        return "unstable-focus" if complex_ else "unstable-node"
-    return "saddle-focus" if complex_ else "saddle"
+        return Stability.UNSTABLE_FOCUS if complex_ else Stability.UNSTABLE_NODE
+    return Stability.SADDLE_FOCUS if complex_ else Stability.SADDLE
 
 
 def jacobian(f: Callable, y: Float[Array, " n"], args: PyTree, t: float = 0.0) -> Float[Array, "n n"]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from typing import ClassVar
@@ -38,12 +39,28 @@ class RK4(diffrax.AbstractERK):
         return 4
 
 
-SOLVERS: dict[str, Callable[[], diffrax.AbstractSolver]] = {
-    "tsit5": diffrax.Tsit5,
-    "dopri5": diffrax.Dopri5,
-    "dopri8": diffrax.Dopri8,
-    "rk4": RK4,
-}
+class Solver(str, enum.Enum):
+    """The trajectory solvers: adaptive (PID step control with rtol/atol) or fixed-step RK4."""
+
+    TSIT5 = "tsit5"
+    DOPRI5 = "dopri5"
+    DOPRI8 = "dopri8"
+    RK4 = "rk4"
+
+    @classmethod
+    def parse(cls, solver: str | Solver) -> Solver:
+        """The solver a name means, or a one-line ValueError listing the choices."""
+        try:
+            return cls(solver)
+        except ValueError:
+            raise ValueError(f"unknown solver {solver!r}; choose one of {sorted(m.value for m in cls)}") from None
+
+    @property
+    def adaptive(self) -> bool:
+        return self is not Solver.RK4
+
+    def make(self) -> diffrax.AbstractSolver:
+        return {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "rk4": RK4}[self.value]()
 
 
 class Trajectory(eqx.Module):
@@ -69,7 +86,7 @@ def simulate(
     *,
     t0: float = 0.0,
     saveat: int | Float[ArrayLike, " t"] = 1001,
-    solver: str = "tsit5",
+    solver: str | Solver = "tsit5",
     dt: float | None = None,
     rtol: float = 1e-9,
     atol: float = 1e-9,
@@ -87,12 +104,11 @@ def simulate(
     (starting at ``euler0``) to the state. Works under vmap; a failed lane gets
     a nonzero ``status`` and NaN rows, never an exception.
     """
-    if solver not in SOLVERS:
-        raise ValueError(f"unknown solver {solver!r}; choose one of {sorted(SOLVERS)}")
+    solver = Solver.parse(solver)
     t0, t1 = float(t0), float(t1)
     if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
         raise ValueError(f"t1 must be finite and greater than t0={t0}, got {t1}")
-    if solver == "rk4":
+    if not solver.adaptive:
         if dt is None or not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"solver 'rk4' needs a positive step dt, got {dt!r}")
     elif not (rtol > 0 and atol > 0):
@@ -118,13 +134,13 @@ def simulate(
         field, names = vector_field_euler, STATE_NAMES + EULER_NAMES
     if max_steps is None:
         span = t1 - t0
-        max_steps = int(math.ceil(span / dt)) + 1 if solver == "rk4" else max(16**4, int(span * 2000))
+        max_steps = int(math.ceil(span / dt)) + 1 if not solver.adaptive else max(16**4, int(span * 2000))
     return _solve(field, params, y0, ts, t0, t1, solver, dt, rtol, atol, max_steps, names)
 
 
 @eqx.filter_jit
-def _solve(field, params, y0, ts, t0, t1, solver, dt, rtol, atol, max_steps, names) -> Trajectory:
-    if solver == "rk4":
+def _solve(field, params, y0, ts, t0, t1, solver: Solver, dt, rtol, atol, max_steps, names) -> Trajectory:
+    if not solver.adaptive:
         controller = diffrax.ConstantStepSize()
         dt0 = dt
     else:
@@ -132,7 +148,7 @@ def _solve(field, params, y0, ts, t0, t1, solver, dt, rtol, atol, max_steps, nam
         dt0 = None
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field),
-        SOLVERS[solver](),
+        solver.make(),
         t0=t0,
         t1=t1,
         dt0=dt0,

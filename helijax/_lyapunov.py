@@ -6,7 +6,10 @@ tangent column); nothing here knows about helicopters.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -16,10 +19,23 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from ._errors import FieldError
 from ._status import Status
 
 VectorField = Callable[[Any, Array, Any], Array]
+#: A lane that diverged is rerun at dt / REFINE_FACTOR**level (see :meth:`Benettin.refined`).
+REFINE_FACTOR = 4
 
+
+def check_k(k: Any, n: int, *, least: int = 1, why: str = "") -> int:
+    """``k`` as an int if it is a valid number of exponents (``least``..``n``), else a one-line ValueError.
+
+    The one home of the range of k: the kernel, the batch engine, sweeps (``least=2``:
+    regimes need L1 and L2), runs and the classifier all ask here.
+    """
+    if not (isinstance(k, (int, np.integer)) and not isinstance(k, bool) and least <= k <= n):
+        raise ValueError(f"k must be an integer in {least}..{n}{f' ({why})' if why else ''}, got {k!r}")
+    return int(k)
 
 
 class Benettin(eqx.Module):
@@ -45,6 +61,9 @@ class Benettin(eqx.Module):
     #: for growth/run-away diagnostics; None means the whole state. For the
     #: helicopter, 3 gives |omega|.
     norm_dims: int | None = None
+    #: What :meth:`from_times` rounded to make the times whole ("" if nothing);
+    #: stored with the settings in results and files.
+    note: str = ""
 
     def __check_init__(self):
         for name in ("dt", "t_measure", "t_renorm", "max_norm"):
@@ -66,6 +85,42 @@ class Benettin(eqx.Module):
                 f"not a multiple of n_blocks={self.n_blocks}"
             )
 
+    @classmethod
+    def from_times(cls, dt: float = 1e-3, t_transient: float | None = None, t_measure: float | None = None,
+                   t_renorm: float | None = None, n_blocks: int = 20, *, renorm_steps: int | None = None,
+                   round_times: bool = False, max_norm: float = 1e8, norm_dims: int | None = None) -> Benettin:
+        """Settings from times a user derived from the system's own time scale (e.g. ``dt = period / 200``).
+
+        The method needs ``t_renorm`` and ``t_transient`` to be whole numbers
+        of steps, and ``t_measure`` a whole number of blocks of whole
+        renormalisations. Times left out (None) take the defaults, rounded to
+        that grid; times given are kept exactly, or refused, unless
+        ``round_times``. ``note`` says what was rounded.
+
+        Arguments:
+            dt: the RK4 step.
+            t_transient, t_measure, t_renorm, n_blocks: as in :class:`Benettin`.
+            renorm_steps: the renormalisation interval in steps (instead of ``t_renorm``).
+            round_times: round given times to the nearest whole steps / blocks too.
+            max_norm, norm_dims: as in :class:`Benettin`.
+        """
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+        notes: list[str] = []
+        if renorm_steps is not None:
+            if t_renorm is not None:
+                raise ValueError("give t_renorm or renorm_steps, not both")
+            if isinstance(renorm_steps, bool) or not (isinstance(renorm_steps, (int, np.integer)) and renorm_steps >= 1):
+                raise ValueError(f"renorm_steps must be a positive integer, got {renorm_steps!r}")
+            t_renorm = int(renorm_steps) * dt
+        else:
+            t_renorm = _whole("t_renorm", t_renorm, cls.t_renorm, dt, "dt", 1, round_times, notes)
+        t_transient = _whole("t_transient", t_transient, cls.t_transient, dt, "dt", 0, round_times, notes)
+        nb = n_blocks if isinstance(n_blocks, int) else 1  # a bad n_blocks is refused by Benettin's check
+        t_measure = _whole("t_measure", t_measure, cls.t_measure, nb * t_renorm, f"{nb} t_renorm", 1, round_times,
+                           notes)
+        return cls(dt, t_transient, t_measure, t_renorm, n_blocks, max_norm, norm_dims, "; ".join(notes))
+
     @property
     def steps_per_renorm(self) -> int:
         return _steps("t_renorm", self.t_renorm, self.dt)
@@ -78,12 +133,39 @@ class Benettin(eqx.Module):
     def renorms_per_block(self) -> int:
         return _steps("t_measure", self.t_measure, self.t_renorm) // self.n_blocks
 
+    @property
+    def t_block(self) -> float:
+        """Length of one statistics block in time units: what the block means and norms are per."""
+        return self.renorms_per_block * self.t_renorm
+
+    def refined(self, level: int) -> Benettin:
+        """The same settings at step ``dt / REFINE_FACTOR**level`` (a diverged lane's rerun)."""
+        if level == 0:
+            return self
+        return dataclasses.replace(self, dt=self.dt / REFINE_FACTOR**level)
+
 
 def _steps(name: str, t: float, dt: float, unit: str = "dt") -> int:
     n = round(t / dt)
     if abs(n * dt - t) > 1e-9 * max(1.0, abs(t)):
-        raise ValueError(f"{name}={t} is not a whole number of {unit}={dt}")
+        raise ValueError(f"{name}={t} is not a whole number of {unit}={dt} (round_times=True rounds it; "
+                         "renorm_steps gives t_renorm in steps)")
     return n
+
+
+def _whole(name: str, value: float | None, default: float, unit: float, unit_name: str, least: int,
+           round_given: bool, notes: list[str]) -> float:
+    """``value`` (or ``default``) as a whole multiple of ``unit``: unchanged where it already is one."""
+    given = value is not None
+    t = value if given else default
+    if not (isinstance(t, (int, float)) and math.isfinite(t)) or (given and not round_given):
+        return t  # exact, or refused with its own message by Benettin's check
+    n = round(t / unit)
+    if n >= least and abs(n * unit - t) <= 1e-9 * max(1.0, abs(t)):
+        return t  # already whole: the same number, bit for bit
+    n = max(least, n)
+    notes.append(f"{name} {t:g} rounded to {n * unit:.10g} ({n} x {unit_name})")
+    return n * unit
 
 
 class LyapunovResult(eqx.Module):
@@ -102,6 +184,18 @@ class LyapunovResult(eqx.Module):
     #: detected after ``blocks_used`` blocks. Only the batch engine exits early.
     exit: Int[Array, "*batch"]
     blocks_used: Int[Array, "*batch"]  # blocks the statistics are over
+    #: The settings the run used (times as rounded, with their ``note``).
+    benettin: Benettin = eqx.field(static=True)
+
+    @property
+    def t_block(self) -> float:
+        """Length of one block: what the block means and norms are per (the growth test's time unit)."""
+        return self.benettin.t_block
+
+    @property
+    def t_measure(self) -> float:
+        """The measuring time the run was set up for (the classifier's zero band is 3 se + 3 / t_measure)."""
+        return self.benettin.t_measure
 
 
 def kaplan_yorke(exponents: Float[ArrayLike, "*batch k"]) -> Float[Array, "*batch"]:
@@ -161,10 +255,12 @@ def lyapunov_spectrum(
     *,
     k: int | None = None,
     dt: float = Benettin.dt,
-    t_transient: float = Benettin.t_transient,
-    t_measure: float = Benettin.t_measure,
-    t_renorm: float = Benettin.t_renorm,
+    t_transient: float | None = None,
+    t_measure: float | None = None,
+    t_renorm: float | None = None,
     n_blocks: int = Benettin.n_blocks,
+    renorm_steps: int | None = None,
+    round_times: bool = False,
     max_norm: float = Benettin.max_norm,
     norm_dims: int | None = None,
     t0: float = 0.0,
@@ -178,7 +274,10 @@ def lyapunov_spectrum(
     an orbit that blows up returns NaN exponents and a nonzero ``status``.
     The defaults suit the helicopter (Eq. 12); see :class:`Benettin`.
     """
-    spec = Benettin(dt, t_transient, t_measure, t_renorm, n_blocks, max_norm, norm_dims)
+    spec = Benettin.from_times(dt, t_transient, t_measure, t_renorm, n_blocks, renorm_steps=renorm_steps,
+                               round_times=round_times, max_norm=max_norm, norm_dims=norm_dims)
+    if spec.note:
+        warnings.warn(f"helijax: {spec.note} (the values used are in result.benettin)", stacklevel=2)
     return lyapunov_kernel(f, spec, y0, args, k=k, t0=t0)
 
 
@@ -191,9 +290,7 @@ def lyapunov_kernel(
     if y0.ndim != 1:
         raise ValueError(f"y0 must be a 1-D state vector, got shape {y0.shape}")
     n = y0.shape[0]
-    k = n if k is None else k
-    if not (isinstance(k, (int, np.integer)) and 1 <= k <= n):
-        raise ValueError(f"k must be an integer in 1..{n}, got {k!r}")
+    k = n if k is None else check_k(k, n)
     if not jnp.issubdtype(y0.dtype, jnp.floating):
         y0 = y0.astype(jnp.result_type(float))
     # Python-number leaves would be static under filter_jit, and derived
@@ -201,7 +298,21 @@ def lyapunov_kernel(
     # than computed by XLA: an ulp apart from a batched run, which chaos
     # amplifies. As arrays they are computed the same way alone and in a sweep.
     args = jax.tree_util.tree_map(lambda x: jnp.asarray(x) if isinstance(x, (int, float)) else x, args)
-    return _benettin(f, spec, int(k), y0, args, jnp.asarray(t0, y0.dtype))
+    with traceable(f):
+        return _benettin(f, spec, int(k), y0, args, jnp.asarray(t0, y0.dtype))
+
+
+@contextlib.contextmanager
+def traceable(f: Callable):
+    """Turn JAX's error for a field that branches on its traced state into a one-line helijax error."""
+    try:
+        yield
+    except jax.errors.ConcretizationTypeError as exc:
+        what = getattr(f, "__name__", type(f).__name__)
+        raise FieldError(
+            f"vector field {what!r} uses the traced state (or time) as a Python bool or number, e.g. `if y[0] > 0:`; "
+            "write jnp.where(cond, a, b) or jax.lax.cond(cond, if_true, if_false, ...) instead "
+            f"({type(exc).__name__})") from None
 
 
 @eqx.filter_jit
@@ -255,8 +366,7 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
     (y_end, _, _, status, vmax), (block_logs, block_norm) = jax.lax.scan(
         block, carry0, None, length=spec.n_blocks
     )
-    t_block = spec.renorms_per_block * spec.t_renorm
-    return summarise(block_logs, block_norm, status, y_end, vmax, t_block)
+    return summarise(block_logs, block_norm, status, y_end, vmax, spec)
 
 
 def _block_sum(xp, x):
@@ -273,7 +383,7 @@ def _block_sum(xp, x):
 
 def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float[ArrayLike, "*batch blocks"],
               status: Int[ArrayLike, "*batch"], final_state: Float[ArrayLike, "*batch n"],
-              max_abs: Float[ArrayLike, "*batch"], t_block: float,
+              max_abs: Float[ArrayLike, "*batch"], spec: Benettin,
               blocks_used: Int[ArrayLike, "*batch"] | None = None,
               exit: Int[ArrayLike, "*batch"] | None = None) -> LyapunovResult:
     """Exponents and standard errors from per-block sums of ``log|R_jj|``; shared by both backends.
@@ -287,7 +397,7 @@ def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float
     used = xp.full(block_logs.shape[:-2], nb) if blocks_used is None else xp.asarray(blocks_used)
     mask = xp.arange(nb) < used[..., None]  # (*batch, blocks)
     cnt = xp.maximum(used, 1).astype(dtype)[..., None]
-    blocks = block_logs / t_block
+    blocks = block_logs / spec.t_block
     lam = _block_sum(xp, xp.where(mask[..., None], blocks, 0.0)) / cnt
     dev = xp.where(mask[..., None], blocks - lam[..., None, :], 0.0)
     err = xp.sqrt(_block_sum(xp, dev**2) / xp.maximum(cnt - 1, 1) / cnt)
@@ -312,4 +422,5 @@ def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float
         block_norm=xp.where(mask, xp.asarray(block_norm), nan),
         exit=xp.zeros(status.shape, xp.int8) if exit is None else xp.asarray(exit).astype(xp.int8),
         blocks_used=used.astype(xp.int32),
+        benettin=spec,
     )

@@ -62,8 +62,13 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def check_output_path(out: str) -> None:
-    """Fail before any compute if the result file cannot be written."""
+def check_output_path(out: str, *, resume: bool = False) -> bool:
+    """Fail before any compute if the result file ``out`` cannot be written; True where it exists.
+
+    The one check of an output path, made once by the function that writes
+    it (``run_sweep``, ``run_runs``). An existing file is refused unless
+    ``resume``; then the caller continues or verifies it.
+    """
     d = os.path.dirname(os.path.abspath(out)) or "."
     if not os.path.isdir(d):
         raise SweepError(f"output directory does not exist: {d}")
@@ -71,3 +76,7 @@ def check_output_path(out: str) -> None:
         raise SweepError(f"output directory is not writable: {d}")
     if os.path.isdir(out):
         raise SweepError(f"output path is a directory: {out}")
+    exists = os.path.exists(out)
+    if exists and not resume:
+        raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
+    return exists

@@ -28,20 +28,31 @@ Every tolerance comes from the run itself, not from magic numbers:
 
 from __future__ import annotations
 
-import enum
+import math
+from collections.abc import Mapping, Sequence
 
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._lyapunov import LyapunovResult
-from ._status import Status
+from ._lyapunov import LyapunovResult, check_k
+from ._status import FlagEnum, Status
 
 C_BIAS = 3.0
 Z_SIGMA = 3.0
 DOMINANCE = 10.0
+#: Exponents the classifier needs: L1 and L2.
+MIN_K = 2
+#: A final state within this distance (relative to |E|, floor 1) of a known
+#: equilibrium E, on an orbit classified as a sink, has converged to E. Sinks
+#: contract at rate |L1| >= 3 se + 3/T, so after the run the distance is
+#: exp(-|L1| T) ~ 1e-10 and smaller for every sink the classifier accepts.
+ATTRACTOR_RTOL = 1e-6
 
 
-class Regime(enum.IntEnum):
+class Regime(FlagEnum):
+    """The dynamical regime of one orbit (see the module docstring for the rules)."""
+
     SINK = 0
     PERIODIC = 1
     QUASI_PERIODIC = 2
@@ -49,14 +60,6 @@ class Regime(enum.IntEnum):
     UNBOUNDED = 4
     DIVERGED = 5
     UNDETERMINED = 6
-
-    @classmethod
-    def flag_meanings(cls) -> str:
-        return " ".join(m.name.lower() for m in cls)
-
-    @classmethod
-    def flag_values(cls) -> list[int]:
-        return [int(m) for m in cls]
 
 
 def zero_band(stderr: Float[Array, "*b k"], t_measure: float) -> Float[Array, "*b k"]:
@@ -128,14 +131,27 @@ def growth(block_norm: Float[Array, "*b m"], t_block: float):
     return slope, se, unbounded
 
 
-def classify(r: LyapunovResult, t_measure: float) -> Int[Array, "*b"]:
-    """Regime code (:class:`Regime`) per point of a (batched) Lyapunov result. Needs k >= 2."""
-    k = r.exponents.shape[-1]
-    if k < 2:
-        raise ValueError("regime classification needs at least k=2 exponents")
-    n_blocks = r.block_norm.shape[-1]
-    _, _, unbounded = growth(r.block_norm, t_measure / n_blocks)
-    z = zero_band(r.stderr, t_measure)
+def classify(result: LyapunovResult, t_measure: float | None = None) -> Int[Array, "*b"]:
+    """The regime (a :class:`Regime` code, int8) of each point of a Lyapunov result: the per-point kernel.
+
+    Arguments:
+        result: a :class:`LyapunovResult`, alone or with leading batch axes
+            (``lyapunov_spectrum``, ``lyapunov_batch``), with k >= 2 exponents.
+            Its block norms, block length ``t_block`` and measuring time give
+            the growth test and the zero band; nothing else is needed.
+        t_measure: optional, for callers written before results carried their
+            times: it must be the result's own ``t_measure`` (else ValueError).
+
+    Jittable and vmappable. Failed lanes (``status != OK``) are
+    ``Regime.DIVERGED``; unbounded growth takes precedence over the
+    exponent-based labels, which assume a bounded orbit.
+    """
+    r = result
+    check_k(r.exponents.shape[-1], r.exponents.shape[-1], least=MIN_K, why="regimes need L1 and L2")
+    if t_measure is not None and not math.isclose(t_measure, r.t_measure, rel_tol=1e-12):
+        raise ValueError(f"t_measure={t_measure} is not the result's own t_measure={r.t_measure}; drop the argument")
+    _, _, unbounded = growth(r.block_norm, r.t_block)
+    z = zero_band(r.stderr, r.t_measure)
     lam = r.exponents
     pos = lam > z
     neg = lam < -z
@@ -150,3 +166,34 @@ def classify(r: LyapunovResult, t_measure: float) -> Int[Array, "*b"]:
     code = jnp.where(unbounded, Regime.UNBOUNDED, code)
     failed = r.status != Status.OK
     return jnp.where(failed, Regime.DIVERGED, code).astype(jnp.int8)
+
+
+def regime_outputs(result: LyapunovResult,
+                   attractors: Mapping[str, Sequence[float]] | Float[ArrayLike, "m n"] | None = None,
+                   ) -> dict[str, Array]:
+    """The regime, the known attractor reached and the norm's growth rate of each point of a result.
+
+    Arguments:
+        result: a :class:`LyapunovResult` (k >= 2), alone or batched.
+        attractors: known equilibria, ``{label: state}`` or an (m, n) array;
+            ``attractor`` is the index of the one the orbit converged to: a
+            sink whose final state lies within ``ATTRACTOR_RTOL`` (relative to
+            the equilibrium's norm, floor 1) of it; -1 for none.
+
+    Returns ``{"regime", "attractor", "omega_growth", "omega_growth_stderr"}``
+    (int8, int8, and the least-squares slope of the block norms and its
+    standard error, in norm units per time unit). Jittable and vmappable.
+    """
+    r = result
+    slope, slope_se, _ = growth(r.block_norm, r.t_block)
+    regime = classify(r)
+    attractor = jnp.full(regime.shape, -1, jnp.int8)
+    if isinstance(attractors, Mapping):
+        attractors = list(attractors.values())
+    if attractors is not None and len(attractors):
+        E = jnp.asarray(np.asarray(attractors, dtype=float))
+        dist = jnp.linalg.norm(r.final_state[..., None, :] - E, axis=-1)
+        close = dist <= ATTRACTOR_RTOL * jnp.maximum(1.0, jnp.linalg.norm(E, axis=-1))
+        hit = close & (regime == Regime.SINK)[..., None]
+        attractor = jnp.where(jnp.any(hit, axis=-1), jnp.argmax(hit, axis=-1), -1).astype(jnp.int8)
+    return {"regime": regime, "attractor": attractor, "omega_growth": slope, "omega_growth_stderr": slope_se}

@@ -25,10 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _paper as paper
-from ._equilibria import exact_exponents, find_equilibria, jacobian
+from ._equilibria import Stability, exact_exponents, find_equilibria, jacobian
 from ._engine import lyapunov_batch
 from ._lyapunov import Benettin
-from ._model import HeliParams, vector_field
+from ._model import HeliParams, divergence, vector_field
 from ._regimes import Regime, zero_band
 from ._store import load
 from ._errors import SweepError
@@ -55,10 +55,13 @@ R = Regime
 
 
 def sweeps_dir() -> Path:
-    d = Path(__file__).resolve().parent.parent / "sweeps"
-    if not d.is_dir():
-        raise SweepError(f"sweep scripts not found at {d}: run from a source checkout (pip install -e .)")
-    return d
+    """The sweep scripts: ``helijax/sweeps`` in an installed wheel, ``sweeps/`` of a source checkout."""
+    here = Path(__file__).resolve().parent
+    for d in (here / "sweeps", here.parent / "sweeps"):
+        if (d / JOBS[0][0]).is_file():
+            return d
+    raise SweepError(f"sweep scripts not found in {here / 'sweeps'} or {here.parent / 'sweeps'}: "
+                     "reinstall helijax (pip install .)")
 
 
 @dataclasses.dataclass
@@ -148,7 +151,7 @@ def equilibrium_rows(params: HeliParams, name: str, printed, decimals, printed_e
                         "numpy eig of the autodiff Jacobian at the computed state", verdict, reason))
     rows.append(Row(f"{name} stability", "sink/stable focus" if name != "E2" else "saddle-focus", label,
                     f"sum of eigenvalues {np.sum(ev).real:.6f} = trace J {trace:.6f}",
-                    "agrees" if (("saddle" in label) == (name == "E2")) else "differs"))
+                    "agrees" if Stability(label).is_saddle == (name == "E2") else "differs"))
     return rows, E
 
 
@@ -290,6 +293,44 @@ def onset_time(t: np.ndarray, wx: np.ndarray, wy: np.ndarray, factors=(5.0, 10.0
     return times[1], times[0], times[2]
 
 
+# --- settings, read from the files ---------------------------------------------------
+
+
+def file_config(ds) -> dict[str, Any]:
+    """The config a result file was written with: the one source of every setting a row prints."""
+    return json.loads(ds.attrs["config_json"])
+
+
+def sweep_settings(ds) -> str:
+    """A sweep file's grid and Lyapunov settings, e.g. "24x24 grid, RK4 dt=0.002, 200 s transient, ..."."""
+    c = file_config(ds)
+    n = [len(c["axes"][a]) for a in c["axis_order"]]
+    grid = f"{n[0]} points" if len(n) == 1 else "x".join(map(str, n)) + " grid"
+    return (f"{grid}, RK4 dt={c['dt']:g}, {c['t_transient']:g} s transient, {c['t_measure']:g} s measured, "
+            f"{c['n_blocks']} blocks")
+
+
+def trajectory_settings(ds) -> str:
+    """A runs file's trajectory solver, e.g. "Dopri8 rtol=1e-10, atol=1e-10"."""
+    c = file_config(ds)
+    return f"{c['solver'].capitalize()} rtol={c['rtol']:g}, atol={c['atol']:g}"
+
+
+def spectrum_settings(ds) -> str:
+    """Where and how a runs file's spectra were measured (see ``_runs._lyapunov_start``)."""
+    c = file_config(ds)
+    ly = c["lyapunov"]
+    start = min(ly["t_transient"], c["t1"])
+    tail = "" if start == ly["t_transient"] else f", RK4 on to {ly['t_transient']:g} s"
+    return (f"RK4 dt={ly['dt']:g} from the {c['solver'].capitalize()} orbit's state at {start:g} s{tail}, "
+            f"{ly['t_measure']:g} s measured, {ly['n_blocks']} blocks")
+
+
+def run_params(ds, run: str) -> HeliParams:
+    """The parameters a runs file's run was computed with."""
+    return HeliParams(**next(r["params"] for r in file_config(ds)["runs"] if r["name"] == run))
+
+
 # --- the report --------------------------------------------------------------------
 
 
@@ -391,16 +432,32 @@ def _prepare_out(out: str) -> Path:
 
 
 def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
-              specs: dict[str, Any] | None = None) -> str:
-    """Run the paper's figures (``mode`` "quick" or "full") and write ``out/report.md``; returns its path."""
+              specs: dict[str, Any] | None = None, announce: bool = False) -> str:
+    """Run the paper's figures and write ``out/report.md``; returns its path.
+
+    Arguments:
+        mode: "quick" (coarse grids), "full" (publication resolution, resumable)
+            or "smoke" (tiny grids and short runs: exercises the pipeline, its numbers mean nothing).
+        out: the output directory (created; checked before any computation).
+        progress: progress bars and per-job lines on stderr.
+        specs: the figures' specs, as :func:`build_specs` returns them (default: built here).
+        announce: print the expected wall time to stderr before running.
+    """
     if mode not in ("quick", "full", "smoke"):
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
-    outp = _prepare_out(out)
+    outp = _prepare_out(out)  # fail on a bad path before the specs are even built
+    specs = specs if specs is not None else build_specs(mode)
+    if announce:
+        est = expected_seconds(specs)
+        print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
+              f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
+              if mode == "full" else f"helijax reproduce --{mode}: expected about {est / 60:.0f} min",
+              file=sys.stderr)
     ctx = Context(mode, outp, outp / "data", outp / "figures", progress)
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    paths = _run_jobs(ctx, specs if specs is not None else build_specs(mode))
+    paths = _run_jobs(ctx, specs)
     analyse(ctx, paths)
     ctx.timings["total"] = time.perf_counter() - t0
     text = render(ctx)
@@ -427,7 +484,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
 
     # Fig. 3.
     ds = load(paths["fig3_modes"])
-    sets = "RK4 dt=1e-3, 200 s transient, 500 s measured, 20 blocks"
+    sets = spectrum_settings(ds)
+    t_measure = file_config(ds)["lyapunov"]["t_measure"]
     lam = ds.lyapunov.sel(run="sink").values
     se = ds.lyapunov_stderr.sel(run="sink").values
     rows.append(lyapunov_value_row("L1, sink from the origin (Sect. 3.2)", paper.L1_SINK, lam[0], se[0], sets,
@@ -435,18 +493,19 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
     members = {"smoke": 2, "quick": 8}.get(ctx.mode, 32)
-    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, 4.0 if ctx.mode == "smoke" else 500.0)
+    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure)
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
     rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
-                    _pm(m, m_se) + f" ({members} runs)", f"{members} starts along the orbit, 500 s each",
+                    _pm(m, m_se) + f" ({members} runs)", f"{members} starts along the orbit, {t_measure:g} s each",
                     "agrees" if abs(m - paper.L1_CHAOS) <= 2 * m_se else "differs",
                     "" if abs(m - paper.L1_CHAOS) <= 2 * m_se else
                     f"the printed value is one finite run: {abs(m - paper.L1_CHAOS) / m_se:.1f} ensemble s.e. "
                     f"from the mean, within one run's scatter ({scatter:.2f})"))
     ssum = float(np.sum(ds.lyapunov.sel(run="chaos").values))
-    rows.append(Row("sum of the spectrum = divergence -2/tau (Eq. 14)", "-20 (exact)", f"{ssum:.8f}", sets,
-                    "agrees" if abs(ssum + 20) <= 2e-5 else "differs"))
+    div = divergence(run_params(ds, "chaos"))
+    rows.append(Row("sum of the spectrum = divergence -2/tau (Eq. 14)", f"{div:g} (exact)", f"{ssum:.8f}", sets,
+                    "agrees" if abs(ssum - div) <= 2e-5 else "differs"))
     ctx.sections.append(("Fig. 3: sink and chaotic modes (Table 1)",
                          "Time series, Euler angles (Eq. 5) and 3-D portraits of the sink mode from the origin and "
                          "the chaotic mode from [-54, -0.7, 4, 2, 6].", _plots(ctx, paths["fig3_modes"])))
@@ -460,7 +519,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
             "diverged/undetermined": np.mean(np.isin(reg, [R.DIVERGED, R.UNDETERMINED]))}
     rows.append(Row("Fig. 4a basins (omega_x, omega_y in [-100, 100])", "sink basin + hidden chaotic basin",
                     ", ".join(f"{k} {100 * v:.0f}%" for k, v in frac.items()),
-                    f"{bs.sizes['omega_x']}x{bs.sizes['omega_y']} grid, 200 s transient, 200 s measured, dt=2e-3",
+                    sweep_settings(bs),
                     "agrees" if frac["E1"] > 0 and frac["chaotic"] > 0 else "differs",
                     "" if frac["chaotic"] > 0 else "no chaotic basin found at this resolution"))
     tb = load(paths["fig4b_trajectories"])
@@ -470,7 +529,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         got = R(code).name.lower() if code >= 0 else "not classified"
         l1 = float(tb.lyapunov.sel(run=name).values[0])
         rows.append(Row(f"Fig. 4b start ({wx:g}, {wy:g})", claim, f"{got} (L1 = {l1:.3f})",
-                        "200 s transient, 500 s measured", "agrees" if got == claim else "differs",
+                        spectrum_settings(tb), "agrees" if got == claim else "differs",
                         "" if got == claim else "computed regime differs"))
     ctx.sections.append(("Fig. 4: basins of E1 and of the hidden chaotic attractor",
                          "Each start in the (omega_x, omega_y) plane, with omega_z, a, b at E1, coloured by where "
@@ -487,7 +546,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     ok = lo <= paper.ONSET_TIME <= hi or abs(t_on - paper.ONSET_TIME) <= 5.0
     rows.append(Row("chaos onset time, Sect. 3.4 from the origin", f"about {paper.ONSET_TIME:g} s",
                     f"{t_on:.1f} s (threshold x5..x20: {lo:.1f}..{hi:.1f} s)",
-                    "Dopri8 rtol=atol=1e-10; |(omega_x, omega_y)| above 10x its 10-60 s median",
+                    f"{trajectory_settings(f5)}; |(omega_x, omega_y)| above 10x its 10-60 s median",
                     "agrees" if ok else "differs", "" if ok else "onset outside the bracket"))
     wz0 = y[(t > 10) & (t < t_on - 5), comp.index("omega_z")] if np.isfinite(t_on) else y[:, 2]
     tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
@@ -505,7 +564,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     lam = f5.lyapunov.sel(run=run).values
     se = f5.lyapunov_stderr.sel(run=run).values
     rows.append(lyapunov_value_row("L1 of the Sect. 3.4 attractor", paper.L1_SEC34, lam[0], se[0],
-                                   "RK4 dt=1e-3 from the Dopri8 orbit's state at 300 s, 500 s measured"))
+                                   spectrum_settings(f5)))
     ctx.sections.append(("Fig. 5: chaos after a quiet start (I_x=0.29, I_y=0.233, I_z=0.236)",
                          f"Detected onset {t_on:.1f} s. Before it, omega_z drifts at {drift:.3f} rad/s^2 (no yaw "
                          f"damping, l_t T_t != Q_m cos a cos b) while omega_x, omega_y stay small: the slow spin-up "
@@ -521,7 +580,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                                                   "periodic I_y interval (Fig. 6b)")), "I_y")):
         ds = load(paths[key])
         x = ds[label].values
-        sets = f"{len(x)} points, dt=2e-3, 500 s transient, 500 s measured"
+        sets = sweep_settings(ds)
         for printed, names, claim in claim_sets:
             rows.append(interval_row(claim, printed, x, ds.regime.values, names, sets))
         rows.append(stable_claim_row(f"{label} outside those intervals (Sect. 4)", x, ds.regime.values,
@@ -539,7 +598,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     n_unb = counts.get("unbounded", 0.0)
     rows.append(Row("Fig. 6c map: regimes over (I_y, I_z) in [0.01, 1]^2",
                     "chaotic (red), periodic/quasi-periodic (yellow, green), stable (blue)", share,
-                    f"{mp.sizes['I_y']}x{mp.sizes['I_z']} grid, dt=2e-3, 500 s transient, 500 s measured",
+                    sweep_settings(mp),
                     "differs" if n_unb > 0 else "agrees",
                     f"{100 * n_unb:.0f}% of the map is an unbounded yaw spin-up, a regime the paper does not name "
                     "(its L1 is ~0 or slightly negative)" if n_unb > 0 else ""))
@@ -556,20 +615,21 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          "Share of the map: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items()),
                          _plots(ctx, paths["fig6c_inertia_map"])))
     d6 = load(paths["fig6d_points"])
+    sets = spectrum_settings(d6)
+    t_measure = file_config(d6)["lyapunov"]["t_measure"]
     for name, ((iy, iz), claim, l1p, l2p) in paper.FIG6D.items():
         code = int(d6.regime.sel(run=name).values)
         got = R(code).name.lower() if code >= 0 else "not classified"
         lam = d6.lyapunov.sel(run=name).values
         se = d6.lyapunov_stderr.sel(run=name).values
-        band = np.asarray(zero_band(jnp.asarray(se), 500.0))
-        rows.append(Row(f"Fig. 6d point ({iy}, {iz}) regime", claim, got, "500 s transient, 500 s measured, dt=1e-3",
+        band = np.asarray(zero_band(jnp.asarray(se), t_measure))
+        rows.append(Row(f"Fig. 6d point ({iy}, {iz}) regime", claim, got, sets,
                         "agrees" if got == claim else "differs", "" if got == claim else "computed regime differs"))
         exact = None
         if got == "sink":  # the exponents of a sink are its eigenvalues' real parts
-            pd = HeliParams(I_x=0.29, I_y=iy, I_z=iz)
-            exact = exact_exponents(vector_field, d6.trajectory.sel(run=name).values[-1, :5], pd, tol=1e-6)
+            exact = exact_exponents(vector_field, d6.trajectory.sel(run=name).values[-1, :5], run_params(d6, name),
+                                    tol=1e-6)
         for i, pv in ((0, l1p), (1, l2p)):
-            sets = "500 s transient, 500 s measured, dt=1e-3"
             if exact is not None:
                 rows.append(lyapunov_value_row(f"Fig. 6d point ({iy}, {iz}) L{i + 1}", pv, lam[i], se[i], sets,
                                                exact=float(exact[i])))
@@ -593,7 +653,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         else:
             got_s, ok = got, got == claim
         rows.append(Row(f"control k = {name[1:]}, on at 200 s (Fig. 7)", claim, got_s,
-                        "Dopri8 trajectory; RK4 spectrum from its state at 400 s", "agrees" if ok else "differs",
+                        f"{trajectory_settings(f7)}; {spectrum_settings(f7)}", "agrees" if ok else "differs",
                         "" if ok else "outcome differs for this switch-on time"))
     sw = load(paths["fig7_switch_on"])
     labels = sw.attractor.attrs.get("flag_meanings", "").split()[1:]
@@ -612,7 +672,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         else:
             ok = e3_label is not None and np.all(att == labels.index(e3_label))
         rows.append(Row(f"control k = {kval:g}: outcome over t_on in [200, 210] s", f"{claim} (single run)",
-                        ", ".join(parts) + extra + f" of {len(reg)}", "sweep over switch-on time",
+                        ", ".join(parts) + extra + f" of {len(reg)}", f"sweep over switch-on time: {sweep_settings(sw)}",
                         "agrees" if ok else "differs",
                         "" if ok else "the outcome depends on the chaotic state at switch-on: not a property of k"))
     ctx.sections.append(("Fig. 7: the single tanh feedback of Eq. 19",
@@ -657,13 +717,49 @@ def render(ctx: Context) -> str:
 
 
 def main_reproduce(mode: str, out: str, progress: bool = True) -> int:
-    _prepare_out(out)  # fail on a bad path before the specs are even built
-    specs = build_specs(mode)
-    est = expected_seconds(specs)
-    print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
-          f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
-          if mode == "full" else f"helijax reproduce --quick: expected about {est / 60:.0f} min", file=sys.stderr)
-    path = reproduce(mode, out, progress=progress, specs=specs)
-    print(path)
+    print(reproduce(mode, out, progress=progress, announce=True))
     return 0
 
+
+# --- the README's copy of the report table -------------------------------------------
+
+#: The README's copy of the table sits between these lines; ``helijax report-table`` writes it.
+README_BEGIN = "<!-- report table: generated from docs/report_quick.md by `helijax report-table`; do not edit -->"
+README_END = "<!-- end of the report table -->"
+
+
+def report_table(report_text: str) -> str:
+    """The claims table of a report (its header row through its last row), as text."""
+    lines = report_text.splitlines()
+    try:
+        start = next(i for i, ln in enumerate(lines) if ln.startswith("| claim |"))
+    except StopIteration:
+        raise SweepError("no claims table (a line starting '| claim |') in the report") from None
+    end = start
+    while end < len(lines) and lines[end].startswith("|"):
+        end += 1
+    return "\n".join(lines[start:end])
+
+
+def sync_readme(report: str, readme: str, *, check: bool = False) -> bool:
+    """Make the README's report table the report's (``check``: only compare); True where they already agree.
+
+    Arguments:
+        report: path of the report (``docs/report_quick.md``).
+        readme: path of the README, holding the markers :data:`README_BEGIN` and :data:`README_END`.
+        check: do not write; the return value says whether the copy is current.
+    """
+    table = report_table(Path(report).read_text(encoding="utf-8"))
+    text = Path(readme).read_text(encoding="utf-8")
+    if README_BEGIN not in text or README_END not in text:
+        raise SweepError(f"{readme} has no report-table markers ({README_BEGIN!r} ... {README_END!r})")
+    head, rest = text.split(README_BEGIN, 1)
+    old, tail = rest.split(README_END, 1)
+    new = f"{head}{README_BEGIN}\n{table}\n{README_END}{tail}"
+    if new == text:
+        return True
+    if not check:
+        tmp = Path(readme).with_suffix(".tmp")
+        tmp.write_text(new, encoding="utf-8")
+        os.replace(tmp, readme)
+    return False

@@ -10,21 +10,24 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from ._integrate import simulate
 from ._engine import lyapunov_batch
-from ._lyapunov import Benettin
-from ._regimes import Regime, classify
+from ._integrate import Solver, simulate
+from ._lyapunov import Benettin, check_k
+from ._regimes import MIN_K, Regime, classify
 from ._model import EULER_NAMES, STATE_NAMES, STATE_UNITS, HeliParams, parse_state, vector_field
 from ._status import Status
 from ._errors import SweepError
 from ._provenance import _now, check_output_path, provenance
+
+
+#: Trajectories are integrated with Dopri8 (adaptive, ``rtol``/``atol``); recorded in the file's config.
+SOLVER = Solver.DOPRI8
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,16 +81,21 @@ class RunsSpec:
             raise SweepError(f"t1 must be a positive time, got {self.t1!r}")
         if not (isinstance(self.n_save, int) and self.n_save >= 2):
             raise SweepError(f"n_save must be an integer >= 2, got {self.n_save!r}")
-        if not (isinstance(self.k, int) and 1 <= self.k <= 5):
-            raise SweepError(f"k must be an integer in 1..5, got {self.k!r}")
+        try:
+            check_k(self.k, len(STATE_NAMES))
+        except ValueError as exc:
+            raise SweepError(str(exc)) from None
 
     def config(self) -> dict[str, Any]:
-        ly = None if self.lyapunov is None else dataclasses.asdict(self.lyapunov) | {"k": self.k}
+        # The settings as used; a rounding note only where there is one (older files have none).
+        ly = None if self.lyapunov is None else {k: v for k, v in dataclasses.asdict(self.lyapunov).items()
+                                                 if k != "note" or v} | {"k": self.k}
         return {
             "name": self.name,
             "model": "helicopter-eq12",
             "runs": [{"name": r.name, "params": HeliParams(**r.params).to_dict(), "y0": list(r.y0)} for r in self.runs],
-            "t1": self.t1, "n_save": self.n_save, "rtol": self.rtol, "atol": self.atol, "lyapunov": ly,
+            "t1": self.t1, "n_save": self.n_save, "solver": SOLVER.value, "rtol": self.rtol, "atol": self.atol,
+            "lyapunov": ly,
         }
 
 
@@ -110,13 +118,28 @@ def _lyapunov_start(ts, ys, y0, ben: Benettin) -> tuple[np.ndarray, float, Benet
     return ys[j], float(ts[j]), dataclasses.replace(ben, t_transient=rest * ben.dt)
 
 
-def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: str | None = None) -> dict[str, Any]:
-    """Integrate every run of ``spec`` and write the runs file ``out``."""
+def run_runs(spec: RunsSpec, out: str, *, resume: bool = False, progress: bool = True,
+             config_text: str | None = None) -> dict[str, Any]:
+    """Integrate every run of ``spec`` and write the runs file ``out``; returns a summary dict.
+
+    Arguments:
+        spec: the runs, their time grid and Lyapunov settings.
+        out: the runs file (HDF5), written atomically: complete or absent.
+        resume: where ``out`` exists, accept it if it holds these runs (same
+            config: nothing is recomputed) and refuse it otherwise; without
+            ``resume`` an existing file is refused.
+        progress: print a line per finished run to stderr.
+        config_text: the text stored as the file's ``config_text`` (the sweep
+            script's source); default: the config as JSON.
+    """
     import sys
 
     from ._store import write_runs
 
-    check_output_path(out)
+    if check_output_path(out, resume=resume):
+        if runs_exist(out, spec):
+            return {"path": out, "points": 0, "wall_s": 0.0, "complete": True, "interrupted": False, "tiles_left": 0}
+        raise SweepError(f"{out} holds runs of a different config; remove it to recompute")
     t_start, start = time.perf_counter(), _now()
     ts = np.linspace(0.0, spec.t1, spec.n_save)
     comps = STATE_NAMES + EULER_NAMES
@@ -129,7 +152,7 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
     ben = None if spec.lyapunov is None else dataclasses.replace(spec.lyapunov, norm_dims=3)
     for i, run in enumerate(spec.runs):
         p = HeliParams(**run.params)
-        tr = simulate(p, np.asarray(run.y0), spec.t1, saveat=ts, solver="dopri8", rtol=spec.rtol, atol=spec.atol,
+        tr = simulate(p, np.asarray(run.y0), spec.t1, saveat=ts, solver=SOLVER, rtol=spec.rtol, atol=spec.atol,
                       euler=True)
         data[i] = np.asarray(tr.ys)
         status[i] = int(tr.status)
@@ -138,8 +161,8 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
             r = lyapunov_batch(vector_field, y_start[None], p, k=spec.k, spec=ben_i, t0=t_start_ly)
             lam[i], err[i] = r.exponents[0], r.stderr[0]
             status[i] = max(status[i], int(r.status[0]))
-            if spec.k >= 2:
-                regime[i] = int(classify(r, ben.t_measure)[0])
+            if spec.k >= MIN_K:
+                regime[i] = int(classify(r)[0])
         if progress:
             print(f"{spec.name}: run {run.name} done ({i + 1}/{len(spec.runs)}, "
                   f"{time.perf_counter() - t_start:.1f} s)", file=sys.stderr, flush=True)
@@ -152,7 +175,7 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
     config = spec.config()
     attrs = {**provenance(), "start_time": start, "end_time": _now(), "wall_time_s": time.perf_counter() - t_start,
              "sweep_name": spec.name, "description": spec.description,
-             "status_meanings": " ".join(s.name.lower() for s in Status),
+             "status_meanings": Status.flag_meanings(),
              "regime_meanings": Regime.flag_meanings()}
     write_runs(out, runs=[r.name for r in spec.runs], time=ts, components=comps,
                units={c: STATE_UNITS[c] for c in comps}, data=data,
@@ -165,13 +188,6 @@ def run_runs(spec: RunsSpec, out: str, *, progress: bool = True, config_text: st
 
 def runs_exist(out: str, spec: RunsSpec) -> bool:
     """A complete runs file for the same config is already at ``out`` (resume = skip)."""
-    if not os.path.isfile(out):
-        return False
-    try:
-        import h5py
+    from ._store import stored_config
 
-        with h5py.File(out, "r") as f:
-            return json.loads(f.attrs["config_json"]) == json.loads(json.dumps(spec.config(), sort_keys=True))
-    except (OSError, KeyError, ValueError):
-        return False
-
+    return stored_config(out) == json.loads(json.dumps(spec.config(), sort_keys=True))

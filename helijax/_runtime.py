@@ -56,7 +56,7 @@ def configure() -> None:
         _STATE["max_isa"] = "AVX"
     n = os.environ.get("HELIJAX_CPU_DEVICES")
     try:
-        n_dev = int(n) if n else (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count())
+        n_dev = int(n) if n else cpu_cores()
     except ValueError:
         raise ValueError(f"HELIJAX_CPU_DEVICES must be an integer, got {n!r}") from None
     try:
@@ -64,6 +64,11 @@ def configure() -> None:
         _STATE["cpu_devices"] = n_dev
     except Exception:  # older jax without the option: one CPU device
         pass
+
+
+def cpu_cores() -> int:
+    """The cores this process may run on (its affinity mask where the OS has one): the one home of the count."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def runtime_info() -> dict[str, object]:

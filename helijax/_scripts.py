@@ -12,9 +12,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ._dask import EXECUTORS, WORKER_TIMEOUT, DaskExecutor, tls_security
-from ._errors import SweepError
-from ._provenance import check_output_path
-from ._runs import RunsSpec, run_runs, runs_exist
+from ._errors import HelijaxError, SweepError
+from ._runs import RunsSpec, run_runs
 from ._store import StoreError
 from ._sweep import SweepSpec, run_sweep
 
@@ -28,14 +27,7 @@ def run_spec(spec, out: str, *, resume: bool = False, progress: bool = True,
         raise SweepError(f"build() must return a SweepSpec or RunsSpec, got {type(spec).__name__}")
     if executor is not None:
         raise SweepError(f"{spec.name} is a RunsSpec (trajectories), which runs in-process; drop --executor")
-    check_output_path(out)
-    if os.path.exists(out):
-        if not resume:
-            raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
-        if runs_exist(out, spec):
-            return {"path": out, "points": 0, "wall_s": 0.0, "complete": True, "interrupted": False, "tiles_left": 0}
-        raise SweepError(f"{out} holds runs of a different config; remove it to recompute")
-    return run_runs(spec, out, progress=progress, config_text=config_text)
+    return run_runs(spec, out, resume=resume, progress=progress, config_text=config_text)
 
 
 
@@ -78,7 +70,7 @@ def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | N
         spec = build(args.resolution)
         summary = run_spec(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source,
                            executor=executor)
-    except (ValueError, OSError, StoreError) as exc:
+    except (HelijaxError, ValueError, OSError, StoreError) as exc:
         print(f"helijax: error: {exc}", file=sys.stderr)
         return 2
     state = "complete" if summary["complete"] else "interrupted: rerun with --resume"

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -23,7 +22,7 @@ import numpy as np
 from jaxtyping import Array
 
 from ._engine import BACKENDS, DTYPES, EarlyExit, bucket, lyapunov_batch, resolve_backend
-from ._lyapunov import Benettin, LyapunovResult
+from ._lyapunov import Benettin, LyapunovResult, check_k
 from ._model import (
     PARAM_NAMES,
     PARAM_UNITS,
@@ -36,21 +35,14 @@ from ._model import (
     parse_state,
     vector_field,
 )
-from ._regimes import Regime, classify, growth
+from ._regimes import ATTRACTOR_RTOL, MIN_K, Regime, regime_outputs
 from ._errors import SweepError
 from ._provenance import _now, check_output_path, provenance
-from ._status import Status
+from ._status import Exit, Status
 
 #: Outputs a sweep can store per point.
 OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor",
            "dt", "exit")
-#: A point whose run diverged is recomputed at dt / REFINE_FACTOR, up to ``refine`` times.
-REFINE_FACTOR = 4
-#: A final state within this distance (relative to |E|, floor 1) of a known
-#: equilibrium E, on an orbit classified as a sink, has converged to E. Sinks
-#: contract at rate |L1| >= 3 se + 3/T, so after the run the distance is
-#: exp(-|L1| T) ~ 1e-10 and smaller for every sink the classifier accepts.
-ATTRACTOR_RTOL = 1e-6
 #: Points per device in one tile: 256-1024 lanes per device keep the working set in L2.
 LANES_PER_DEVICE = 256
 _NUMERIC_PARAMS = tuple(n for n in PARAM_NAMES if n not in ("channel", "sensor"))
@@ -184,8 +176,10 @@ class SweepSpec:
                     base.replace(**{a.name: np.asarray(a.values)})
         except ValueError as exc:
             raise SweepError(str(exc)) from None
-        if not (isinstance(self.k, int) and 2 <= self.k <= 5):
-            raise SweepError(f"k must be an integer in 2..5 (regimes need L1 and L2), got {self.k!r}")
+        try:
+            check_k(self.k, len(STATE_NAMES), least=MIN_K, why="regimes need L1 and L2")
+        except ValueError as exc:
+            raise SweepError(str(exc)) from None
         if self.tile_size is not None and not (isinstance(self.tile_size, int) and self.tile_size >= 1):
             raise SweepError(f"tile_size must be a positive integer, got {self.tile_size!r}")
         if self.backend not in BACKENDS:
@@ -225,8 +219,8 @@ class SweepSpec:
     def benettin(self, level: int = 0) -> Benettin:
         """The Lyapunov settings, at refinement ``level`` (step dt / 4**level)."""
         # norm_dims=3: the block norms are |omega|, for the run-away test.
-        return Benettin(self.dt / REFINE_FACTOR**level, self.t_transient, self.t_measure, self.t_renorm,
-                        self.n_blocks, norm_dims=3)
+        return Benettin(self.dt, self.t_transient, self.t_measure, self.t_renorm, self.n_blocks,
+                        norm_dims=3).refined(level)
 
     def config(self) -> dict[str, Any]:
         """Everything that determines the results: compared on resume, stored as JSON."""
@@ -275,28 +269,16 @@ class SweepSpec:
         return HeliParams(**self.params, **{k: float(v[0]) for k, v in pv.items()}), y0[0]
 
 
-def point_outputs(spec: SweepSpec, r: LyapunovResult, t_measure: float) -> dict[str, Array]:
+def point_outputs(spec: SweepSpec, r: LyapunovResult) -> dict[str, Array]:
     """Everything a sweep stores for one point, from its Lyapunov run. Jittable, vmappable."""
-    slope, slope_se, _ = growth(r.block_norm, t_measure / spec.n_blocks)
-    regime = classify(r, t_measure)
-    attractor = jnp.asarray(-1, jnp.int8)
-    if spec.attractors:
-        E = jnp.asarray(list(spec.attractors.values()))
-        dist = jnp.linalg.norm(r.final_state[None, :] - E, axis=1)
-        close = dist <= ATTRACTOR_RTOL * jnp.maximum(1.0, jnp.linalg.norm(E, axis=1))
-        hit = close & (regime == Regime.SINK)
-        attractor = jnp.where(jnp.any(hit), jnp.argmax(hit), -1).astype(jnp.int8)
     return {
         "lyapunov": r.exponents,
         "lyapunov_stderr": r.stderr,
         "kaplan_yorke": r.kaplan_yorke,
-        "regime": regime,
-        "attractor": attractor,
+        **regime_outputs(r, spec.attractors),
         "status": r.status.astype(jnp.int8),
         "final_state": r.final_state,
         "max_abs": r.max_abs,
-        "omega_growth": slope,
-        "omega_growth_stderr": slope_se,
         "exit": r.exit.astype(jnp.int8),
     }
 
@@ -309,7 +291,7 @@ class TileRunner:
         self.devices = list(devices or jax.local_devices())
         self.backend = resolve_backend(spec.backend, self.devices)
         self.tile_size = spec.resolved_tile_size(len(self.devices))
-        self._post = jax.jit(jax.vmap(lambda r: point_outputs(spec, r, spec.t_measure)))
+        self._post = jax.jit(jax.vmap(lambda r: point_outputs(spec, r)))
 
     def _run(self, flat: np.ndarray, level: int = 0) -> dict[str, np.ndarray]:
         y0, pvals = self.spec.point_inputs(flat)
@@ -335,7 +317,7 @@ class TileRunner:
             res = self._run(flat[bad], level)
             for k, v in res.items():
                 out[k][bad] = v
-            out["dt"][bad] = self.spec.dt / REFINE_FACTOR**level
+            out["dt"][bad] = self.spec.benettin(level).dt
         return out
 
 
@@ -356,10 +338,8 @@ def _variables(spec: SweepSpec):
         ],
         "kaplan_yorke": [Variable("kaplan_yorke", "float64", (), "1", "Kaplan-Yorke dimension", {}, nanf)],
         "regime": [Variable("regime", "int8", (), "1", "dynamical regime", {
-            "flag_values": Regime.flag_values(), "flag_meanings": Regime.flag_meanings(),
-            "description": "see helijax._regimes for the tolerances"}, -1)],
-        "status": [Variable("status", "int8", (), "1", "integration outcome", {
-            "flag_values": [int(s) for s in Status], "flag_meanings": " ".join(s.name.lower() for s in Status)}, -1)],
+            **Regime.flag_attrs(), "description": "see helijax._regimes for the tolerances"}, -1)],
+        "status": [Variable("status", "int8", (), "1", "integration outcome", Status.flag_attrs(), -1)],
         "final_state": [Variable("final_state", "float64", st, "rad/s or rad", "state at the end of the run", {}, nanf)],
         "max_abs": [Variable("max_abs", "float64", (), "rad/s or rad", "max |y|_inf over the measured run", {}, nanf)],
         "attractor": [Variable("attractor", "int8", (), "1", "known equilibrium the orbit converged to", {
@@ -369,7 +349,7 @@ def _variables(spec: SweepSpec):
         "dt": [Variable("dt", "float64", (), "s", "RK4 step used (dt/4, dt/16 where the spec's step diverged)",
                         {}, nanf)],
         "exit": [Variable("exit", "int8", (), "1", "how the point's run ended", {
-            "flag_values": [0, 1, 2], "flag_meanings": "full_run equilibrium unbounded_early",
+            **Exit.flag_attrs(),
             "description": "equilibrium: converged, exponents are the Jacobian's eigenvalues there; "
                            "unbounded_early: run-away detected after part of t_measure (see helijax._engine.EarlyExit)"},
             -1)],
@@ -431,26 +411,24 @@ def run_sweep(
     closed at the end; its name and worker count go to the progress bar and
     the file's provenance. This process stays the only writer of the file.
     """
-    check_output_path(out)
-    if os.path.exists(out) and not resume:
-        raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
+    exists = check_output_path(out, resume=resume)
     ex = executor or _in_process
     if not hasattr(ex, "open"):
-        return _run_sweep(spec, out, resume, progress, config_text, ex, getattr(ex, "name", "in-process"), 1)
+        return _run_sweep(spec, out, exists, progress, config_text, ex, getattr(ex, "name", "in-process"), 1)
     name, workers = ex.open()
     try:
-        return _run_sweep(spec, out, resume, progress, config_text, ex, name, workers)
+        return _run_sweep(spec, out, exists, progress, config_text, ex, name, workers)
     finally:
         ex.close()
 
 
-def _run_sweep(spec, out, resume, progress, config_text, executor, executor_name, workers) -> dict[str, Any]:
+def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name, workers) -> dict[str, Any]:
     from ._store import Axis as StoreAxis
     from ._store import SweepStore
 
     runner = TileRunner(spec)
     config = spec.config()
-    if resume and os.path.exists(out):
+    if exists:
         store = SweepStore.resume(out, config=config)
     else:
         axes = [StoreAxis(a.name, np.asarray(a.values), PARAM_UNITS.get(a.name) or STATE_UNITS[a.name],

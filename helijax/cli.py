@@ -264,6 +264,8 @@ def _add_reproduce(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--quick", dest="mode", action="store_const", const="quick", help="coarse grids (default)")
     g.add_argument("--full", dest="mode", action="store_const", const="full", help="publication resolution")
+    # Tiny grids and short runs, for the installed-wheel test: exercises everything, its numbers mean nothing.
+    g.add_argument("--smoke", dest="mode", action="store_const", const="smoke", help=argparse.SUPPRESS)
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_reproduce, mode="quick")
@@ -273,6 +275,25 @@ def _cmd_reproduce(args) -> int:
     from ._report import main_reproduce
 
     return main_reproduce(args.mode, args.out, progress=not args.no_progress)
+
+
+def _add_report_table(sub) -> None:
+    p = sub.add_parser("report-table", help="copy the report's claims table into the README",
+                       description="Write the claims table of REPORT into README, between its report-table markers "
+                                   "(--check: only say whether the copy is current; exit 1 if not).")
+    p.add_argument("--report", default="docs/report_quick.md", help="the report (default: %(default)s)")
+    p.add_argument("--readme", default="README.md", help="the README (default: %(default)s)")
+    p.add_argument("--check", action="store_true", help="compare only; exit status 1 where they differ")
+    p.set_defaults(func=_cmd_report_table)
+
+
+def _cmd_report_table(args) -> int:
+    from ._report import sync_readme
+
+    same = sync_readme(args.report, args.readme, check=args.check)
+    state = "current" if same else ("differs from " + args.report if args.check else "updated from " + args.report)
+    print(f"{args.readme}: report table {state}")
+    return 1 if args.check and not same else 0
 
 
 def _add_plot(sub) -> None:
@@ -312,17 +333,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_reproduce(sub)
     _add_plot(sub)
+    _add_report_table(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ._errors import HelijaxError
     from ._store import StoreError
 
     try:
         return args.func(args)
-    except (ValueError, StoreError) as exc:
+    except (HelijaxError, ValueError, StoreError) as exc:
         print(f"helijax {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
