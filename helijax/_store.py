@@ -701,3 +701,21 @@ def write_runs(path: str | os.PathLike, *, runs: Sequence[str], time: np.ndarray
             os.fsync(dfd)
         finally:
             os.close(dfd)
+
+
+def stored_config(path: str | os.PathLike) -> dict | None:
+    """The config a helijax result file was written with, as a dict; None where ``path`` holds none.
+
+    None: no such file, not HDF5, not a helijax sweep or runs file, or no
+    readable config. Reads one attribute and closes the file (no JAX, no xarray).
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        return None
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("helijax_format") not in (FORMAT, RUNS_FORMAT):
+                return None
+            return json.loads(f.attrs["config_json"])
+    except (OSError, KeyError, ValueError):
+        return None
