@@ -7,6 +7,7 @@ Lyapunov spectrum with standard errors (Benettin/QR, the engine defaults).
 """
 
 import helijax as hj
+from helijax._paper import CHAOS_Y0
 
 
 def build(resolution: int | None = None) -> hj.RunsSpec:
@@ -14,7 +15,7 @@ def build(resolution: int | None = None) -> hj.RunsSpec:
     return hj.RunsSpec(
         name="fig3_modes",
         description=__doc__,
-        runs=(hj.Run("sink", {}, (0.0, 0.0, 0.0, 0.0, 0.0)), hj.Run("chaos", {}, (-54.0, -0.7, 4.0, 2.0, 6.0))),
+        runs=(hj.Run("sink", {}, (0.0, 0.0, 0.0, 0.0, 0.0)), hj.Run("chaos", {}, CHAOS_Y0)),
         t1=200.0,
         n_save=resolution or 40001,
     )

@@ -9,8 +9,11 @@ Starts (omega_x, omega_y) = (35, 35), (-20, 0) and (60, 0), the rest at E1
 import numpy as np
 
 import helijax as hj
+from helijax._paper import FIG4B_STARTS
 
-STARTS = {"blue_35_35": (35.0, 35.0), "black_m20_0": (-20.0, 0.0), "chaotic_60_0": (60.0, 0.0)}
+#: Run names: the colour of Fig. 4b and the start, e.g. black_m20_0 for (-20, 0).
+STARTS = {f"{colour}_{wx:g}_{wy:g}".replace("-", "m"): (wx, wy)
+          for colour, (wx, wy) in zip(("blue", "black", "chaotic"), FIG4B_STARTS)}
 
 
 def build(resolution: int | None = None) -> hj.RunsSpec:

@@ -8,8 +8,7 @@ flapping-angle ranges are read off the time series by the report.
 """
 
 import helijax as hj
-
-SEC34 = {"I_x": 0.29, "I_y": 0.233, "I_z": 0.236}
+from helijax._paper import SEC34
 
 
 def build(resolution: int | None = None) -> hj.RunsSpec:

@@ -8,6 +8,7 @@ origin for ~165 s while omega_z spins up, before their attractor appears.
 """
 
 import helijax as hj
+from helijax._paper import FIG6_IX
 
 DEFAULT_RESOLUTION = 200  # the paper's map
 
@@ -19,7 +20,7 @@ def build(resolution: int | None = None) -> hj.SweepSpec:
         name="fig6c_inertia_map",
         description=__doc__,
         axes=(hj.Axis.linspace("I_y", 0.01, 1.0, n), hj.Axis.linspace("I_z", 0.01, 1.0, n)),
-        params={"I_x": 0.29},
+        params={"I_x": FIG6_IX},
         y0=(0.0, 0.0, 0.0, 0.0, 0.0),
         k=3,
         dt=2e-3,

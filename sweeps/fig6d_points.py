@@ -8,13 +8,12 @@ L1 = -0.41, L2 = -0.59. Spectra after a 500 s transient at the default step.
 """
 
 import helijax as hj
-
-POINTS = {"d1": (0.239, 0.238), "d2": (0.053, 0.1), "d3": (0.233, 0.254), "d4": (0.55, 0.5)}
+from helijax._paper import FIG6_IX, FIG6D_POINTS
 
 
 def build(resolution: int | None = None) -> hj.RunsSpec:
     """Fig. 6d: trajectories and spectra at the four marked points."""
-    runs = tuple(hj.Run(name, {"I_x": 0.29, "I_y": iy, "I_z": iz}) for name, (iy, iz) in POINTS.items())
+    runs = tuple(hj.Run(name, {"I_x": FIG6_IX, "I_y": iy, "I_z": iz}) for name, (iy, iz) in FIG6D_POINTS.items())
     return hj.RunsSpec(name="fig6d_points", description=__doc__, runs=runs, t1=600.0,
                        n_save=resolution or 60001, lyapunov=hj.Benettin(t_transient=500.0, t_measure=500.0))
 

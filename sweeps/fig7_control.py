@@ -8,13 +8,13 @@ control acts. k = 7 (Fig. 7a-c, the paper: a periodic orbit) and k = 18
 """
 
 import helijax as hj
-
-SEC34 = {"I_x": 0.29, "I_y": 0.233, "I_z": 0.236}
+from helijax._paper import CONTROL_BETA, CONTROL_GAINS, CONTROL_T_ON, SEC34
 
 
 def build(resolution: int | None = None) -> hj.RunsSpec:
     """Fig. 7: the controlled helicopter, k = 7 and k = 18."""
-    runs = tuple(hj.Run(f"k{int(k)}", {**SEC34, "k": k, "beta": 10.0, "t_on": 200.0}) for k in (7.0, 18.0))
+    runs = tuple(hj.Run(f"k{int(k)}", {**SEC34, "k": k, "beta": CONTROL_BETA, "t_on": CONTROL_T_ON})
+                 for k in CONTROL_GAINS)
     return hj.RunsSpec(name="fig7_control", description=__doc__, runs=runs, t1=400.0,
                        n_save=resolution or 80001, lyapunov=hj.Benettin(t_transient=400.0, t_measure=200.0), k=3)
 

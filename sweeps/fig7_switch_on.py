@@ -11,15 +11,15 @@ equilibrium search of the controlled system, not copied from the paper).
 import numpy as np
 
 import helijax as hj
+from helijax._paper import CONTROL_BETA, CONTROL_GAINS, CONTROL_T_ON, SEC34
 
-SEC34 = {"I_x": 0.29, "I_y": 0.233, "I_z": 0.236}
 DEFAULT_RESOLUTION = 64
 
 
 def stable_equilibria() -> dict[str, tuple[float, ...]]:
     out = {}
-    for k in (7.0, 18.0):
-        for i, s in enumerate(np.asarray(hj.find_equilibria(hj.HeliParams(**SEC34, k=k, beta=10.0)).stable())):
+    for k in CONTROL_GAINS:
+        for i, s in enumerate(np.asarray(hj.find_equilibria(hj.HeliParams(**SEC34, k=k, beta=CONTROL_BETA)).stable())):
             out[f"k{int(k)}_S{i}"] = tuple(float(v) for v in s)
     return out
 
@@ -28,8 +28,8 @@ def build(resolution: int | None = None) -> hj.SweepSpec:
     """Fig. 7: outcome of the control versus k and switch-on time."""
     n = resolution or DEFAULT_RESOLUTION
     return hj.SweepSpec(name="fig7_switch_on", description=__doc__,
-                        axes=(hj.Axis.of("k", [7.0, 18.0]), hj.Axis.linspace("t_on", 200.0, 210.0, n)),
-                        params={**SEC34, "beta": 10.0}, attractors=stable_equilibria(), k=3,
+                        axes=(hj.Axis.of("k", CONTROL_GAINS), hj.Axis.linspace("t_on", CONTROL_T_ON, CONTROL_T_ON + 10.0, n)),
+                        params={**SEC34, "beta": CONTROL_BETA}, attractors=stable_equilibria(), k=3,
                         t_transient=400.0, t_measure=200.0)
 
 
