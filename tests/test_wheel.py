@@ -1,0 +1,72 @@
+"""helijax as a user gets it: a wheel built from the checkout, installed (not editable) into a fresh
+venv, and `helijax reproduce` run from a directory outside the checkout.
+
+The fresh venv reuses this environment's installed dependencies through a
+.pth line (a path line: the .pth files there, such as an editable install
+of helijax, are not run), so the test needs no network and takes seconds to
+install; helijax itself comes only from the wheel.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import venv
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(cmd, cwd, timeout=600):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, f"{cmd[0]} ... failed ({p.returncode}):\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return p.stdout
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """(python, helijax command) of a fresh venv with helijax installed from a freshly built wheel."""
+    pytest.importorskip("setuptools", minversion="77", reason="building the wheel offline needs setuptools>=77")
+    tmp = tmp_path_factory.mktemp("wheel")
+    # Build from a copy, so the build leaves nothing in the checkout.
+    src = tmp / "src"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build")
+    for name in ("helijax", "sweeps"):
+        shutil.copytree(ROOT / name, src / name, ignore=ignore)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    dist = tmp / "dist"
+    _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation", "--no-index",
+          "-q", "-w", str(dist)], cwd=tmp)
+    wheel = next(dist.glob("helijax-*.whl"))
+    env_dir = tmp / "venv"
+    venv.create(env_dir, with_pip=False)
+    py = env_dir / "bin" / "python"
+    _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-index", "-q", str(wheel)],
+         cwd=tmp)
+    site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=tmp).strip())
+    (site / "_helijax_test_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    return py, env_dir / "bin" / "helijax", site
+
+
+def test_the_wheel_ships_the_sweeps_and_imports_from_itself(installed, tmp_path):
+    py, _, site = installed
+    out = _run([str(py), "-c", "import helijax, helijax._report as r; print(helijax.__file__); print(r.sweeps_dir())"],
+               cwd=tmp_path).split()
+    assert Path(out[0]).is_relative_to(site) and Path(out[1]) == site / "helijax" / "sweeps"
+    assert (Path(out[1]) / "fig6c_inertia_map.py").is_file()
+
+
+def test_reproduce_from_an_installed_wheel_outside_the_checkout(installed, tmp_path):
+    _, helijax, _ = installed
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    _run([str(helijax), "reproduce", "--smoke", "--out", "repro", "--no-progress"], cwd=work, timeout=900)
+    text = (work / "repro" / "report.md").read_text()
+    assert "| claim | paper | helijax | settings | verdict | reason |" in text and "| control k = 18" in text
+    # Every script ran from the installed copy: the files hold its source.
+    assert len(list((work / "repro" / "data").glob("fig*.h5"))) == 10
