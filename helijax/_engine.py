@@ -100,6 +100,20 @@ def lyapunov_batch(
     result is that of :func:`._lyapunov.lyapunov_kernel` per lane, plus
     ``exit``/``blocks_used`` where ``early_exit`` stopped a lane. A lane's
     result does not depend on the batch it ran in, on either backend.
+
+    Arguments:
+        f: the vector field ``f(t, y, args)``, pure and traceable by JAX.
+        y0: initial states, (lanes, n).
+        args: the field's parameters (any PyTree).
+        in_axes: which leaves of ``args`` carry a lane axis (``jax.vmap``'s convention).
+        k: how many exponents (1..n; default n).
+        spec: the :class:`Benettin` settings (see :meth:`Benettin.from_times` to derive them from a time scale).
+        t0: the initial time of every lane.
+        backend: "auto", "native" (numba, CPU) or "xla".
+        dtype: "float64" or "float32".
+        early_exit: which lanes may stop early (native backend); None: none.
+        devices: the JAX devices the XLA backend shards over (default: all local).
+        threads: native worker threads (default: one per core, ``HELIJAX_THREADS``).
     """
     if dtype not in DTYPES:
         raise ValueError(f"dtype must be one of {DTYPES}, got {dtype!r}")

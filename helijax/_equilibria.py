@@ -108,7 +108,14 @@ def classify_eigenvalues(ev: np.ndarray, rtol: float = 1e-9) -> Stability:
 
 
 def jacobian(f: Callable, y: Float[Array, " n"], args: PyTree, t: float = 0.0) -> Float[Array, "n n"]:
-    """The Jacobian of ``f(t, ., args)`` at ``y`` by forward-mode autodiff."""
+    """The Jacobian of ``f(t, ., args)`` at ``y`` by forward-mode autodiff.
+
+    Arguments:
+        f: the vector field ``f(t, y, args)``.
+        y: the state.
+        args: the field's parameters.
+        t: the time (matters for a switched controller).
+    """
     return jax.jacfwd(lambda u: f(t, u, args))(jnp.asarray(y))
 
 

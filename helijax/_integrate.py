@@ -103,6 +103,19 @@ def simulate(
     (fixed step ``dt``). ``euler=True`` appends the Euler angles of Eq. 5
     (starting at ``euler0``) to the state. Works under vmap; a failed lane gets
     a nonzero ``status`` and NaN rows, never an exception.
+
+    Arguments:
+        params: the field's parameters (:class:`HeliParams` for the helicopter).
+        y0: the initial state (5 components; with ``field``, any length).
+        t1: the end time.
+        t0: the start time.
+        saveat: a number of equally spaced save times, or the times themselves.
+        solver: a :class:`Solver` or its name.
+        dt: the step of ``"rk4"``.
+        rtol, atol: the adaptive solvers' tolerances.
+        euler: append the Euler angles of Eq. 5 (helicopter only), starting at ``euler0``.
+        field: another vector field ``field(t, y, params)`` (default: Eq. 12/16).
+        max_steps: the solver's step budget (default: enough for the span).
     """
     solver = Solver.parse(solver)
     t0, t1 = float(t0), float(t1)

@@ -49,6 +49,16 @@ class Benettin(eqx.Module):
     block means that are nearly independent, so their spread is an honest
     standard error; ``t_renorm = 0.1`` s keeps the growth between QR steps
     below ``exp(0.1 * 20)`` for spectra as wide as this model's.
+
+    Arguments:
+        dt: the RK4 step.
+        t_transient: time integrated before measuring (whole steps).
+        t_measure: measuring time (whole renormalisations, a multiple of ``n_blocks``).
+        t_renorm: time between QR re-orthonormalisations (whole steps).
+        n_blocks: blocks whose means give the standard errors (>= 2).
+        max_norm: escape bound of ``|y|_inf``.
+        norm_dims: the leading components whose norm ``block_norm`` records (None: all).
+        note: what :meth:`from_times` rounded ("" if nothing).
     """
 
     dt: float = 1e-3
@@ -204,6 +214,9 @@ def kaplan_yorke(exponents: Float[ArrayLike, "*batch k"]) -> Float[Array, "*batc
     ``j`` is the largest index with partial sum ``S_j >= 0``; 0 if ``L1 < 0``;
     ``k`` if no partial sum turns negative (then it is only a lower bound).
     NumPy in, NumPy out (lane by lane, so a lane's value never depends on its batch).
+
+    Arguments:
+        exponents: Lyapunov exponents in descending order, with any leading batch axes; NaN gives NaN.
     """
     xp = np if isinstance(exponents, np.ndarray) else jnp
     lam = xp.asarray(exponents)
@@ -273,6 +286,27 @@ def lyapunov_spectrum(
     ``n_blocks`` equal blocks. Jittable and vmappable over ``y0`` and ``args``;
     an orbit that blows up returns NaN exponents and a nonzero ``status``.
     The defaults suit the helicopter (Eq. 12); see :class:`Benettin`.
+
+    Arguments:
+        f: the vector field ``f(t, y, args)``, pure and traceable by JAX (no
+            Python ``if`` on ``y``: use ``jnp.where`` or ``jax.lax.cond``).
+        y0: the initial state, shape (n,).
+        args: the field's parameters (any PyTree).
+        k: how many exponents (1..n; default n).
+        dt: the RK4 step.
+        t_transient: time integrated before measuring (default 200, rounded to whole steps).
+        t_measure: measuring time (default 500, rounded to whole blocks of renormalisations).
+        t_renorm: time between QR re-orthonormalisations (default 0.1, rounded to whole steps).
+        n_blocks: blocks of the measuring time whose means give ``stderr``.
+        renorm_steps: the renormalisation interval in steps, instead of ``t_renorm``.
+        round_times: round given times too (by default only the defaults are
+            rounded; a given time that is not whole is refused). A warning and
+            ``result.benettin.note`` say what was rounded.
+        max_norm: escape bound of ``|y|_inf`` (status ESCAPED beyond it).
+        norm_dims: the leading components whose norm ``block_norm`` records (None: all).
+        t0: the initial time.
+
+    Returns a :class:`LyapunovResult`, whose ``benettin`` holds the settings used.
     """
     spec = Benettin.from_times(dt, t_transient, t_measure, t_renorm, n_blocks, renorm_steps=renorm_steps,
                                round_times=round_times, max_norm=max_norm, norm_dims=norm_dims)

@@ -280,6 +280,9 @@ def batch_axes(tree: Any) -> Any:
 
     ``jax.vmap(vector_field, in_axes=(None, 0, batch_axes(p)))`` maps over the
     parameters that were given as arrays, e.g. ``HeliParams(I_y=jnp.linspace(...))``.
+
+    Arguments:
+        tree: any PyTree, e.g. a :class:`HeliParams`.
     """
     return jax.tree_util.tree_map(lambda x: 0 if jnp.ndim(x) > 0 else None, tree)
 
@@ -301,6 +304,11 @@ def vector_field(t: ArrayLike, y: Float[Array, " 5"], params: HeliParams) -> Flo
 
     ``y = (omega_x, omega_y, omega_z, a, b)``. Pure and jittable; vmap over
     ``y`` and over any numeric leaf of ``params``.
+
+    Arguments:
+        t: the time (the feedback of Eq. 19 acts from ``params.t_on``).
+        y: the state.
+        params: a :class:`HeliParams`.
     """
     p = params
     wx, wy, wz, a, b = y[0], y[1], y[2], y[3], y[4]
@@ -328,7 +336,12 @@ def vector_field(t: ArrayLike, y: Float[Array, " 5"], params: HeliParams) -> Flo
 
 
 def euler_rates(euler: Float[Array, " 3"], omega: Float[Array, " 3"]) -> Float[Array, " 3"]:
-    """Eq. 5: ZYX Euler-angle rates ``Psi(Theta) omega``. Singular at theta = +-pi/2."""
+    """Eq. 5: ZYX Euler-angle rates ``Psi(Theta) omega``. Singular at theta = +-pi/2.
+
+    Arguments:
+        euler: the angles (phi, theta, psi).
+        omega: the body rates (omega_x, omega_y, omega_z).
+    """
     phi, theta = euler[0], euler[1]
     sphi, cphi = jnp.sin(phi), jnp.cos(phi)
     ttheta, ctheta = jnp.tan(theta), jnp.cos(theta)
@@ -343,13 +356,23 @@ def euler_rates(euler: Float[Array, " 3"], omega: Float[Array, " 3"]) -> Float[A
 
 
 def vector_field_euler(t: ArrayLike, y: Float[Array, " 8"], params: HeliParams) -> Float[Array, " 8"]:
-    """Eq. 12/16 extended by Eq. 5: ``y = (omega_x, omega_y, omega_z, a, b, phi, theta, psi)``."""
+    """Eq. 12/16 extended by Eq. 5: ``y = (omega_x, omega_y, omega_z, a, b, phi, theta, psi)``.
+
+    Arguments:
+        t: the time.
+        y: the state and the Euler angles.
+        params: a :class:`HeliParams`.
+    """
     dy = vector_field(t, y[:5], params)
     return jnp.concatenate([dy, euler_rates(y[5:], y[:3])])
 
 
 def divergence(params: HeliParams) -> float:
-    """Exact divergence of Eq. 12 (Eq. 14): ``-2 / tau``; valid for k = 0."""
+    """Exact divergence of Eq. 12 (Eq. 14): ``-2 / tau``; valid for k = 0.
+
+    Arguments:
+        params: a :class:`HeliParams`.
+    """
     return -2.0 / params.tau
 
 

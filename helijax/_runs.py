@@ -32,7 +32,13 @@ SOLVER = Solver.DOPRI8
 
 @dataclasses.dataclass(frozen=True)
 class Run:
-    """One trajectory: a name, fixed parameter overrides and an initial state."""
+    """One trajectory: a name, fixed parameter overrides and an initial state.
+
+    Arguments:
+        name: the run's name (no spaces): its label in the file.
+        params: fixed overrides of :class:`HeliParams`.
+        y0: the initial state.
+    """
 
     name: str
     params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
@@ -58,6 +64,16 @@ class RunsSpec:
     the RK4 run starts from the trajectory's state at ``t_transient`` (or at
     ``t1`` if that is earlier) rather than from the initial state again.
     Trajectories use Dopri8 with tolerances ``rtol``/``atol``.
+
+    Arguments:
+        name: the set's name (file attribute).
+        runs: the :class:`Run` s.
+        t1: the end time of every trajectory.
+        n_save: samples on ``[0, t1]``.
+        lyapunov: the spectrum's settings, or None for trajectories only.
+        k: exponents per run.
+        rtol, atol: Dopri8's tolerances.
+        description: stored in the file.
     """
 
     name: str

@@ -20,7 +20,16 @@ from ._sweep import SweepSpec, run_sweep
 
 def run_spec(spec, out: str, *, resume: bool = False, progress: bool = True,
              config_text: str | None = None, executor=None) -> dict[str, Any]:
-    """Run a :class:`SweepSpec` (grid) or a ``RunsSpec`` (trajectories) into ``out``."""
+    """Run a :class:`SweepSpec` (grid) or a ``RunsSpec`` (trajectories) into ``out``; returns a summary dict.
+
+    Arguments:
+        spec: what to compute.
+        out: the result file (HDF5); its path is checked before any computation.
+        resume: continue an existing file (a sweep: its pending tiles; runs: accept the same config).
+        progress: progress bar / per-run lines on stderr.
+        config_text: the text stored as the file's ``config_text`` (a sweep script's source).
+        executor: where a sweep's tiles run (None: this process; a :class:`DaskExecutor`); runs only in-process.
+    """
     if isinstance(spec, SweepSpec):
         return run_sweep(spec, out, resume=resume, progress=progress, config_text=config_text, executor=executor)
     if not isinstance(spec, RunsSpec):
@@ -50,7 +59,13 @@ def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | N
 
     ``build(resolution)`` returns the :class:`SweepSpec` (``None``: the
     script's default resolution). The script's source text is stored in the
-    file as its ``config_text``.
+    file as its ``config_text``. Returns the exit status: 0 done, 2 bad input, 130 interrupted.
+
+    Arguments:
+        build: the script's ``build(resolution)``.
+        argv: the command line (default: ``sys.argv[1:]``).
+        script: the script's path (its text goes into the file).
+        prog: the program name shown in ``--help``.
     """
     import argparse
 

@@ -57,7 +57,12 @@ _LONG_NAMES = {
 
 @dataclasses.dataclass(frozen=True)
 class Axis:
-    """One swept coordinate: a model parameter (e.g. ``I_y``) or a state component (e.g. ``omega_x``)."""
+    """One swept coordinate: a model parameter (e.g. ``I_y``) or a state component (e.g. ``omega_x``).
+
+    Arguments:
+        name: a parameter of :class:`HeliParams` or a state component (``STATE_NAMES``).
+        values: the values, strictly monotonic (see :meth:`linspace`, :meth:`zoomed`, :meth:`of`).
+    """
 
     name: str
     values: tuple[float, ...]
@@ -111,6 +116,18 @@ class SweepSpec:
     ``y0`` is the base initial state, whose swept components each axis over a
     state component replaces. Integration settings are those of
     :class:`Benettin`; ``k`` exponents per point (>= 2 for regimes).
+
+    Arguments:
+        name: the sweep's name (file attribute, progress bar).
+        axes: 1 to 3 :class:`Axis`.
+        params: fixed overrides of :class:`HeliParams`.
+        y0: the base initial state.
+        k: exponents per point (2..5).
+        dt, t_transient, t_measure, t_renorm, n_blocks: the Lyapunov settings (:class:`Benettin`).
+        outputs: which outputs to store (``OUTPUTS``).
+        tile_size: points per tile (default: balanced tiles of 256 lanes per device).
+        description: stored in the file.
+        attractors, refine, backend, dtype, early_exit: see the fields below.
     """
 
     name: str
@@ -410,6 +427,14 @@ def run_sweep(
     (name, workers)`` and ``close()`` is opened before the file is touched and
     closed at the end; its name and worker count go to the progress bar and
     the file's provenance. This process stays the only writer of the file.
+
+    Arguments:
+        spec: the sweep.
+        out: the result file (HDF5); checked before any computation.
+        resume: continue an existing file; without it an existing file is refused.
+        progress: a progress bar (else one line per tile) on stderr.
+        config_text: the text stored as the file's ``config_text`` (default: the config as JSON).
+        executor: where the tiles run (see above).
     """
     exists = check_output_path(out, resume=resume)
     ex = executor or _in_process
