@@ -127,7 +127,7 @@ class SweepSpec:
         outputs: which outputs to store (``OUTPUTS``).
         tile_size: points per tile (default: balanced tiles of 256 lanes per device).
         description: stored in the file.
-        attractors, refine, backend, dtype, early_exit: see the fields below.
+        attractors, refine, backend, dtype, early_exit, round_times: see the fields below.
     """
 
     name: str
@@ -156,8 +156,24 @@ class SweepSpec:
     #: Stop points that converged to a sink or run away early (native backend);
     #: the ``exit`` output says which did. Off: every point runs the full time.
     early_exit: bool = True
+    #: Round dt-incommensurate times to whole steps / blocks (``Benettin.from_times``)
+    #: instead of refusing them; the spec then holds the rounded times, and
+    #: ``time_note`` (stored in the file's config) says what was rounded.
+    round_times: bool = False
 
     def __post_init__(self):
+        object.__setattr__(self, "time_note", "")
+        if self.round_times is True:
+            try:
+                b = Benettin.from_times(self.dt, self.t_transient, self.t_measure, self.t_renorm, self.n_blocks,
+                                        round_times=True)
+            except ValueError as exc:
+                raise SweepError(str(exc)) from None
+            for name in ("t_transient", "t_measure", "t_renorm"):
+                object.__setattr__(self, name, getattr(b, name))
+            object.__setattr__(self, "time_note", b.note)
+        elif self.round_times is not False:
+            raise SweepError(f"round_times must be True or False, got {self.round_times!r}")
         object.__setattr__(self, "axes", tuple(self.axes))
         object.__setattr__(self, "outputs", tuple(self.outputs))
         object.__setattr__(self, "params", dict(self.params))
@@ -264,6 +280,8 @@ class SweepSpec:
             "backend": resolve_backend(self.backend),
             "dtype": self.dtype,
             "early_exit": self.early_exit,
+            # Only where asked for, so that files written before can still be resumed.
+            **({"round_times": True, "time_note": self.time_note} if self.round_times else {}),
         }
 
     def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:

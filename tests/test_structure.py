@@ -198,3 +198,22 @@ def test_a_field_that_branches_in_python_gets_a_helijax_error():
                                                 r"jax.lax.cond") as info:
             call()
         assert "\n" not in str(info.value)
+
+
+def test_a_sweep_rounds_its_times_when_asked_and_records_it(tmp_path):
+    dt = 1.37 / 200
+    ax = (hj.Axis.of("I_x", [0.2]),)
+    with pytest.raises(hj.SweepError, match="t_renorm=0.1 is not a whole number of dt"):
+        hj.SweepSpec("s", axes=ax, dt=dt, t_transient=1.0, t_measure=2.0, n_blocks=2)
+    spec = hj.SweepSpec("s", axes=ax, dt=dt, t_transient=1.0, t_measure=2.0, n_blocks=2, round_times=True, refine=0)
+    assert spec.benettin().steps_per_renorm == 15 and "t_renorm 0.1 rounded" in spec.time_note
+    assert dataclasses.replace(spec, tile_size=1).benettin() == spec.benettin()  # rounded once, then whole
+    from helijax._dask import spec_from_json, spec_to_json
+
+    assert spec_from_json(spec_to_json(spec)) == spec  # what a Dask worker rebuilds
+    out = str(tmp_path / "s.h5")
+    hj.run_sweep(spec, out, progress=False)
+    cfg = stored_config(out)
+    assert cfg["round_times"] is True and cfg["t_renorm"] == spec.t_renorm and "rounded" in cfg["time_note"]
+    # Without round_times the config is what it always was (old files still resume).
+    assert "round_times" not in hj.SweepSpec("s", axes=ax).config()
