@@ -1,4 +1,4 @@
-"""The HDF5 layer of a sweep: one self-describing, resumable file per sweep.
+"""The HDF5 layer of a sweep: one self-describing, resumable, crash-safe file per sweep.
 
 Deliberately free of JAX: it stores NumPy arrays, so results stay readable
 (``h5py``, ``xarray``/``h5netcdf``, netCDF tools) without the engine.
@@ -6,23 +6,36 @@ Deliberately free of JAX: it stores NumPy arrays, so results stay readable
 Layout: every swept axis and every extra dimension is a 1-D coordinate
 dataset made an HDF5 dimension scale and attached to the data variables, so
 ``xarray.open_dataset(path, engine="h5netcdf")`` sees named dimensions. A
-``tile_done`` mask over the ``tile`` dimension records which tiles are
-written; a tile's data are written before its mask entry and the file is
-flushed after each tile, so a process killed *between* tiles leaves a file
-whose completed tiles are intact. HDF5 has no journal: a kill *during* a tile
-write, or a power loss before the OS wrote its cache, may damage the file.
-SWMR is not used: a crashed SWMR writer leaves flags that block reopening.
+``tile_done`` mask over the ``tile`` dimension records which tiles are written.
+
+Crash safety: HDF5 has no journal, and a write interrupted inside a chunk or
+its B-tree can make the whole file unreadable. So while a sweep runs, the
+truth is the journal ``<path>.journal/``: ``skeleton.h5`` (the file as created,
+never modified), one checksummed record per finished tile (written to a
+temporary, fsync'd, renamed, the directory fsync'd) and ``attrs.json``. The
+HDF5 file is updated in place from the journal every few seconds under a
+durable ``dirty`` marker; recovery (on resume or load) rebuilds it from the
+journal into a temporary and renames it if the marker shows an update was
+interrupted. The journal is dropped once the file is complete and synced.
+Readers of a running sweep read the skeleton and the records, never the
+file being updated. SWMR is not used: a crashed SWMR writer leaves flags that
+block reopening, and it does not protect compressed chunks against a torn write.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import hashlib
 import json
 import math
 import os
+import shutil
 import socket
+import struct
+import sys
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
@@ -261,96 +274,475 @@ class _Lock:
                     os.unlink(self.path)
 
 
-class SweepStore:
-    """A sweep file open for writing, tile by tile.
+# --- the journal: finished tiles, each written whole or not at all ---------------
 
-    Open with :meth:`create` or :meth:`resume`, never directly.
+#: Seconds between in-place updates of the HDF5 file from the journal (and at close).
+APPLY_INTERVAL = 2.0
+_REC_MAGIC = b"HJTILE1\n"
+_SKELETON = "skeleton.h5"
+_DIRTY = "dirty"
+
+
+def journal_path(path: str | os.PathLike) -> str:
+    """The journal directory of a sweep file: ``<path>.journal``."""
+    return os.fspath(path) + ".journal"
+
+
+def exists(path: str | os.PathLike) -> bool:
+    """Whether a sweep file or its journal (an interrupted sweep) is at ``path``."""
+    return os.path.lexists(path) or os.path.isdir(journal_path(path))
+
+
+def _notice(message: str) -> None:
+    print(f"helijax: {message}", file=sys.stderr, flush=True)
+
+
+def _write_all(fd: int, data: bytes | memoryview) -> None:
+    """``os.write`` until done: the one place the journal's bytes go out (tests inject faults here)."""
+    view = memoryview(data).cast("B")
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _fsync_dir(d: str) -> None:
+    with contextlib.suppress(OSError):  # some filesystems cannot sync a directory
+        fd = os.open(d, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _fsync_file(p: str) -> None:
+    fd = os.open(p, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_atomic(path: str, parts: Sequence[bytes | memoryview]) -> None:
+    """Write ``path`` whole or not at all: ``.tmp``, fsync, rename, fsync the directory."""
+    tmp = path + ".tmp"
+    fd = os.open(tmp, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
+    try:
+        for p in parts:
+            _write_all(fd, p)
+        os.fsync(fd)
+    except BaseException:
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    os.close(fd)
+    os.replace(tmp, path)
+    _fsync_dir(os.path.dirname(path))
+
+
+def _copy_durable(src: str, dst: str) -> None:
+    tmp = dst + ".tmp"
+    try:
+        shutil.copyfile(src, tmp)
+        _fsync_file(tmp)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    os.replace(tmp, dst)
+    _fsync_dir(os.path.dirname(os.path.abspath(dst)))
+
+
+def _record_name(tile: int) -> str:
+    return f"tile-{tile:09d}.rec"
+
+
+def _encode_tile(tile: int, arrays: Mapping[str, np.ndarray]) -> list[bytes | memoryview]:
+    """A tile record: magic, header length, JSON header, raw C-order arrays, sha256 of all before."""
+    header = json.dumps({"tile": tile, "vars": [[n, a.dtype.str, list(a.shape)] for n, a in arrays.items()]}).encode()
+    parts: list[bytes | memoryview] = [_REC_MAGIC, struct.pack("<Q", len(header)), header]
+    parts += [memoryview(a).cast("B") for a in arrays.values()]
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(p)
+    return [*parts, h.digest()]
+
+
+def _decode_tile(raw: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
+    """The tile and arrays of a record, or None if it is damaged (bad checksum, truncated)."""
+    if len(raw) < len(_REC_MAGIC) + 8 + 32 or not raw.startswith(_REC_MAGIC):
+        return None
+    if hashlib.sha256(memoryview(raw)[:-32]).digest() != raw[-32:]:
+        return None
+    (n,) = struct.unpack_from("<Q", raw, len(_REC_MAGIC))
+    pos = len(_REC_MAGIC) + 8
+    try:
+        header = json.loads(raw[pos:pos + n])
+        pos += n
+        arrays = {}
+        for name, dt, shape in header["vars"]:
+            dtype = np.dtype(dt)
+            size = math.prod(shape) * dtype.itemsize
+            arrays[name] = np.frombuffer(raw, dtype, math.prod(shape), pos).reshape(shape)
+            pos += size
+        return int(header["tile"]), arrays
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _read_record(p: str) -> tuple[int, dict[str, np.ndarray]] | None:
+    with open(p, "rb") as f:
+        return _decode_tile(f.read())
+
+
+def _h5open(path: str, mode: str) -> h5py.File:
+    """Open the HDF5 file (tests inject faults here).
+
+    libver v108 (as netCDF-4): large attributes (config_text) without the
+    v110 superblock whose open-for-write flag outlives a crash.
+    """
+    return h5py.File(path, mode, libver=("v108", "v108"), locking="best-effort",
+                     rdcc_nbytes=16 << 20, rdcc_nslots=4099)
+
+
+def _is_disk_full(e: BaseException) -> bool:
+    return getattr(e, "errno", None) == errno.ENOSPC or "no space left" in str(e).lower() or "errno = 28" in str(e)
+
+
+@dataclasses.dataclass
+class _Journal:
+    """What a journal holds: the skeleton's layout and attributes, the finished tiles, the run's attributes."""
+
+    path: str  # the sweep file
+    axes: list[str]
+    variables: dict[str, tuple[np.dtype, tuple[int, ...]]]  # name -> (dtype, extra dims)
+    shape: tuple[int, ...]
+    tile_size: int
+    n_tiles: int
+    root_attrs: dict[str, Any]
+    skeleton_done: np.ndarray
+    records: dict[int, str]  # tile -> record file
+    run_attrs: dict[str, Any]
+    damaged: int = 0
+
+    @property
+    def dir(self) -> str:
+        return journal_path(self.path)
+
+    @property
+    def done(self) -> np.ndarray:
+        d = self.skeleton_done.copy()
+        d[list(self.records)] = True
+        return d
+
+    @classmethod
+    def read(cls, path: str, *, discard_damaged: bool) -> _Journal:
+        j = journal_path(path)
+        skel = os.path.join(j, _SKELETON)
+        if not os.path.isfile(skel):
+            raise StoreError(f"{j} has no {_SKELETON}: not a helijax journal; delete it if {path} is complete")
+        try:
+            with h5py.File(skel, "r") as f:
+                if f.attrs.get("helijax_format") != FORMAT:
+                    raise StoreError(f"{path} is not a helijax sweep file ({FORMAT})")
+                layout = json.loads(f.attrs["helijax_layout"])
+                shape = tuple(int(f[a].shape[0]) for a in layout["axes"])
+                variables = {v: (f[v].dtype, tuple(f[v].shape[len(shape):])) for v in layout["variables"]}
+                root = {k: f.attrs[k] for k in f.attrs}
+                skel_done = f["tile_done"][...] != 0
+        except OSError as e:
+            raise StoreError(f"cannot read the journal of {path}: {skel}: {e}") from None
+        records, damaged = {}, 0
+        for entry in os.scandir(j):
+            name = entry.name
+            if name.startswith("tile-") and name.endswith(".rec"):
+                got = _read_record(entry.path)
+                tile = int(name[5:-4])
+                ok = got is not None and got[0] == tile and set(got[1]) == set(variables) and all(
+                    got[1][v].dtype == variables[v][0] for v in variables)
+                if ok:
+                    records[tile] = entry.path
+                else:
+                    damaged += 1
+                    if discard_damaged:
+                        os.unlink(entry.path)
+        run_attrs: dict[str, Any] = {}
+        with contextlib.suppress(FileNotFoundError, ValueError):
+            with open(os.path.join(j, "attrs.json"), encoding="utf-8") as f:
+                run_attrs = json.load(f)
+        return cls(path, layout["axes"], variables, shape, int(root["tile_size"]), int(root["n_tiles"]), root,
+                   skel_done, records, run_attrs, damaged)
+
+    def tile_range(self, tile: int) -> tuple[int, int]:
+        start = tile * self.tile_size
+        return start, min(start + self.tile_size, math.prod(self.shape))
+
+    def write_tiles(self, f: h5py.File, tiles: Mapping[int, Mapping[str, np.ndarray] | None]) -> None:
+        """Write tiles (arrays, or None: read from the record) into an open HDF5 file, then their mask."""
+        for tile, arrays in sorted(tiles.items()):
+            if arrays is None:
+                got = _read_record(self.records[tile])
+                if got is None:
+                    raise StoreError(f"journal record {self.records[tile]} was damaged after it was checked")
+                arrays = got[1]
+            start, stop = self.tile_range(tile)
+            blocks = list(_blocks(start, stop, self.shape))
+            for name, arr in arrays.items():
+                ds, extra = f[name], self.variables[name][1]
+                for sel, a, b in blocks:
+                    block = tuple(s.stop - s.start if s.start is not None else n for s, n in zip(sel, self.shape))
+                    ds[sel] = arr[a - start:b - start].reshape(block + extra)
+        if tiles:
+            mask = f["tile_done"][...]
+            mask[sorted(tiles)] = 1
+            f["tile_done"][...] = mask
+
+    def apply(self, tiles: Mapping[int, Mapping[str, np.ndarray] | None], attrs: Mapping[str, Any]) -> bool:
+        """Update the HDF5 file in place; False if a reader holds it open (nothing written).
+
+        The ``dirty`` marker is made durable before the file is touched and
+        removed once it is synced: a crash in between leaves the marker, and
+        recovery rebuilds the file from the skeleton and the records.
+        """
+        marker = os.path.join(self.dir, _DIRTY)
+        fd = os.open(marker, os.O_CREAT | os.O_WRONLY, 0o644)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        _fsync_dir(self.dir)
+        try:
+            f = _h5open(self.path, "r+")
+        except OSError as e:
+            if _is_lock_error(e):
+                os.unlink(marker)  # nothing was written
+                return False
+            raise
+        try:
+            self.write_tiles(f, tiles)
+            for k, v in attrs.items():
+                f.attrs[k] = _attr(v)
+        finally:
+            f.close()
+        _fsync_file(self.path)
+        os.unlink(marker)  # not synced: a marker that reappears after a power cut only costs a rebuild
+        return True
+
+    def rebuild(self) -> None:
+        """Build the HDF5 file afresh from the skeleton and every record: ``.tmp``, fsync, rename."""
+        tmp = self.path + ".tmp"
+        try:
+            shutil.copyfile(os.path.join(self.dir, _SKELETON), tmp)
+            f = _h5open(tmp, "r+")
+            try:
+                self.write_tiles(f, dict.fromkeys(self.records))
+                mask = f["tile_done"][...]
+                mask[self.done] = 1
+                f["tile_done"][...] = mask
+                for k, v in self.run_attrs.items():
+                    f.attrs[k] = _attr(v)
+            finally:
+                f.close()
+            _fsync_file(tmp)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+        os.replace(tmp, self.path)
+        _fsync_dir(os.path.dirname(os.path.abspath(self.path)))
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(os.path.join(self.dir, _DIRTY))
+
+    def drop(self) -> None:
+        """Remove the journal of a complete, synced file: renamed away first, so it vanishes at once."""
+        gone = self.dir + ".drop"
+        os.rename(self.dir, gone)
+        _fsync_dir(os.path.dirname(os.path.abspath(self.path)))
+        shutil.rmtree(gone, ignore_errors=True)
+
+
+def _clean_leftovers(path: str) -> None:
+    """Remove what an interrupted create, rebuild, record write or journal drop left behind."""
+    j = journal_path(path)
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path + ".tmp")
+    for d in (j + ".tmp", j + ".drop"):
+        if os.path.isdir(d):
+            shutil.rmtree(d, ignore_errors=True)
+    if os.path.isdir(j):
+        for entry in os.scandir(j):
+            if entry.name.endswith(".tmp"):
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(entry.path)
+
+
+def _file_state(path: str) -> tuple[np.ndarray | None, str]:
+    """The HDF5 file's done mask, or None and why it cannot be trusted."""
+    if not os.path.isfile(path):
+        return None, "the file was missing"
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("helijax_format") != FORMAT:
+                return None, "the file was not a sweep file"
+            return f["tile_done"][...] != 0, ""
+    except (OSError, KeyError) as e:
+        return None, f"the file was unreadable ({str(e).splitlines()[0][:80]})"
+
+
+def _recover(path: str) -> _Journal:
+    """Bring a sweep file up to date with its journal (the writer's lock held); returns the journal.
+
+    A file without a journal (complete, or written before journals) gets one
+    whose skeleton is a copy of the file. Prints one line if anything was
+    recovered.
+    """
+    j = journal_path(path)
+    _clean_leftovers(path)
+    if not os.path.isdir(j):
+        if not os.path.isfile(path):
+            raise StoreError(f"cannot resume {path}: no such file")
+        done, why = _file_state(path)
+        if done is None:
+            if why == "the file was not a sweep file":
+                raise StoreError(f"{path} is not a helijax sweep file ({FORMAT})")
+            raise StoreError(f"cannot open {path}: {why[len('the file was '):]} and it has no journal {j}")
+        os.mkdir(j + ".tmp")
+        _copy_durable(path, os.path.join(j + ".tmp", _SKELETON))
+        os.rename(j + ".tmp", j)
+        _fsync_dir(os.path.dirname(os.path.abspath(path)))
+    jr = _Journal.read(path, discard_damaged=True)
+    done = jr.done
+    file_done, why = _file_state(path)
+    if os.path.exists(os.path.join(j, _DIRTY)):
+        file_done, why = None, "an update of the file was interrupted"
+    elif file_done is not None and (file_done.shape != done.shape or np.any(file_done & ~done)):
+        file_done, why = None, "the file held tiles its journal lacks"
+    lost = f"; {jr.damaged} damaged journal record(s) dropped, to be recomputed" if jr.damaged else ""
+    if file_done is None:
+        jr.rebuild()
+        _notice(f"recovered {path}: rebuilt from its journal ({int(done.sum())} finished tiles kept; {why}){lost}")
+    else:
+        todo = np.flatnonzero(done & ~file_done)
+        if todo.size or jr.run_attrs:
+            if not jr.apply(dict.fromkeys(todo.tolist()), jr.run_attrs):
+                raise StoreLocked(f"{path} is open in a reader; close it and retry")
+        if todo.size or lost:
+            _notice(f"recovered {path}: merged {todo.size} finished tiles from its journal{lost}")
+    return jr
+
+
+class SweepStore:
+    """A sweep file open for writing, tile by tile, crash-safe at every instant.
+
+    Open with :meth:`create` or :meth:`resume`, never directly. Each finished
+    tile goes first to the journal ``<path>.journal/`` (one record per tile,
+    checksummed, written to a temporary, fsync'd and renamed) and then, at
+    most every :data:`APPLY_INTERVAL` seconds and at close, into the HDF5
+    file in place. The journal is dropped once the file is complete and synced.
     """
 
     n_points: int
     n_tiles: int
     tile_size: int
     shape: tuple[int, ...]
+    #: Seconds between in-place HDF5 updates (0: after every tile).
+    apply_interval: float = APPLY_INTERVAL
 
-    def __init__(self, path: str, f: h5py.File, lock: _Lock):
-        self.path, self._f, self._lock = path, f, lock
-        layout = json.loads(f.attrs["helijax_layout"])
-        self._axes: list[str] = layout["axes"]
-        self._vars: list[str] = layout["variables"]
-        self.shape = tuple(int(f[a].shape[0]) for a in self._axes)
+    def __init__(self, path: str, journal: _Journal, lock: _Lock):
+        self.path, self._j, self._lock = path, journal, lock
+        self.shape = journal.shape
         self.n_points = math.prod(self.shape)
-        self.tile_size = int(f.attrs["tile_size"])
-        self.n_tiles = int(f.attrs["n_tiles"])
-        self._extra = {v: f[v].shape[len(self.shape):] for v in self._vars}
-
-    @staticmethod
-    def _open(path: str, mode: str, lock: _Lock) -> h5py.File:
-        try:
-            # libver v108 (as netCDF-4): large attributes (config_text) without
-            # the v110 superblock whose open-for-write flag outlives a crash.
-            return h5py.File(path, mode, libver=("v108", "v108"), locking="best-effort",
-                             rdcc_nbytes=16 << 20, rdcc_nslots=4099)
-        except OSError as e:
-            lock.release()
-            if _is_lock_error(e):
-                raise StoreLocked(f"{path} is being written by another process (HDF5 lock: {e})") from None
-            raise StoreError(f"cannot open {path}: {e}") from None
+        self.tile_size, self.n_tiles = journal.tile_size, journal.n_tiles
+        self._vars = list(journal.variables)
+        self._extra = {v: journal.variables[v][1] for v in self._vars}
+        self._done = journal.done
+        self._unapplied: dict[int, dict[str, np.ndarray]] = {}
+        self._attrs_pending: dict[str, Any] = {}
+        self._last_apply = time.monotonic()
+        self._failed = False  # a write failed: the file waits for the next resume
+        self._closed = False
 
     @classmethod
     def create(cls, path: str | os.PathLike, *, axes: Sequence[Axis], variables: Sequence[Variable],
                extra_coords: dict[str, tuple[Any, str, str]], tile_size: int, config: dict,
                config_text: str, attrs: dict) -> SweepStore:
-        """Create a new sweep file; an existing one is the caller's to delete or resume."""
+        """Create a new sweep file and its journal; an existing one is the caller's to delete or resume."""
         path = os.fspath(path)
         config_json = _canonical(config)
         _validate(axes, variables, extra_coords, tile_size)
+        for k in attrs:
+            if k in _RESERVED:
+                raise StoreError(f"attribute {k!r} is reserved")
+        root = {k: _attr(v) for k, v in attrs.items()}
         parent = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(parent):
             raise StoreError(f"cannot create {path}: directory {parent} does not exist")
         lock = _Lock(path)
         lock.acquire(path)  # first, so a file in use reports its writer rather than "exists"
-        if os.path.lexists(path):
+        j = journal_path(path)
+        if os.path.lexists(path) or os.path.isdir(j):
             lock.release()
-            raise StoreError(f"{path} already exists; delete it or resume it")
-        f = cls._open(path, "w-", lock)
+            what = path if os.path.lexists(path) else f"{j} (an interrupted sweep)"
+            raise StoreError(f"{what} already exists; delete it or resume it")
         try:
-            _build(f, axes, variables, extra_coords, tile_size)
-            f.attrs.update({"config_json": config_json, "config_text": config_text,
-                            "config_hash": hashlib.sha256(config_json.encode()).hexdigest()})
-            for k, v in attrs.items():
-                if k in _RESERVED:
-                    raise StoreError(f"attribute {k!r} is reserved")
-                f.attrs[k] = _attr(v)
-            f.flush()
-        except BaseException:
-            f.close()
-            os.unlink(path)
+            _clean_leftovers(path)
+            os.mkdir(j + ".tmp")
+            skel = os.path.join(j + ".tmp", _SKELETON)
+            try:
+                f = h5py.File(skel, "w-", libver=("v108", "v108"), locking="best-effort")
+            except OSError as e:
+                raise StoreError(f"cannot create {path}: {e}") from None
+            try:
+                _build(f, axes, variables, extra_coords, tile_size)
+                f.attrs.update({"config_json": config_json, "config_text": config_text,
+                                "config_hash": hashlib.sha256(config_json.encode()).hexdigest()})
+                f.attrs.update(root)
+            finally:
+                f.close()
+            _fsync_file(skel)
+            _fsync_dir(j + ".tmp")
+            os.rename(j + ".tmp", j)
+            _fsync_dir(parent)
+            _copy_durable(os.path.join(j, _SKELETON), path)
+            return cls(path, _Journal.read(path, discard_damaged=False), lock)
+        except BaseException as e:
+            for d in (j + ".tmp", j):
+                shutil.rmtree(d, ignore_errors=True)
+            for p in (path, path + ".tmp"):
+                with contextlib.suppress(OSError):
+                    os.unlink(p)
             lock.release()
+            if isinstance(e, OSError):
+                raise StoreError(f"cannot create {path}: {e.strerror or e}") from None
             raise
-        return cls(path, f, lock)
 
     @classmethod
     def resume(cls, path: str | os.PathLike, *, config: dict) -> SweepStore:
-        """Reopen a sweep file for writing if it was made for the same ``config``."""
+        """Reopen a sweep file for writing if it was made for the same ``config``.
+
+        Recovers first: tiles in the journal but not yet in the file are
+        merged, and a file an interrupted write left damaged is rebuilt from
+        the journal (one line on stderr says what was recovered).
+        """
         path = os.fspath(path)
         new_json = _canonical(config)
-        if not os.path.isfile(path):
+        if not exists(path):
             raise StoreError(f"cannot resume {path}: no such file")
         lock = _Lock(path)
         lock.acquire(path)
-        f = cls._open(path, "r+", lock)
         try:
-            if f.attrs.get("helijax_format") != FORMAT:
-                raise StoreError(f"{path} is not a helijax sweep file ({FORMAT})")
-            stored_json = f.attrs["config_json"]
+            try:
+                jr = _recover(path)
+            except OSError as e:
+                raise _disk_error(path, "recovering the file", e) from None
+            stored_json = jr.root_attrs["config_json"]
             if stored_json != new_json:
                 diffs = _config_differences(json.loads(stored_json), json.loads(new_json))
                 shown = "; ".join(f"{k} {a} != {b}" for k, a, b in diffs[:5])
                 more = f"; and {len(diffs) - 5} more" if len(diffs) > 5 else ""
                 raise ConfigMismatch(f"config differs: {shown}{more}", diffs)
-            return cls(path, f, lock)
+            return cls(path, jr, lock)
         except BaseException:
-            f.close()
             lock.release()
             raise
 
@@ -358,19 +750,25 @@ class SweepStore:
         """Flat ``[start, stop)`` of a tile in C order over the axes."""
         if not 0 <= tile < self.n_tiles:
             raise IndexError(f"tile {tile} out of range [0, {self.n_tiles})")
-        start = tile * self.tile_size
-        return start, min(start + self.tile_size, self.n_points)
+        return self._j.tile_range(tile)
 
     def done(self) -> np.ndarray:
-        return self._f["tile_done"][...] != 0
+        return self._done.copy()
 
     def pending(self) -> list[int]:
-        return [int(t) for t in np.flatnonzero(~self.done())]
+        return [int(t) for t in np.flatnonzero(~self._done)]
+
+    def begin_run(self, executor: str, workers: int) -> None:
+        """Record who is computing the pending tiles, for ``helijax status``."""
+        info = {"pid": os.getpid(), "host": socket.gethostname(), "start": time.time(), "executor": executor,
+                "workers": int(workers), "done_at_start": int(self._done.sum())}
+        with contextlib.suppress(OSError):  # a convenience: never fail a run for it
+            _write_atomic(os.path.join(self._j.dir, "run.json"), [json.dumps(info).encode()])
 
     def write_tile(self, tile: int, data: dict[str, np.ndarray]) -> None:
-        """Store one tile; it counts as done only once all its data are written and flushed.
+        """Store one tile: it counts as done once its journal record is synced to disk.
 
-        Write errors (a full disk) propagate; earlier tiles stay readable.
+        A full disk raises a one-line :class:`StoreError`; every finished tile stays safe.
         """
         start, stop = self.tile_range(tile)
         if set(data) != set(self._vars):
@@ -379,42 +777,98 @@ class SweepStore:
         for name in self._vars:
             arr = np.asarray(data[name])
             want = (stop - start, *self._extra[name])
+            dt = self._j.variables[name][0]
             if arr.shape != want:
                 raise ValueError(f"tile {tile}: {name} has shape {arr.shape}, expected {want}")
-            if not np.can_cast(arr.dtype, self._f[name].dtype, "same_kind"):
-                raise ValueError(f"tile {tile}: {name} is {arr.dtype}, cannot store as {self._f[name].dtype}")
-            arrays[name] = arr
-        blocks = list(_blocks(start, stop, self.shape))
-        for name, arr in arrays.items():
-            ds = self._f[name]
-            for sel, a, b in blocks:
-                block = tuple(s.stop - s.start if s.start is not None else n for s, n in zip(sel, self.shape))
-                ds[sel] = arr[a - start:b - start].reshape(block + self._extra[name])
-        self._f["tile_done"][tile] = 1
-        self._f.flush()
+            if not np.can_cast(arr.dtype, dt, "same_kind"):
+                raise ValueError(f"tile {tile}: {name} is {arr.dtype}, cannot store as {dt}")
+            arrays[name] = np.ascontiguousarray(arr, dtype=dt)
+        rec = os.path.join(self._j.dir, _record_name(tile))
+        try:
+            _write_atomic(rec, _encode_tile(tile, arrays))
+        except OSError as e:
+            self._failed = True
+            raise _disk_error(self.path, f"writing tile {tile}", e) from None
+        self._j.records[tile] = rec
+        self._done[tile] = True
+        self._unapplied[tile] = arrays
+        if time.monotonic() - self._last_apply >= self.apply_interval:
+            self._apply()
+
+    def _apply(self) -> bool:
+        if self._failed:
+            return False
+        if not (self._unapplied or self._attrs_pending):
+            return True
+        try:
+            ok = self._j.apply(self._unapplied, self._attrs_pending)
+        except OSError as e:
+            self._failed = True  # the file may be half updated: the next open rebuilds it from the journal
+            raise _disk_error(self.path, "updating the file from its journal", e) from None
+        self._last_apply = time.monotonic()
+        if ok:
+            self._unapplied, self._attrs_pending = {}, {}
+        return ok
 
     def set_attrs(self, **attrs: Any) -> None:
         """Record provenance that changes during the run (end time, wall time)."""
         for k, v in attrs.items():
             if k in _RESERVED:
                 raise StoreError(f"attribute {k!r} is reserved")
-            self._f.attrs[k] = _attr(v)
-        self._f.flush()
+            _attr(v)
+        self._j.run_attrs.update(attrs)
+        self._attrs_pending.update(attrs)
+        try:
+            _write_atomic(os.path.join(self._j.dir, "attrs.json"), [json.dumps(self._j.run_attrs).encode()])
+        except OSError as e:
+            if not self._failed:  # after a failed write, the first error is the one to report
+                self._failed = True
+                raise _disk_error(self.path, "writing attributes", e) from None
 
     def attr(self, name: str, default: Any = None) -> Any:
         """A root attribute, or ``default`` if absent."""
-        return self._f.attrs.get(name, default)
+        if name in self._j.run_attrs:
+            return self._j.run_attrs[name]
+        return self._j.root_attrs.get(name, default)
 
     def close(self) -> None:
-        if self._f.id.valid:
-            self._f.close()
-        self._lock.release()
+        """Bring the HDF5 file up to date; drop the journal if the sweep is complete."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._failed:
+                return
+            ok = self._apply()
+            for _ in range(20):  # a reader holds the file: wait a little for it
+                if ok:
+                    break
+                time.sleep(0.1)
+                ok = self._apply()
+            if not ok:
+                _notice(f"{self.path} is open in a reader: {len(self._unapplied)} finished tiles stay in "
+                        f"{self._j.dir} and are merged on the next resume or load")
+            elif self._done.all():
+                self._j.drop()
+        except StoreError as e:
+            _notice(str(e))
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> SweepStore:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _disk_error(path: str, what: str, e: BaseException) -> StoreError:
+    first = (str(e).splitlines() or [type(e).__name__])[0]
+    if _is_disk_full(e):
+        return StoreError(f"disk full while {what} of {path}: every finished tile is safe in "
+                          f"{journal_path(path)}; free space and rerun with --resume")
+    return StoreError(f"{what} of {path} failed ({getattr(e, 'strerror', None) or first}); every finished tile "
+                      f"is safe in {journal_path(path)}; rerun with --resume")
 
 
 def _validate(axes: Sequence[Axis], variables: Sequence[Variable], extra_coords: dict, tile_size: int) -> None:
@@ -478,6 +932,42 @@ def _build(f: h5py.File, axes: Sequence[Axis], variables: Sequence[Variable],
                                               "variables": [v.name for v in variables]}))
 
 
+def _open_xr(path: str, xr: Any, label: str) -> Any:
+    """Read one HDF5 sweep or runs file into memory with xarray (ints keep dtype and fill)."""
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("helijax_format") not in (FORMAT, RUNS_FORMAT):
+            raise StoreError(f"{label} is not a helijax sweep file ({FORMAT}) or runs file ({RUNS_FORMAT})")
+        ints = [v for v in json.loads(f.attrs["helijax_layout"])["variables"] if f[v].dtype.kind in "iu"]
+    with xr.open_dataset(path, engine="h5netcdf", mask_and_scale={v: False for v in ints},
+                         decode_times=False, decode_timedelta=False) as ds:
+        ds.load()
+    for v in ints:
+        if "_FillValue" in ds[v].attrs:
+            ds[v].encoding["_FillValue"] = ds[v].attrs.pop("_FillValue")
+    return ds
+
+
+def _snapshot(path: str, xr: Any) -> Any:
+    """A running sweep as it stands: the journal's skeleton with every finished tile filled in.
+
+    Reads only files that are written whole (the skeleton, the records), never
+    the HDF5 file the writer updates.
+    """
+    jr = _Journal.read(path, discard_damaged=False)
+    ds = _open_xr(os.path.join(jr.dir, _SKELETON), xr, path)
+    for tile, rec in jr.records.items():
+        got = _read_record(rec)
+        if got is None:
+            continue
+        start, stop = jr.tile_range(tile)
+        for name, arr in got[1].items():
+            ds[name].data.reshape(-1, *jr.variables[name][1])[start:stop] = arr
+    ds["tile_done"].data[jr.done] = 1
+    for k, v in jr.run_attrs.items():
+        ds.attrs[k] = v
+    return ds
+
+
 def load(path: str | os.PathLike) -> Any:
     """Read a sweep file or a runs file into memory as an ``xarray.Dataset`` and close it.
 
@@ -486,6 +976,10 @@ def load(path: str | os.PathLike) -> Any:
     with ``_FillValue`` moved to ``.encoding``; plain
     ``xarray.open_dataset(path, engine="h5netcdf")`` instead masks them to
     floats with NaN, as CF decoding does for any integer with ``_FillValue``.
+
+    A sweep that is running reads as it stands (every finished tile, the
+    rest fill), from its journal. An interrupted one is recovered first, as
+    on resume, where this process may write it.
     """
     try:
         import h5netcdf  # noqa: F401
@@ -494,25 +988,140 @@ def load(path: str | os.PathLike) -> Any:
         raise StoreError(f"loading a sweep needs xarray and h5netcdf ({e.name} is missing): "
                          "pip install xarray h5netcdf") from None
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not exists(path):
         raise StoreError(f"cannot load {path}: no such file")
+    for _ in range(3):
+        try:
+            if os.path.isdir(journal_path(path)):
+                lock = _Lock(path)
+                try:
+                    lock.acquire(path)
+                except StoreError:  # a live writer (or a read-only directory): read the journal
+                    return _snapshot(path, xr)
+                try:
+                    _recover(path)
+                except (StoreError, OSError):
+                    return _snapshot(path, xr)
+                finally:
+                    lock.release()
+            return _open_xr(path, xr, path)
+        except FileNotFoundError:
+            continue  # the writer dropped the journal (or renamed the file) meanwhile: read again
+        except OSError as e:
+            if _is_lock_error(e):
+                continue  # the writer is updating the file this instant
+            raise StoreError(f"cannot load {path}: {e}") from None
+    raise StoreError(f"cannot load {path}: it kept changing under the reader")
+
+
+def _lock_owner(path: str) -> tuple[int, str, bool | None] | None:
+    """``(pid, host, alive)`` of the writer named by the lock (alive None: another host), or None."""
     try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("helijax_format") not in (FORMAT, RUNS_FORMAT):
-                raise StoreError(f"{path} is not a helijax sweep file ({FORMAT}) or runs file ({RUNS_FORMAT})")
-            ints = [v for v in json.loads(f.attrs["helijax_layout"])["variables"] if f[v].dtype.kind in "iu"]
-        with xr.open_dataset(path, engine="h5netcdf", mask_and_scale={v: False for v in ints},
-                             decode_times=False, decode_timedelta=False) as ds:
-            ds.load()
-    except OSError as e:
-        if _is_lock_error(e):
-            raise StoreLocked(f"{path} is being written by another process; wait for it or set "
-                              "HDF5_USE_FILE_LOCKING=FALSE to read a snapshot at your own risk") from None
-        raise StoreError(f"cannot load {path}: {e}") from None
-    for v in ints:
-        if "_FillValue" in ds[v].attrs:
-            ds[v].encoding["_FillValue"] = ds[v].attrs.pop("_FillValue")
-    return ds
+        with open(path + ".lock") as f:
+            pid_s, host = f.read().split()
+        pid = int(pid_s)
+    except (OSError, ValueError):
+        return None
+    if host != socket.gethostname():
+        return pid, host, None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return pid, host, False
+    except PermissionError:
+        pass
+    return pid, host, True
+
+
+def sweep_status(path: str | os.PathLike) -> dict[str, Any]:
+    """Progress of a sweep file, running or not: tiles and points done, rate, ETA, executor, writer.
+
+    The rate counts the tiles this run finished (journal record times) over
+    the time since it started; the ETA assumes the pending tiles go at that rate.
+    """
+    path = os.fspath(path)
+    if not exists(path):
+        raise StoreError(f"no such file: {path}")
+    now = time.time()
+    run: dict[str, Any] = {}
+    mtimes: list[float] = []
+    if os.path.isdir(journal_path(path)):
+        jr = _Journal.read(path, discard_damaged=False)
+        done, tile_size, shape = jr.done, jr.tile_size, jr.shape
+        attrs = {**jr.root_attrs, **jr.run_attrs}
+        with contextlib.suppress(FileNotFoundError, ValueError):
+            with open(os.path.join(jr.dir, "run.json"), encoding="utf-8") as f:
+                run = json.load(f)
+        for rec in jr.records.values():
+            with contextlib.suppress(FileNotFoundError):
+                mtimes.append(os.stat(rec).st_mtime)
+    else:
+        try:
+            with h5py.File(path, "r") as f:
+                if f.attrs.get("helijax_format") != FORMAT:
+                    raise StoreError(f"{path} is not a helijax sweep file ({FORMAT})")
+                done = f["tile_done"][...] != 0
+                tile_size = int(f.attrs["tile_size"])
+                shape = tuple(int(f[a].shape[0]) for a in json.loads(f.attrs["helijax_layout"])["axes"])
+                attrs = {k: f.attrs[k] for k in f.attrs}
+        except OSError as e:
+            raise StoreError(f"cannot read {path}: {e}") from None
+    n_points = math.prod(shape)
+    last = n_points - (len(done) - 1) * tile_size
+    points = int(done[:-1].sum()) * tile_size + (last if done[-1] else 0)
+    owner = _lock_owner(path)
+    running = bool(owner and owner[2] is not False and run and run.get("pid") == owner[0])
+    out: dict[str, Any] = {
+        "path": path, "tiles_done": int(done.sum()), "n_tiles": len(done), "points_done": points,
+        "n_points": n_points, "complete": bool(done.all()), "running": running,
+        "writer": f"pid {owner[0]} on {owner[1]}" if owner else None,
+        "executor": run.get("executor") if running else str(attrs.get("executor", "unknown")),
+        "workers": int(run.get("workers") if running else attrs.get("workers", 1)),
+        "rate_tiles_s": None, "eta_s": None, "rate_window_s": None, "rate_tiles": 0,
+    }
+    if running:
+        new = sum(t >= run["start"] for t in mtimes)
+        window = max(now - run["start"], 1e-9)
+        out.update(rate_tiles=new, rate_window_s=window)
+        if new:
+            out["rate_tiles_s"] = new / window
+            out["eta_s"] = (out["n_tiles"] - out["tiles_done"]) / out["rate_tiles_s"]
+    return out
+
+
+def _duration(s: float) -> str:
+    s = int(round(s))
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {sec:02d} s" if m else f"{sec} s"
+
+
+def format_status(st: Mapping[str, Any]) -> str:
+    """The lines ``helijax status`` prints for :func:`sweep_status`."""
+    pct = 100.0 * st["points_done"] / st["n_points"]
+    w = st["workers"]
+    ex = f"{st['executor']} ({w} worker{'s' * (w != 1)})"
+    if st["complete"]:
+        state = "complete"
+    elif st["running"]:
+        state = f"running ({st['writer']}), executor {ex}"
+    else:
+        state = "interrupted: continue it with --resume"
+    lines = [f"{st['path']}: {state}",
+             f"progress: {st['tiles_done']}/{st['n_tiles']} tiles, {st['points_done']}/{st['n_points']} points "
+             f"({pct:.1f} %)"]
+    if st["running"]:
+        if st["rate_tiles_s"]:
+            lines.append(f"rate: {st['rate_tiles_s']:.3g} tiles/s ({st['rate_tiles']} tiles in the last "
+                         f"{_duration(st['rate_window_s'])}); ETA {_duration(st['eta_s'])}, if the pending tiles "
+                         "go at that rate")
+        else:
+            lines.append(f"rate: no tile finished yet in this run ({_duration(st['rate_window_s'])}); ETA unknown")
+    elif not st["complete"]:
+        lines.append(f"last executor: {ex}")
+    else:
+        lines.append(f"executor: {ex}")
+    return "\n".join(lines)
 
 
 # --- runs files: a few trajectories, written whole ----------------------------------

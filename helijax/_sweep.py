@@ -509,11 +509,11 @@ def run_sweep(
 
 def _run_sweep(spec, out, resume, progress, config_text, executor, executor_name, workers) -> dict[str, Any]:
     from ._store import Axis as StoreAxis
-    from ._store import SweepStore
+    from ._store import SweepStore, exists
 
     runner = TileRunner(spec)
     config = spec.config()
-    if resume and os.path.exists(out):
+    if resume and exists(out):  # the file, or the journal an interrupted create left
         store = SweepStore.resume(out, config=config)
     else:
         axes = [StoreAxis(a.name, np.asarray(a.values), PARAM_UNITS.get(a.name) or STATE_UNITS[a.name],
@@ -534,6 +534,7 @@ def _run_sweep(spec, out, resume, progress, config_text, executor, executor_name
     done_points = 0
     interrupted = False
     with store, _StopFlag() as flag:
+        store.begin_run(executor_name, workers)
         pending = store.pending()
         todo = [(t, np.arange(*store.tile_range(t))) for t in pending]
         total = sum(len(f) for _, f in todo)

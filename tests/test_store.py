@@ -1,5 +1,6 @@
 """The sweep file: layout, round trips, resume, locking, crash safety."""
 
+import errno
 import json
 import math
 import os
@@ -241,16 +242,17 @@ LOCK_CHILD = """
 
 
 LOAD_CHILD = """
-    try:
-        store.load(sys.argv[1])
-    except store.StoreLocked as e:
-        print(e); sys.exit(3)
+    ds = store.load(sys.argv[1])
+    print(int(ds.tile_done.sum()), int(np.isnan(ds.lyapunov.values).all(axis=-1).sum()))
 """
 
 
-def test_second_writer_refused(tmp_path):
+def test_second_writer_refused_reader_sees_finished_tiles(tmp_path):
     path = tmp_path / "s.h5"
-    with create(path):
+    with create(path) as st:
+        st.apply_interval = 1e9  # the HDF5 file lags: the reader must get the tiles from the journal
+        for t in (0, 4):
+            st.write_tile(t, tile_data(st, t))
         with pytest.raises(StoreLocked, match=f"pid {os.getpid()}"):
             SweepStore.resume(path, config=CONFIG)
         with pytest.raises(StoreLocked):
@@ -259,14 +261,11 @@ def test_second_writer_refused(tmp_path):
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 3 and "being written by another process" in out, (out, err)
         assert f"pid {os.getpid()}" in out and os.path.exists(f"{path}.lock")
-        proc = _run(LOAD_CHILD, str(path))  # HDF5's lock also keeps readers out mid-write
+        with h5py.File(path, "r") as f:  # the writer does not hold the HDF5 file open
+            assert f["tile_done"][...].sum() == 0
+        proc = _run(LOAD_CHILD, str(path))  # a reader sees the finished tiles, the rest NaN
         out, err = proc.communicate(timeout=60)
-        assert proc.returncode == 3 and "HDF5_USE_FILE_LOCKING" in out, (out, err)
-        # HDF5's own lock is the second guard when the sidecar is gone.
-        os.unlink(f"{path}.lock")
-        proc = _run(LOCK_CHILD, str(path))
-        out, err = proc.communicate(timeout=60)
-        assert proc.returncode == 3 and "HDF5 lock" in out, (out, err)
+        assert proc.returncode == 0 and out.split() == ["2", str(35 - 8)], (out, err)
 
 
 def test_stale_lock_taken_over(tmp_path):
@@ -320,9 +319,56 @@ def test_sigkill_between_tiles_leaves_resumable_file(tmp_path):
     assert load(path).tile_done.values.sum() == 4
 
 
-def test_failed_write_propagates_and_keeps_earlier_tiles(tmp_path, monkeypatch):
+def _full_disk_after(nbytes):
+    """A fault-injecting journal writer: writes ``nbytes`` more bytes, then fails with ENOSPC."""
+    left = [nbytes]
+
+    def write_all(fd, data):
+        view = memoryview(data).cast("B")
+        if len(view) > left[0]:
+            os.write(fd, view[:left[0]])
+            left[0] = 0
+            raise OSError(errno.ENOSPC, "No space left on device")
+        left[0] -= len(view)
+        os.write(fd, view)
+
+    return write_all
+
+
+def _one_line(e):
+    msg = str(e.value)
+    assert "\n" not in msg and len(msg) < 300, msg
+    return msg
+
+
+def test_full_disk_in_journal_is_one_line_and_resumes(tmp_path, monkeypatch, capfd):
     path = tmp_path / "s.h5"
     st = create(path)
+    st.write_tile(0, tile_data(st, 0))
+    monkeypatch.setattr(_store, "_write_all", _full_disk_after(100))  # inside tile 1's record
+    with pytest.raises(StoreError) as e:
+        st.write_tile(1, tile_data(st, 1))
+    msg = _one_line(e)
+    assert msg.startswith(f"disk full while writing tile 1 of {path}") and "--resume" in msg
+    st.set_attrs(wall_time_s=1.0)  # the run loop's bookkeeping after the error: no second error
+    st.close()
+    monkeypatch.undo()
+    assert not [n for n in os.listdir(f"{path}.journal") if n.endswith(".tmp")]
+    assert load(path).tile_done.values.tolist() == [1] + [0] * 8
+    with SweepStore.resume(path, config=CONFIG) as st:  # space is back
+        assert st.pending() == list(range(1, 9))
+        for t in st.pending():
+            st.write_tile(t, tile_data(st, t))
+    assert not os.path.exists(f"{path}.journal")
+    ds = load(path)
+    for got, want in zip((ds.lyapunov, ds.regime, ds.final_state), expected((7, 5), range(9), 4)):
+        np.testing.assert_array_equal(got.values, want)
+
+
+def test_full_disk_in_hdf5_update_rebuilds_on_resume(tmp_path, monkeypatch, capfd):
+    path = tmp_path / "s.h5"
+    st = create(path)
+    st.apply_interval = 0
     st.write_tile(0, tile_data(st, 0))
     real = h5py.Dataset.__setitem__
 
@@ -332,28 +378,34 @@ def test_failed_write_propagates_and_keeps_earlier_tiles(tmp_path, monkeypatch):
         real(self, key, value)
 
     monkeypatch.setattr(h5py.Dataset, "__setitem__", full_disk)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(StoreError) as e:  # the record is safe; the in-place update failed half way
         st.write_tile(1, tile_data(st, 1))
+    assert _one_line(e).startswith("disk full while updating the file")
+    assert st.pending() == list(range(2, 9))
+    st.write_tile(2, tile_data(st, 2))  # journalled; the half-updated file is left alone
     monkeypatch.undo()
-    assert st.pending() == list(range(1, 9))  # data first, mask last
     with pytest.raises(ValueError, match="shape"):
-        st.write_tile(2, {**tile_data(st, 2), "lyapunov": np.zeros((4, 2))})
+        st.write_tile(3, {**tile_data(st, 3), "lyapunov": np.zeros((4, 2))})
     with pytest.raises(ValueError, match="cannot store"):
-        st.write_tile(2, {**tile_data(st, 2), "regime": np.zeros(4)})
+        st.write_tile(3, {**tile_data(st, 3), "regime": np.zeros(4)})
     with pytest.raises(ValueError, match="exactly the variables"):
-        st.write_tile(2, {"lyapunov": np.zeros((4, 3))})
+        st.write_tile(3, {"lyapunov": np.zeros((4, 3))})
     with pytest.raises(IndexError):
         st.tile_range(9)
     with pytest.raises(StoreError, match="reserved"):
         st.set_attrs(config_hash="x")
     st.close()
     st.close()
-    ds = load(path)
-    _, _, fs = expected((7, 5), [0], 4)
-    np.testing.assert_array_equal(ds.final_state.values, fs)
-    # The failed tile's lyapunov went in before the error; it stays pending and is rewritten on resume.
-    np.testing.assert_array_equal(ds.lyapunov.values, expected((7, 5), [0, 1], 4)[0])
-    assert ds.tile_done.values.tolist() == [1] + [0] * 8
+    assert os.path.exists(f"{path}.journal/dirty")
+    capfd.readouterr()
+    with SweepStore.resume(path, config=CONFIG) as st:
+        assert st.pending() == list(range(3, 9))
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"helijax: recovered {path}: rebuilt from its journal (3 finished"), err
+    with h5py.File(path, "r") as f:  # the rebuilt file itself, not a journal view
+        assert f["tile_done"][...].tolist() == [1, 1, 1] + [0] * 6
+        for name, want in zip(("lyapunov", "regime", "final_state"), expected((7, 5), [0, 1, 2], 4)):
+            np.testing.assert_array_equal(f[name][...], want)
 
 
 def test_create_errors_name_the_path(tmp_path, monkeypatch):
