@@ -458,3 +458,86 @@ def test_load_without_xarray(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "xarray", None)
     with pytest.raises(StoreError, match="xarray"):
         load(path)
+
+
+# A writer that dies (SIGKILL, by itself) part way through one write call: the
+# n-th call into the journal's writer or into HDF5's file driver writes half
+# its bytes and the process is killed, as an OOM kill or a pre-emption lands.
+FAULT_CHILD = """
+    import io, os, signal
+    where, n_die = sys.argv[2], int(sys.argv[3])
+    calls = [0]
+
+    def maybe_die(write, data):
+        calls[0] += 1
+        if calls[0] == n_die:
+            view = memoryview(data).cast("B")
+            write(view[:max(1, len(view) // 2)])
+            os.kill(os.getpid(), signal.SIGKILL)
+        return write(data)
+
+    if where == "journal":
+        def write_all(fd, data):
+            maybe_die(lambda b: os.write(fd, b), data)
+        store._write_all = write_all
+    else:
+        class Dying(io.FileIO):
+            def write(self, b):
+                return maybe_die(super().write, b)
+        def h5open(path, mode):
+            return store.h5py.File(Dying(path, "r+"), mode, libver=("v108", "v108"))
+        store._h5open = h5open
+    axes = [store.Axis(n, np.linspace(0.2, 0.3, m), "kg m2", n) for n, m in [("I_y", 7), ("I_z", 5)]]
+    variables = [store.Variable("lyapunov", "float64", (("exponent", 3),), "1/s", "exponents"),
+                 store.Variable("regime", "int8", (), "1", "regime", {}, -1)]
+    st = store.SweepStore.create(sys.argv[1], axes=axes, variables=variables,
+                                 extra_coords={"exponent": (np.arange(1, 4), "1", "index")},
+                                 tile_size=4, config={"a": 1}, config_text="", attrs={})
+    st.apply_interval = 0  # update the HDF5 file after every tile: as many in-place writes as possible
+    for t in (5, 0, 2, 8, 1, 7):
+        a, b = st.tile_range(t)
+        st.write_tile(t, {"lyapunov": np.arange(a, b)[:, None] + 0.1 * np.arange(3),
+                          "regime": (np.arange(a, b) % 3).astype(np.int8)})
+        print("done", t, flush=True)
+    st.set_attrs(wall_time_s=1.0)
+    st.close()
+    print("finished", calls[0], flush=True)
+"""
+
+
+def _fault_run(path, where, n):
+    proc = _run(FAULT_CHILD, str(path), where, str(n))
+    out, err = proc.communicate(timeout=60)
+    return proc.returncode, [int(line.split()[1]) for line in out.splitlines() if line.startswith("done")], out, err
+
+
+@pytest.mark.parametrize("where", ["journal", "hdf5"])
+def test_sigkill_inside_a_write_loses_only_the_tile_in_flight(tmp_path, where, capfd):
+    rc, _, out, err = _fault_run(tmp_path / "count.h5", where, 10**9)
+    assert rc == 0 and out.split()[-2] == "finished", err
+    total = int(out.split()[-1])  # write calls of a whole run: kill at a spread of them
+    assert total > (30 if where == "journal" else 40), total
+    rebuilt = 0
+    for n in sorted({1, 2, 3, 5, 8, *np.linspace(10, total, 12).astype(int).tolist()}):
+        path = tmp_path / f"{where}{n}.h5"
+        rc, finished, out, err = _fault_run(path, where, n)
+        assert rc == -signal.SIGKILL, (n, rc, err)
+        capfd.readouterr()
+        with SweepStore.resume(path, config={"a": 1}) as st:
+            done = set(np.flatnonzero(st.done()).tolist())
+            assert set(finished) <= done and len(done - set(finished)) <= 1, (n, finished, done)
+            for t in st.pending():
+                a, b = st.tile_range(t)
+                st.write_tile(t, {"lyapunov": np.arange(a, b)[:, None] + 0.1 * np.arange(3),
+                                  "regime": (np.arange(a, b) % 3).astype(np.int8)})
+        msg = capfd.readouterr().err.strip().splitlines()
+        assert len(msg) <= 1 and all(m.startswith(f"helijax: recovered {path}") for m in msg), msg
+        rebuilt += any("rebuilt" in m for m in msg)
+        assert not os.path.exists(f"{path}.journal")
+        with h5py.File(path, "r") as f:  # the final file, read directly
+            assert f["tile_done"][...].all()
+            lyap, regime, _ = expected((7, 5), range(9), 4)
+            np.testing.assert_array_equal(f["lyapunov"][...], lyap)
+            np.testing.assert_array_equal(f["regime"][...], regime)
+    if where == "hdf5":
+        assert rebuilt >= 10  # a kill inside the in-place update always takes the rebuild path
