@@ -276,8 +276,8 @@ class _Lock:
 
 # --- the journal: finished tiles, each written whole or not at all ---------------
 
-#: Seconds between in-place updates of the HDF5 file from the journal (and at close).
-APPLY_INTERVAL = 2.0
+#: Seconds between in-place updates of the HDF5 file from the journal (and at close); env HELIJAX_APPLY_INTERVAL.
+APPLY_INTERVAL = float(os.environ.get("HELIJAX_APPLY_INTERVAL", "2.0"))
 _REC_MAGIC = b"HJTILE1\n"
 _SKELETON = "skeleton.h5"
 _DIRTY = "dirty"
