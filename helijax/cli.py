@@ -305,6 +305,26 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _add_status(sub) -> None:
+    p = sub.add_parser(
+        "status",
+        help="progress, ETA and executor of a sweep file, running or not",
+        description="Print how far a sweep file is (tiles and points done), whether a process is writing it, "
+        "its executor, the rate of this run and the ETA. Reads only; safe while the sweep runs.",
+        epilog="example:\n  helijax status fig6c.h5",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("file", help="a helijax sweep .h5 file")
+    p.set_defaults(func=_cmd_status)
+
+
+def _cmd_status(args) -> int:
+    from ._store import format_status, sweep_status
+
+    print(format_status(sweep_status(args.file)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="helijax", description="Sweeps of the hover attitude dynamics of a small helicopter.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -312,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_reproduce(sub)
     _add_plot(sub)
+    _add_status(sub)
     return parser
 
 
