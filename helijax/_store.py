@@ -436,7 +436,7 @@ class _Journal:
         return d
 
     @classmethod
-    def read(cls, path: str, *, discard_damaged: bool) -> _Journal:
+    def read(cls, path: str, *, discard_damaged: bool, verify: bool = True) -> _Journal:
         j = journal_path(path)
         skel = os.path.join(j, _SKELETON)
         if not os.path.isfile(skel):
@@ -456,8 +456,11 @@ class _Journal:
         for entry in os.scandir(j):
             name = entry.name
             if name.startswith("tile-") and name.endswith(".rec"):
-                got = _read_record(entry.path)
                 tile = int(name[5:-4])
+                if not verify:  # listed only: readers check each record as they decode it
+                    records[tile] = entry.path
+                    continue
+                got = _read_record(entry.path)
                 ok = got is not None and got[0] == tile and set(got[1]) == set(variables) and all(
                     got[1][v].dtype == variables[v][0] for v in variables)
                 if ok:
@@ -953,16 +956,18 @@ def _snapshot(path: str, xr: Any) -> Any:
     Reads only files that are written whole (the skeleton, the records), never
     the HDF5 file the writer updates.
     """
-    jr = _Journal.read(path, discard_damaged=False)
+    jr = _Journal.read(path, discard_damaged=False, verify=False)
     ds = _open_xr(os.path.join(jr.dir, _SKELETON), xr, path)
+    done = jr.skeleton_done.copy()
     for tile, rec in jr.records.items():
         got = _read_record(rec)
-        if got is None:
-            continue
+        if got is None or got[0] != tile or set(got[1]) != set(jr.variables):
+            continue  # damaged: the writer's next recovery drops it
+        done[tile] = True
         start, stop = jr.tile_range(tile)
         for name, arr in got[1].items():
             ds[name].data.reshape(-1, *jr.variables[name][1])[start:stop] = arr
-    ds["tile_done"].data[jr.done] = 1
+    ds["tile_done"].data[done] = 1
     for k, v in jr.run_attrs.items():
         ds.attrs[k] = v
     return ds
@@ -999,7 +1004,9 @@ def load(path: str | os.PathLike) -> Any:
                 except StoreError:  # a live writer (or a read-only directory): read the journal
                     return _snapshot(path, xr)
                 try:
-                    _recover(path)
+                    jr = _recover(path)
+                    if jr.done.all():  # a writer died after its last tile: finish its work
+                        jr.drop()
                 except (StoreError, OSError):
                     return _snapshot(path, xr)
                 finally:
@@ -1046,7 +1053,7 @@ def sweep_status(path: str | os.PathLike) -> dict[str, Any]:
     run: dict[str, Any] = {}
     mtimes: list[float] = []
     if os.path.isdir(journal_path(path)):
-        jr = _Journal.read(path, discard_damaged=False)
+        jr = _Journal.read(path, discard_damaged=False, verify=False)
         done, tile_size, shape = jr.done, jr.tile_size, jr.shape
         attrs = {**jr.root_attrs, **jr.run_attrs}
         with contextlib.suppress(FileNotFoundError, ValueError):

@@ -299,7 +299,7 @@ CRASH_CHILD = """
 """
 
 
-def test_sigkill_between_tiles_leaves_resumable_file(tmp_path):
+def test_sigkill_between_tiles_leaves_resumable_file(tmp_path, capfd):
     path = tmp_path / "s.h5"
     proc = _run(CRASH_CHILD, str(path))
     try:
@@ -310,7 +310,13 @@ def test_sigkill_between_tiles_leaves_resumable_file(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)  # reaps it: a zombie's pid still counts as alive
     assert proc.returncode == -signal.SIGKILL and os.path.exists(f"{path}.lock")
-    ds = load(path)
+    with h5py.File(path, "r") as f:  # the in-place update (every 2 s) had not run yet
+        assert f["tile_done"][...].sum() == 0
+    capfd.readouterr()
+    ds = load(path)  # recovery on open
+    assert capfd.readouterr().err == f"helijax: recovered {path}: merged 3 finished tiles from its journal\n"
+    with h5py.File(path, "r") as f:
+        assert np.flatnonzero(f["tile_done"][...]).tolist() == [0, 2, 5]
     lyap, _, _ = expected((7, 5), (5, 0, 2), 4)
     np.testing.assert_array_equal(ds.lyapunov.values, lyap)
     with SweepStore.resume(path, config={"a": 1}) as st:
@@ -541,3 +547,29 @@ def test_sigkill_inside_a_write_loses_only_the_tile_in_flight(tmp_path, where, c
             np.testing.assert_array_equal(f["regime"][...], regime)
     if where == "hdf5":
         assert rebuilt >= 10  # a kill inside the in-place update always takes the rebuild path
+
+
+def test_damaged_file_and_record_recovered_from_the_journal(tmp_path, capfd):
+    """A torn HDF5 file (power cut, a disk that lied about fsync) and a bit flip in one record."""
+    path = tmp_path / "s.h5"
+    with create(path) as st:
+        for t in (0, 1, 2, 6):
+            st.write_tile(t, tile_data(st, t))
+    size = os.path.getsize(path)
+    with open(path, "r+b") as f:
+        f.truncate(size // 2)
+    rec = tmp_path / "s.h5.journal" / "tile-000000001.rec"
+    raw = bytearray(rec.read_bytes())
+    raw[len(raw) // 2] ^= 0x10
+    rec.write_bytes(bytes(raw))
+    capfd.readouterr()
+    with SweepStore.resume(path, config=CONFIG) as st:
+        assert st.pending() == [1, 3, 4, 5, 7, 8]
+        st.write_tile(1, tile_data(st, 1))
+    err = capfd.readouterr().err
+    assert err.startswith(f"helijax: recovered {path}: rebuilt from its journal (3 finished tiles kept; the file was "
+                          "unreadable (") and err.endswith("; 1 damaged journal record(s) dropped, to be recomputed\n")
+    assert err.count("\n") == 1
+    ds = load(path)
+    for got, want in zip((ds.lyapunov, ds.regime, ds.final_state), expected((7, 5), [0, 1, 2, 6], 4)):
+        np.testing.assert_array_equal(got.values, want)
