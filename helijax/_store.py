@@ -170,7 +170,7 @@ def _attr(value: Any, dtype: np.dtype | None = None) -> Any:
 
 def _is_lock_error(e: OSError) -> bool:
     msg = str(e).lower()
-    return "unable to lock" in msg or "already open for write" in msg
+    return "unable to lock" in msg or "already open for" in msg
 
 
 def _chunks(shape: tuple[int, ...], n_grid: int, itemsize: int) -> tuple[int, ...]:
@@ -805,9 +805,11 @@ class SweepStore:
             return True
         try:
             ok = self._j.apply(self._unapplied, self._attrs_pending)
-        except OSError as e:
+        except BaseException as e:  # e.g. a full disk, or a second Ctrl-C inside the update
             self._failed = True  # the file may be half updated: the next open rebuilds it from the journal
-            raise _disk_error(self.path, "updating the file from its journal", e) from None
+            if isinstance(e, OSError):
+                raise _disk_error(self.path, "updating the file from its journal", e) from None
+            raise
         self._last_apply = time.monotonic()
         if ok:
             self._unapplied, self._attrs_pending = {}, {}

@@ -573,3 +573,34 @@ def test_damaged_file_and_record_recovered_from_the_journal(tmp_path, capfd):
     ds = load(path)
     for got, want in zip((ds.lyapunov, ds.regime, ds.final_state), expected((7, 5), [0, 1, 2, 6], 4)):
         np.testing.assert_array_equal(got.values, want)
+
+
+HOLD_CHILD = """
+    import h5py
+    f = h5py.File(sys.argv[1], "r")  # HDF5 takes a shared lock for as long as it is open
+    print("open", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_reader_holding_the_file_open_defers_updates(tmp_path, capfd):
+    path = tmp_path / "s.h5"
+    st = create(path)
+    st.apply_interval = 0
+    st.write_tile(0, tile_data(st, 0))  # into the file at once
+    reader = _run(HOLD_CHILD, str(path), stdin=subprocess.PIPE)
+    try:
+        assert reader.stdout.readline().strip() == "open"
+        for t in (1, 2):
+            st.write_tile(t, tile_data(st, t))  # the update is skipped, the tiles are safe in the journal
+        capfd.readouterr()
+        st.close()
+        err = capfd.readouterr().err
+        assert err == (f"helijax: {path} is open in a reader: 2 finished tiles stay in {path}.journal and are merged "
+                       "on the next resume or load\n")
+        with h5py.File(path, "r") as f:
+            assert f["tile_done"][...].tolist() == [1] + [0] * 8
+    finally:
+        reader.communicate(timeout=30)
+    assert load(path).tile_done.values.tolist() == [1, 1, 1] + [0] * 6
+    assert capfd.readouterr().err == f"helijax: recovered {path}: merged 2 finished tiles from its journal\n"
