@@ -312,6 +312,10 @@ def test_sigkill_between_tiles_leaves_resumable_file(tmp_path, capfd):
     assert proc.returncode == -signal.SIGKILL and os.path.exists(f"{path}.lock")
     with h5py.File(path, "r") as f:  # the in-place update (every 2 s) had not run yet
         assert f["tile_done"][...].sum() == 0
+    st = _store.sweep_status(path)
+    assert not st["running"] and st["tiles_done"] == 3 and st["points_done"] == 12 and st["eta_s"] is None
+    assert _store.format_status(st).splitlines()[:2] == [
+        f"{path}: interrupted: continue it with --resume", "progress: 3/9 tiles, 12/35 points (34.3 %)"]
     capfd.readouterr()
     ds = load(path)  # recovery on open
     assert capfd.readouterr().err == f"helijax: recovered {path}: merged 3 finished tiles from its journal\n"
@@ -323,6 +327,11 @@ def test_sigkill_between_tiles_leaves_resumable_file(tmp_path, capfd):
         assert np.flatnonzero(st.done()).tolist() == [0, 2, 5]
         st.write_tile(1, {"lyapunov": np.zeros((4, 3))})
     assert load(path).tile_done.values.sum() == 4
+    with SweepStore.resume(path, config={"a": 1}) as st:
+        for t in st.pending():
+            st.write_tile(t, {"lyapunov": np.zeros((len(range(*st.tile_range(t))), 3))})
+    assert _store.format_status(_store.sweep_status(path)).splitlines()[:2] == [
+        f"{path}: complete", "progress: 9/9 tiles, 35/35 points (100.0 %)"]
 
 
 def _full_disk_after(nbytes):
