@@ -30,7 +30,6 @@ import threading
 import time
 
 import h5py
-import numpy as np
 
 SCRIPT = '''
 import helijax as hj

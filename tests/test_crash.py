@@ -2,14 +2,11 @@
 
 import importlib.util
 import os
-import signal
 import subprocess
 import sys
-import textwrap
 import time
 
 import numpy as np
-import pytest
 import xarray as xr
 
 import helijax as hj
