@@ -46,19 +46,34 @@ def executor(runner, todo):  # the real in-process executor, held after 4 tiles 
 hj.run_sweep(spec, sys.argv[1], progress=False, executor=executor)
 """
 
+# The second process: helijax.load, helijax plot, helijax status and plain xarray on the running sweep's file.
 READER = """
-import sys, numpy as np, helijax as hj
-ds = hj.load(sys.argv[1])
+import contextlib, io, sys
+import numpy as np, xarray as xr
+import helijax as hj
+from helijax.cli import main
+
+path, figs = sys.argv[1], sys.argv[2]
+ds = hj.load(path)
 done = ds.tile_done.values.astype(bool)
 pts = np.repeat(done, 4).reshape(8, 8)
 assert np.isnan(ds.lyapunov.values[~pts]).all() and not np.isnan(ds.lyapunov.values[pts]).any()
 assert (ds.regime.values[~pts] == -1).all() and (ds.regime.values[pts] >= 0).all()
-print(int(done.sum()), len(done))
+print("load", int(done.sum()), len(done))
+assert main(["plot", path, "--out", figs]) == 0
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    assert main(["status", path]) == 0
+print(out.getvalue(), end="")
+# The HDF5 file itself: closed and consistent between the writer's in-place updates.
+with xr.open_dataset(path, engine="h5netcdf") as ds:
+    assert ds.lyapunov.dims == ("I_y", "omega_x", "exponent")
+    print("xarray", int(ds.tile_done.sum()))
 """
 
 
 def test_reader_loads_and_plots_a_running_sweep(tmp_path):
-    path, gate = str(tmp_path / "live.h5"), str(tmp_path / "gate")
+    path, gate, figs = str(tmp_path / "live.h5"), str(tmp_path / "gate"), tmp_path / "fig"
     writer = subprocess.Popen([sys.executable, "-c", GATED_WRITER, path, gate],
                               stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
@@ -68,26 +83,21 @@ def test_reader_loads_and_plots_a_running_sweep(tmp_path):
             assert line, "writer ended early"
             seen += " done (" in line
             assert time.time() - t0 < 240
-        r = subprocess.run([sys.executable, "-c", READER, path], capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, r.stderr
-        assert r.stdout.split() == ["4", "16"]  # every finished tile, though the HDF5 file may lag
-        r = subprocess.run([sys.executable, "-m", "helijax.cli", "plot", path, "--out", str(tmp_path / "fig")],
-                           capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, r.stderr
-        pngs = sorted(os.listdir(tmp_path / "fig"))
-        assert "live_lyapunov_map.png" in pngs and "live_regime_map.png" in pngs
-        assert all(os.path.getsize(tmp_path / "fig" / p) > 1000 for p in pngs)
-        r = subprocess.run([sys.executable, "-m", "helijax.cli", "status", path], capture_output=True, text=True,
-                           timeout=60)
+        r = subprocess.run([sys.executable, "-c", READER, path, str(figs)], capture_output=True, text=True,
+                           timeout=240)
         assert r.returncode == 0, r.stderr
         lines = r.stdout.splitlines()
-        assert lines[0] == f"{path}: running (pid {writer.pid} on {_store.socket.gethostname()}), " \
-                           "executor in-process (1 worker)", lines
-        assert lines[1] == "progress: 4/16 tiles, 16/64 points (25.0 %)", lines
-        assert lines[2].startswith("rate: ") and "(4 tiles in the last" in lines[2] and "ETA" in lines[2], lines
-        # Plain xarray on the HDF5 file itself: closed and consistent between the writer's in-place updates.
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            assert 0 <= int(ds.tile_done.sum()) <= 4 and ds.lyapunov.dims == ("I_y", "omega_x", "exponent")
+        assert lines[0] == "load 4 16"  # every finished tile, though the HDF5 file may lag
+        pngs = [x for x in lines if x.endswith(".png")]
+        assert sorted(os.path.basename(x) for x in pngs) == sorted(os.listdir(figs))
+        assert {"live_lyapunov_map.png", "live_regime_map.png"} <= set(os.listdir(figs))
+        assert all(os.path.getsize(x) > 1000 for x in pngs)
+        status = lines[1 + len(pngs):-1]
+        assert status[0] == f"{path}: running (pid {writer.pid} on {_store.socket.gethostname()}), " \
+                            "executor in-process (1 worker)", status
+        assert status[1] == "progress: 4/16 tiles, 16/64 points (25.0 %)", status
+        assert status[2].startswith("rate: ") and "(4 tiles in the last" in status[2] and "ETA" in status[2], status
+        assert lines[-1].startswith("xarray ") and 0 <= int(lines[-1].split()[1]) <= 4
         assert writer.poll() is None, "the sweep must still be running while it is read"
         open(gate, "w").close()
         out, err = writer.communicate(timeout=120)
