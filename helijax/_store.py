@@ -1079,16 +1079,18 @@ def sweep_status(path: str | os.PathLike) -> dict[str, Any]:
     last = n_points - (len(done) - 1) * tile_size
     points = int(done[:-1].sum()) * tile_size + (last if done[-1] else 0)
     owner = _lock_owner(path)
-    running = bool(owner and owner[2] is not False and run and run.get("pid") == owner[0])
+    running = bool(owner and owner[2] is not False)
+    if not (running and run.get("pid") == owner[0]):
+        run = {}  # a previous run's record, or the writer is still recovering the file
     out: dict[str, Any] = {
         "path": path, "tiles_done": int(done.sum()), "n_tiles": len(done), "points_done": points,
         "n_points": n_points, "complete": bool(done.all()), "running": running,
         "writer": f"pid {owner[0]} on {owner[1]}" if owner else None,
-        "executor": run.get("executor") if running else str(attrs.get("executor", "unknown")),
-        "workers": int(run.get("workers") if running else attrs.get("workers", 1)),
+        "executor": run["executor"] if run else str(attrs.get("executor", "unknown")),
+        "workers": int(run["workers"] if run else attrs.get("workers", 1)),
         "rate_tiles_s": None, "eta_s": None, "rate_window_s": None, "rate_tiles": 0,
     }
-    if running:
+    if run:
         new = sum(t >= run["start"] for t in mtimes)
         window = max(now - run["start"], 1e-9)
         out.update(rate_tiles=new, rate_window_s=window)
@@ -1119,7 +1121,9 @@ def format_status(st: Mapping[str, Any]) -> str:
     lines = [f"{st['path']}: {state}",
              f"progress: {st['tiles_done']}/{st['n_tiles']} tiles, {st['points_done']}/{st['n_points']} points "
              f"({pct:.1f} %)"]
-    if st["running"]:
+    if st["running"] and st["rate_window_s"] is None:
+        lines.append("rate: the writer is starting or recovering the file; ETA unknown")
+    elif st["running"]:
         if st["rate_tiles_s"]:
             lines.append(f"rate: {st['rate_tiles_s']:.3g} tiles/s ({st['rate_tiles']} tiles in the last "
                          f"{_duration(st['rate_window_s'])}); ETA {_duration(st['eta_s'])}, if the pending tiles "
