@@ -1051,6 +1051,13 @@ def sweep_status(path: str | os.PathLike) -> dict[str, Any]:
     path = os.fspath(path)
     if not exists(path):
         raise StoreError(f"no such file: {path}")
+    try:
+        return _sweep_status(path)
+    except FileNotFoundError:  # the writer dropped the journal this instant: the file is complete
+        return _sweep_status(path)
+
+
+def _sweep_status(path: str) -> dict[str, Any]:
     now = time.time()
     run: dict[str, Any] = {}
     mtimes: list[float] = []
