@@ -15,6 +15,7 @@ from typing import Any
 import jax
 
 from ._errors import SweepError
+from ._store import exists as _store_exists
 
 
 def _git_revision() -> str:
@@ -76,7 +77,7 @@ def check_output_path(out: str, *, resume: bool = False) -> bool:
         raise SweepError(f"output directory is not writable: {d}")
     if os.path.isdir(out):
         raise SweepError(f"output path is a directory: {out}")
-    exists = os.path.exists(out)
+    exists = _store_exists(out)  # the file, or the journal an interrupted create left
     if exists and not resume:
         raise SweepError(f"{out} exists; pass --resume to continue it, or remove it")
     return exists

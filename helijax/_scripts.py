@@ -14,7 +14,6 @@ from typing import Any
 from ._dask import EXECUTORS, WORKER_TIMEOUT, DaskExecutor, tls_security
 from ._errors import HelijaxError, SweepError
 from ._runs import RunsSpec, run_runs
-from ._store import StoreError
 from ._sweep import SweepSpec, run_sweep
 
 
@@ -85,7 +84,7 @@ def sweep_main(build: Callable[[int | None], SweepSpec], argv: Sequence[str] | N
         spec = build(args.resolution)
         summary = run_spec(spec, args.out, resume=args.resume, progress=not args.no_progress, config_text=source,
                            executor=executor)
-    except (HelijaxError, ValueError, OSError, StoreError) as exc:
+    except (HelijaxError, ValueError, OSError) as exc:
         print(f"helijax: error: {exc}", file=sys.stderr)
         return 2
     state = "complete" if summary["complete"] else "interrupted: rerun with --resume"

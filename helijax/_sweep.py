@@ -492,6 +492,7 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
     done_points = 0
     interrupted = False
     with store, _StopFlag() as flag:
+        store.begin_run(executor_name, workers)
         pending = store.pending()
         todo = [(t, np.arange(*store.tile_range(t))) for t in pending]
         total = sum(len(f) for _, f in todo)

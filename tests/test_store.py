@@ -1,5 +1,6 @@
 """The sweep file: layout, round trips, resume, locking, crash safety."""
 
+import errno
 import json
 import math
 import os
@@ -21,11 +22,15 @@ CONFIG = {"axes": {"I_y": {"num": 7, "lo": 0.2}}, "t_measure": 500.0, "method": 
 
 # Subprocesses load the store by file path: fast (no JAX) and proves it needs none.
 PRELUDE = textwrap.dedent(f"""
-    import importlib.util, sys, time
+    import importlib.util, os, sys, time, types
     import numpy as np
-    spec = importlib.util.spec_from_file_location("store", {_store.__file__!r})
+    # A bare package over helijax/ that skips its __init__ (which sets up JAX),
+    # so the store's own imports (_errors) resolve and nothing else is loaded.
+    pkg = types.ModuleType("hjbare"); pkg.__path__ = [os.path.dirname({_store.__file__!r})]
+    sys.modules["hjbare"] = pkg
+    spec = importlib.util.spec_from_file_location("hjbare._store", {_store.__file__!r})
     store = importlib.util.module_from_spec(spec)
-    sys.modules["store"] = store
+    sys.modules["hjbare._store"] = store
     spec.loader.exec_module(store)
     assert "jax" not in sys.modules
 """)
@@ -241,16 +246,17 @@ LOCK_CHILD = """
 
 
 LOAD_CHILD = """
-    try:
-        store.load(sys.argv[1])
-    except store.StoreLocked as e:
-        print(e); sys.exit(3)
+    ds = store.load(sys.argv[1])
+    print(int(ds.tile_done.sum()), int(np.isnan(ds.lyapunov.values).all(axis=-1).sum()))
 """
 
 
-def test_second_writer_refused(tmp_path):
+def test_second_writer_refused_reader_sees_finished_tiles(tmp_path):
     path = tmp_path / "s.h5"
-    with create(path):
+    with create(path) as st:
+        st.apply_interval = 1e9  # the HDF5 file lags: the reader must get the tiles from the journal
+        for t in (0, 4):
+            st.write_tile(t, tile_data(st, t))
         with pytest.raises(StoreLocked, match=f"pid {os.getpid()}"):
             SweepStore.resume(path, config=CONFIG)
         with pytest.raises(StoreLocked):
@@ -259,14 +265,11 @@ def test_second_writer_refused(tmp_path):
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 3 and "being written by another process" in out, (out, err)
         assert f"pid {os.getpid()}" in out and os.path.exists(f"{path}.lock")
-        proc = _run(LOAD_CHILD, str(path))  # HDF5's lock also keeps readers out mid-write
+        with h5py.File(path, "r") as f:  # the writer does not hold the HDF5 file open
+            assert f["tile_done"][...].sum() == 0
+        proc = _run(LOAD_CHILD, str(path))  # a reader sees the finished tiles, the rest NaN
         out, err = proc.communicate(timeout=60)
-        assert proc.returncode == 3 and "HDF5_USE_FILE_LOCKING" in out, (out, err)
-        # HDF5's own lock is the second guard when the sidecar is gone.
-        os.unlink(f"{path}.lock")
-        proc = _run(LOCK_CHILD, str(path))
-        out, err = proc.communicate(timeout=60)
-        assert proc.returncode == 3 and "HDF5 lock" in out, (out, err)
+        assert proc.returncode == 0 and out.split() == ["2", str(35 - 8)], (out, err)
 
 
 def test_stale_lock_taken_over(tmp_path):
@@ -300,7 +303,7 @@ CRASH_CHILD = """
 """
 
 
-def test_sigkill_between_tiles_leaves_resumable_file(tmp_path):
+def test_sigkill_between_tiles_leaves_resumable_file(tmp_path, capfd):
     path = tmp_path / "s.h5"
     proc = _run(CRASH_CHILD, str(path))
     try:
@@ -311,18 +314,80 @@ def test_sigkill_between_tiles_leaves_resumable_file(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)  # reaps it: a zombie's pid still counts as alive
     assert proc.returncode == -signal.SIGKILL and os.path.exists(f"{path}.lock")
-    ds = load(path)
+    with h5py.File(path, "r") as f:  # the in-place update (every 2 s) had not run yet
+        assert f["tile_done"][...].sum() == 0
+    st = _store.sweep_status(path)
+    assert not st["running"] and st["tiles_done"] == 3 and st["points_done"] == 12 and st["eta_s"] is None
+    assert _store.format_status(st).splitlines()[:2] == [
+        f"{path}: interrupted: continue it with --resume", "progress: 3/9 tiles, 12/35 points (34.3 %)"]
+    capfd.readouterr()
+    ds = load(path)  # recovery on open
+    assert capfd.readouterr().err == f"helijax: recovered {path}: merged 3 finished tiles from its journal\n"
+    with h5py.File(path, "r") as f:
+        assert np.flatnonzero(f["tile_done"][...]).tolist() == [0, 2, 5]
     lyap, _, _ = expected((7, 5), (5, 0, 2), 4)
     np.testing.assert_array_equal(ds.lyapunov.values, lyap)
     with SweepStore.resume(path, config={"a": 1}) as st:
         assert np.flatnonzero(st.done()).tolist() == [0, 2, 5]
         st.write_tile(1, {"lyapunov": np.zeros((4, 3))})
     assert load(path).tile_done.values.sum() == 4
+    with SweepStore.resume(path, config={"a": 1}) as st:
+        for t in st.pending():
+            st.write_tile(t, {"lyapunov": np.zeros((len(range(*st.tile_range(t))), 3))})
+    assert _store.format_status(_store.sweep_status(path)).splitlines()[:2] == [
+        f"{path}: complete", "progress: 9/9 tiles, 35/35 points (100.0 %)"]
 
 
-def test_failed_write_propagates_and_keeps_earlier_tiles(tmp_path, monkeypatch):
+def _full_disk_after(nbytes):
+    """A fault-injecting journal writer: writes ``nbytes`` more bytes, then fails with ENOSPC."""
+    left = [nbytes]
+
+    def write_all(fd, data):
+        view = memoryview(data).cast("B")
+        if len(view) > left[0]:
+            os.write(fd, view[:left[0]])
+            left[0] = 0
+            raise OSError(errno.ENOSPC, "No space left on device")
+        left[0] -= len(view)
+        os.write(fd, view)
+
+    return write_all
+
+
+def _one_line(e):
+    msg = str(e.value)
+    assert "\n" not in msg and len(msg) < 300, msg
+    return msg
+
+
+def test_full_disk_in_journal_is_one_line_and_resumes(tmp_path, monkeypatch, capfd):
     path = tmp_path / "s.h5"
     st = create(path)
+    st.write_tile(0, tile_data(st, 0))
+    monkeypatch.setattr(_store, "_write_all", _full_disk_after(100))  # inside tile 1's record
+    with pytest.raises(StoreError) as e:
+        st.write_tile(1, tile_data(st, 1))
+    msg = _one_line(e)
+    assert msg.startswith(f"disk full while writing tile 1 of {path}") and "--resume" in msg
+    st.set_attrs(wall_time_s=1.0)  # the run loop's bookkeeping after the error: no second error
+    st.close()
+    monkeypatch.undo()
+    assert not [n for n in os.listdir(f"{path}.journal") if n.endswith(".tmp")]
+    assert load(path).tile_done.values.tolist() == [1] + [0] * 8
+    with SweepStore.resume(path, config=CONFIG) as st:  # space is back
+        assert st.pending() == list(range(1, 9))
+        for t in st.pending():
+            st.write_tile(t, tile_data(st, t))
+    assert not os.path.exists(f"{path}.journal")
+    ds = load(path)
+    for got, want in zip((ds.lyapunov, ds.regime, ds.final_state), expected((7, 5), range(9), 4)):
+        np.testing.assert_array_equal(got.values, want)
+
+
+def test_full_disk_in_hdf5_update_rebuilds_on_resume(tmp_path, monkeypatch, capfd):
+    path = tmp_path / "s.h5"
+    st = create(path)
+    st.apply_interval = 0
     st.write_tile(0, tile_data(st, 0))
     real = h5py.Dataset.__setitem__
 
@@ -332,28 +397,34 @@ def test_failed_write_propagates_and_keeps_earlier_tiles(tmp_path, monkeypatch):
         real(self, key, value)
 
     monkeypatch.setattr(h5py.Dataset, "__setitem__", full_disk)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(StoreError) as e:  # the record is safe; the in-place update failed half way
         st.write_tile(1, tile_data(st, 1))
+    assert _one_line(e).startswith("disk full while updating the file")
+    assert st.pending() == list(range(2, 9))
+    st.write_tile(2, tile_data(st, 2))  # journalled; the half-updated file is left alone
     monkeypatch.undo()
-    assert st.pending() == list(range(1, 9))  # data first, mask last
     with pytest.raises(ValueError, match="shape"):
-        st.write_tile(2, {**tile_data(st, 2), "lyapunov": np.zeros((4, 2))})
+        st.write_tile(3, {**tile_data(st, 3), "lyapunov": np.zeros((4, 2))})
     with pytest.raises(ValueError, match="cannot store"):
-        st.write_tile(2, {**tile_data(st, 2), "regime": np.zeros(4)})
+        st.write_tile(3, {**tile_data(st, 3), "regime": np.zeros(4)})
     with pytest.raises(ValueError, match="exactly the variables"):
-        st.write_tile(2, {"lyapunov": np.zeros((4, 3))})
+        st.write_tile(3, {"lyapunov": np.zeros((4, 3))})
     with pytest.raises(IndexError):
         st.tile_range(9)
     with pytest.raises(StoreError, match="reserved"):
         st.set_attrs(config_hash="x")
     st.close()
     st.close()
-    ds = load(path)
-    _, _, fs = expected((7, 5), [0], 4)
-    np.testing.assert_array_equal(ds.final_state.values, fs)
-    # The failed tile's lyapunov went in before the error; it stays pending and is rewritten on resume.
-    np.testing.assert_array_equal(ds.lyapunov.values, expected((7, 5), [0, 1], 4)[0])
-    assert ds.tile_done.values.tolist() == [1] + [0] * 8
+    assert os.path.exists(f"{path}.journal/dirty")
+    capfd.readouterr()
+    with SweepStore.resume(path, config=CONFIG) as st:
+        assert st.pending() == list(range(3, 9))
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"helijax: recovered {path}: rebuilt from its journal (3 finished"), err
+    with h5py.File(path, "r") as f:  # the rebuilt file itself, not a journal view
+        assert f["tile_done"][...].tolist() == [1, 1, 1] + [0] * 6
+        for name, want in zip(("lyapunov", "regime", "final_state"), expected((7, 5), [0, 1, 2], 4)):
+            np.testing.assert_array_equal(f[name][...], want)
 
 
 def test_create_errors_name_the_path(tmp_path, monkeypatch):
@@ -406,3 +477,143 @@ def test_load_without_xarray(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "xarray", None)
     with pytest.raises(StoreError, match="xarray"):
         load(path)
+
+
+# A writer that dies (SIGKILL, by itself) part way through one write call: the
+# n-th call into the journal's writer or into HDF5's file driver writes half
+# its bytes and the process is killed, as an OOM kill or a pre-emption lands.
+FAULT_CHILD = """
+    import io, os, signal
+    where, n_die = sys.argv[2], int(sys.argv[3])
+    calls = [0]
+
+    def maybe_die(write, data):
+        calls[0] += 1
+        if calls[0] == n_die:
+            view = memoryview(data).cast("B")
+            write(view[:max(1, len(view) // 2)])
+            os.kill(os.getpid(), signal.SIGKILL)
+        return write(data)
+
+    if where == "journal":
+        def write_all(fd, data):
+            maybe_die(lambda b: os.write(fd, b), data)
+        store._write_all = write_all
+    else:
+        class Dying(io.FileIO):
+            def write(self, b):
+                return maybe_die(super().write, b)
+        def h5open(path, mode):
+            return store.h5py.File(Dying(path, "r+"), mode, libver=("v108", "v108"))
+        store._h5open = h5open
+    axes = [store.Axis(n, np.linspace(0.2, 0.3, m), "kg m2", n) for n, m in [("I_y", 7), ("I_z", 5)]]
+    variables = [store.Variable("lyapunov", "float64", (("exponent", 3),), "1/s", "exponents"),
+                 store.Variable("regime", "int8", (), "1", "regime", {}, -1)]
+    st = store.SweepStore.create(sys.argv[1], axes=axes, variables=variables,
+                                 extra_coords={"exponent": (np.arange(1, 4), "1", "index")},
+                                 tile_size=4, config={"a": 1}, config_text="", attrs={})
+    st.apply_interval = 0  # update the HDF5 file after every tile: as many in-place writes as possible
+    for t in (5, 0, 2, 8, 1, 7):
+        a, b = st.tile_range(t)
+        st.write_tile(t, {"lyapunov": np.arange(a, b)[:, None] + 0.1 * np.arange(3),
+                          "regime": (np.arange(a, b) % 3).astype(np.int8)})
+        print("done", t, flush=True)
+    st.set_attrs(wall_time_s=1.0)
+    st.close()
+    print("finished", calls[0], flush=True)
+"""
+
+
+def _fault_run(path, where, n):
+    proc = _run(FAULT_CHILD, str(path), where, str(n))
+    out, err = proc.communicate(timeout=60)
+    return proc.returncode, [int(line.split()[1]) for line in out.splitlines() if line.startswith("done")], out, err
+
+
+@pytest.mark.parametrize("where", ["journal", "hdf5"])
+def test_sigkill_inside_a_write_loses_only_the_tile_in_flight(tmp_path, where, capfd):
+    rc, _, out, err = _fault_run(tmp_path / "count.h5", where, 10**9)
+    assert rc == 0 and out.split()[-2] == "finished", err
+    total = int(out.split()[-1])  # write calls of a whole run: kill at a spread of them
+    assert total > (30 if where == "journal" else 40), total
+    rebuilt = 0
+    for n in sorted({1, 2, 3, 5, 8, *np.linspace(10, total, 12).astype(int).tolist()}):
+        path = tmp_path / f"{where}{n}.h5"
+        rc, finished, out, err = _fault_run(path, where, n)
+        assert rc == -signal.SIGKILL, (n, rc, err)
+        capfd.readouterr()
+        with SweepStore.resume(path, config={"a": 1}) as st:
+            done = set(np.flatnonzero(st.done()).tolist())
+            assert set(finished) <= done and len(done - set(finished)) <= 1, (n, finished, done)
+            for t in st.pending():
+                a, b = st.tile_range(t)
+                st.write_tile(t, {"lyapunov": np.arange(a, b)[:, None] + 0.1 * np.arange(3),
+                                  "regime": (np.arange(a, b) % 3).astype(np.int8)})
+        msg = capfd.readouterr().err.strip().splitlines()
+        assert len(msg) <= 1 and all(m.startswith(f"helijax: recovered {path}") for m in msg), msg
+        rebuilt += any("rebuilt" in m for m in msg)
+        assert not os.path.exists(f"{path}.journal")
+        with h5py.File(path, "r") as f:  # the final file, read directly
+            assert f["tile_done"][...].all()
+            lyap, regime, _ = expected((7, 5), range(9), 4)
+            np.testing.assert_array_equal(f["lyapunov"][...], lyap)
+            np.testing.assert_array_equal(f["regime"][...], regime)
+    if where == "hdf5":
+        assert rebuilt >= 10  # a kill inside the in-place update always takes the rebuild path
+
+
+def test_damaged_file_and_record_recovered_from_the_journal(tmp_path, capfd):
+    """A torn HDF5 file (power cut, a disk that lied about fsync) and a bit flip in one record."""
+    path = tmp_path / "s.h5"
+    with create(path) as st:
+        for t in (0, 1, 2, 6):
+            st.write_tile(t, tile_data(st, t))
+    size = os.path.getsize(path)
+    with open(path, "r+b") as f:
+        f.truncate(size // 2)
+    rec = tmp_path / "s.h5.journal" / "tile-000000001.rec"
+    raw = bytearray(rec.read_bytes())
+    raw[len(raw) // 2] ^= 0x10
+    rec.write_bytes(bytes(raw))
+    capfd.readouterr()
+    with SweepStore.resume(path, config=CONFIG) as st:
+        assert st.pending() == [1, 3, 4, 5, 7, 8]
+        st.write_tile(1, tile_data(st, 1))
+    err = capfd.readouterr().err
+    assert err.startswith(f"helijax: recovered {path}: rebuilt from its journal (3 finished tiles kept; the file was "
+                          "unreadable (") and err.endswith("; 1 damaged journal record(s) dropped, to be recomputed\n")
+    assert err.count("\n") == 1
+    ds = load(path)
+    for got, want in zip((ds.lyapunov, ds.regime, ds.final_state), expected((7, 5), [0, 1, 2, 6], 4)):
+        np.testing.assert_array_equal(got.values, want)
+
+
+HOLD_CHILD = """
+    import h5py
+    f = h5py.File(sys.argv[1], "r")  # HDF5 takes a shared lock for as long as it is open
+    print("open", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_reader_holding_the_file_open_defers_updates(tmp_path, capfd):
+    path = tmp_path / "s.h5"
+    st = create(path)
+    st.apply_interval = 0
+    st.write_tile(0, tile_data(st, 0))  # into the file at once
+    reader = _run(HOLD_CHILD, str(path), stdin=subprocess.PIPE)
+    try:
+        assert reader.stdout.readline().strip() == "open"
+        for t in (1, 2):
+            st.write_tile(t, tile_data(st, t))  # the update is skipped, the tiles are safe in the journal
+        capfd.readouterr()
+        st.close()
+        err = capfd.readouterr().err
+        assert err == (f"helijax: {path} is open in a reader: 2 finished tiles stay in {path}.journal and are merged "
+                       "on the next resume or load\n")
+        with h5py.File(path, "r") as f:
+            assert f["tile_done"][...].tolist() == [1] + [0] * 8
+    finally:
+        reader.communicate(timeout=30)
+    assert load(path).tile_done.values.tolist() == [1, 1, 1] + [0] * 6
+    assert capfd.readouterr().err == f"helijax: recovered {path}: merged 2 finished tiles from its journal\n"
