@@ -1,0 +1,164 @@
+"""Continuation of equilibria: textbook bifurcations, branch identities, the helicopter, bad input."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax._continuation import (
+    ContinuationError,
+    continue_all,
+    continue_curve,
+    continue_equilibrium,
+    fold_test,
+    hopf_test,
+    load_curves,
+    save_branches,
+    save_curves,
+)
+
+
+def hopf_normal_form(t, y, a):
+    x, z = y[0], y[1]
+    r2 = x * x + z * z
+    return jnp.stack([a["mu"] * x - a["w"] * z + a["s"] * x * r2, a["w"] * x + a["mu"] * z + a["s"] * z * r2])
+
+
+def saddle_node(t, y, a):
+    return jnp.stack([a["mu"] - y[0] ** 2])
+
+
+def brusselator(t, y, p):
+    x, z = y[0], y[1]
+    return jnp.stack([p["a"] - (p["b"] + 1) * x + x * x * z, p["b"] * x - x * x * z])
+
+
+def check_branch(f, b, args):
+    """|f| < 1e-10 everywhere, eigenvalues sum to the trace, every event bracketed by its test function."""
+    fld = b.parameter
+    for p, y, ev in zip(np.asarray(b.params), np.asarray(b.states), np.asarray(b.eigenvalues)):
+        a = {**args, fld: p} if isinstance(args, dict) else args.replace(**{fld: float(p)})
+        assert np.max(np.abs(np.asarray(f(0.0, jnp.asarray(y), a)))) < 1e-10
+        J = np.asarray(hj.jacobian(f, y, a))
+        assert abs(np.sum(ev) - np.trace(J)) < 1e-10 * max(1.0, np.abs(J).max())
+        assert abs(np.sum(ev).imag) < 1e-10 * max(1.0, np.abs(J).max())
+    ev = np.asarray(b.eigenvalues)
+    for e in b.events:
+        i = e.index
+        test = fold_test if e.kind in ("fold", "branch_point") else hopf_test
+        t0, t1 = test(ev[i]), test(ev[i + 1])
+        assert t0 * t1 < 0, (e.kind, t0, t1)
+        assert (float(b.params[i]), float(b.params[i + 1])) == e.bracket
+
+
+@pytest.mark.parametrize("sigma,omega", [(-1.0, 1.0), (1.0, 1.0), (-1.0, 2.0), (1.0, 0.5)])
+def test_hopf_normal_form(sigma, omega):
+    args = {"mu": -0.5, "w": omega, "s": sigma}
+    b = continue_equilibrium(hopf_normal_form, [0.0, 0.0], args, "mu", (-0.5, 0.5))
+    assert b.end == "span"
+    hopf = [e for e in b.events if e.kind == "hopf"]
+    assert len(hopf) == 1 and hopf[0].refined
+    assert abs(hopf[0].parameter) < 1e-6
+    assert abs(hopf[0].frequency - omega) < 1e-6
+    # Kuznetsov's l1 with <q, q> = 1: the z|z|^2 coefficient is 2 sigma in
+    # the coordinate z = <p, x>, so l1 = 2 sigma / omega.
+    assert abs(hopf[0].coefficient - 2 * sigma / omega) < 1e-6
+    assert hopf[0].criticality == ("supercritical" if sigma < 0 else "subcritical")
+    st = np.asarray(b.stable)
+    assert st[np.asarray(b.params) < -1e-3].all() and not st[np.asarray(b.params) > 1e-3].any()
+    check_branch(hopf_normal_form, b, args)
+
+
+def test_saddle_node_fold():
+    b = continue_equilibrium(saddle_node, [1.0], {"mu": 1.0}, "mu", (1.0, -1.0))
+    folds = [e for e in b.events if e.kind == "fold"]
+    assert len(folds) == 1 and folds[0].refined
+    assert abs(folds[0].parameter) < 1e-6 and abs(float(folds[0].state[0])) < 1e-6
+    assert abs(folds[0].coefficient - (-1.0)) < 1e-6  # a = <w, B(v, v)>/2 = -1
+    # Passed the fold: the branch continues on the unstable half x < 0.
+    x = np.asarray(b.states[:, 0])
+    assert x.min() < -0.5 and np.all(np.asarray(b.stable) == (x > 0))
+    check_branch(saddle_node, b, {"mu": 1.0})
+
+
+@pytest.mark.parametrize("a", [1.0, 1.5])
+def test_brusselator_hopf(a):
+    args = {"a": a, "b": 1.0}
+    b = continue_equilibrium(brusselator, [a, 1.0 / a], args, "b", (1.0, 2.0 + a * a))
+    hopf = [e for e in b.events if e.kind == "hopf"]
+    assert len(hopf) == 1 and hopf[0].refined
+    assert abs(hopf[0].parameter - (1 + a * a)) < 1e-6
+    assert abs(hopf[0].frequency - a) < 1e-6  # omega_0^2 = det J = a^2 at b = 1 + a^2
+    assert hopf[0].coefficient < 0  # the Brusselator's Hopf bifurcation is supercritical
+    check_branch(brusselator, b, args)
+
+
+def test_helicopter_stable_equilibrium_ends_at_folds():
+    """I_x = 0.29, two I_y: E1 continued in I_z stays stable up to a fold in each direction, where it meets E2."""
+    for iy, iz0 in ((0.55, 0.5), (0.8, 0.5)):
+        p = hj.HeliParams(I_x=0.29, I_y=iy, I_z=iz0)
+        y0 = hj.find_equilibria(p, n_starts=256).stable()[0]
+        for end in (0.01, 1.0):
+            b = continue_equilibrium(hj.vector_field, y0, p, "I_z", (iz0, end), ds=0.01, ds_max=0.5,
+                                     max_steps=1200, max_norm=200.0)
+            first = b.events[0]
+            assert first.kind == "fold" and first.refined
+            lo, hi = b.stability_interval()
+            edge = lo if end < iz0 else hi
+            assert abs(edge - first.parameter) < 1e-5  # stable right up to the fold
+            # the fold is a double zero eigenvalue of the Jacobian there
+            J = np.asarray(hj.jacobian(hj.vector_field, first.state, p.replace(I_z=first.parameter)))
+            assert np.min(np.abs(np.linalg.eigvals(J))) < 1e-6 * np.abs(J).max()
+            check_branch(hj.vector_field, b, p)
+
+
+def test_continue_all_batched_matches_single():
+    args = {"mu": 1.0}
+    out = continue_all(saddle_node, jnp.array([[1.0], [-1.0], [0.5]]), args, "mu", (1.0, -1.0))
+    assert isinstance(out[2], str) and "not an equilibrium" in out[2]
+    single = continue_equilibrium(saddle_node, [1.0], args, "mu", (1.0, -1.0))
+    assert np.allclose(out[0].params, single.params, atol=1e-12)
+    assert [e.kind for e in out[0].events] == ["fold"]
+    # the x = -1 start is unstable and runs toward mu = -1 without meeting a fold... the other way:
+    assert not np.asarray(out[1].stable)[0]
+
+
+def test_fold_curve_of_saddle_node_family(tmp_path):
+    """x' = mu - nu x - x^2 folds where mu = -nu^2/4: the curve continued in nu lies on it."""
+    def f(t, y, a):
+        return jnp.stack([a["mu"] - a["nu"] * y[0] - y[0] ** 2])
+
+    args = {"mu": 1.0, "nu": 0.0}
+    b = continue_equilibrium(f, [1.0], args, "mu", (1.0, -1.0))
+    fold = b.events[0]
+    c = continue_curve(f, fold, {**args, "mu": fold.parameter}, ("nu", "mu"), (0.0, 1.0), free=0,
+                       ds=0.01, ds_max=0.05)
+    pts = np.asarray(c.points)
+    assert len(pts) > 10 and pts[:, 0].max() >= 1.0
+    assert np.max(np.abs(pts[:, 1] + pts[:, 0] ** 2 / 4)) < 1e-8
+    save_curves(str(tmp_path / "c.h5"), [c])
+    back = load_curves(str(tmp_path / "c.h5"))
+    assert back[0]["kind"] == "fold" and back[0]["parameters"] == ("nu", "mu")
+    assert np.array_equal(back[0]["points"], pts)
+    save_branches(str(tmp_path / "b.h5"), [b])
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(parameter="I_q"), "unknown parameter 'I_q'"),
+    (dict(span=(0.5, 0.5)), "span is empty"),
+    (dict(y0=np.ones(5)), "not an equilibrium"),
+])
+def test_bad_input_one_line(kwargs, match):
+    p = hj.HeliParams(I_x=0.29, I_y=0.55, I_z=0.5)
+    call = dict(f=hj.vector_field, y0=np.zeros(5), args=p, parameter="I_z", span=(0.5, 0.6))
+    call.update(kwargs)
+    with pytest.raises(ContinuationError, match=match) as exc:
+        continue_equilibrium(**call)
+    assert "\n" not in str(exc.value)
+
+
+def test_unknown_dict_key_suggests():
+    with pytest.raises(ContinuationError, match="did you mean 'mu'"):
+        continue_equilibrium(saddle_node, [1.0], {"mu": 1.0}, "mux", (1.0, 0.0))
