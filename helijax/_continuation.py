@@ -496,7 +496,8 @@ class Curve(eqx.Module):
     ``points[:, 0]`` is ``parameters[0]``, ``points[:, 1]`` ``parameters[1]``;
     ``states`` the equilibrium at each point; ``residual`` the max-norm of the
     extended system (fold: ``f, J v``; Hopf: ``f`` and the eigenvalue on the
-    axis) re-evaluated by helijax.
+    axis) re-evaluated by helijax. A curve that ends at the box (``end ==
+    "box"``) keeps its first point past the box's edge.
     """
 
     kind: str = eqx.field(static=True)
@@ -538,10 +539,11 @@ def continue_curve(
     *,
     free: int = 0,
     t: float = 0.0,
-    ds: float = 1e-3,
-    ds_max: float = 0.02,
-    max_steps: int = 2000,
+    ds: float = 0.01,
+    ds_max: float = 2.0,
+    max_steps: int = 4000,
     box: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    max_norm: float = 1e3,
 ) -> Curve:
     """Continue a fold or Hopf point in two parameters: the curve of such points in their plane.
 
@@ -553,7 +555,9 @@ def continue_curve(
         parameters: the two names, e.g. ``("I_y", "I_z")``.
         span: ``(start, end)`` of ``parameters[free]``; start must be its value in ``args``.
         free: which of the two is the continuation parameter; the other is solved for.
+        ds, ds_max, max_steps: the arclength steps in (y, p, null vector) and their number.
         box: stop where the curve leaves ``[lo0, hi0] x [lo1, hi1]``.
+        max_norm: stop where the equilibrium's |y| passes this.
     """
     if event.kind not in ("fold", "hopf"):
         raise ContinuationError(f"only fold and hopf events can be continued, got {event.kind!r}")
@@ -573,12 +577,13 @@ def continue_curve(
               ((-np.inf, np.inf), (min(p0, p1), max(p0, p1)))
     inside = np.all([(pts[:nv, d] >= box[d][0]) & (pts[:nv, d] <= box[d][1]) for d in (0, 1)], axis=0)
     bad = ~(res[:nv] < 1e-8)
+    big = np.linalg.norm(U[:nv], axis=1) > max_norm
     end, m = "max_steps", nv
-    for mask, why in ((~inside, "box"), (bad, "corrector failed")):
+    for mask, why in ((~inside, "box"), (big, "state bound"), (bad, "corrector failed")):
         if mask.any() and int(np.argmax(mask)) < m:
             m, end = int(np.argmax(mask)), why
     if end == "box" and m < nv:
-        m += 1
+        m += 1  # keep the first point past the edge: the curve visibly reaches it
     return Curve(event.kind, tuple(parameters), jnp.asarray(pts[:m]), jnp.asarray(U[:m]), jnp.asarray(res[:m]), end)
 
 

@@ -47,7 +47,6 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_point(sub) -> None:
     from ._lyapunov import Benettin
-    from ._model import CHANNELS, PARAM_NAMES, PARAM_UNITS, SENSORS, TABLE1
 
     p = sub.add_parser(
         "point",
@@ -71,6 +70,14 @@ def _add_point(sub) -> None:
     g.add_argument("--n-blocks", type=int, default=Benettin.n_blocks, help="blocks for the standard error")
     e = p.add_argument_group("equilibrium search")
     e.add_argument("--n-starts", type=int, default=4096, help="Newton starts (default %(default)s)")
+    _add_model_options(p)
+    p.set_defaults(func=_cmd_point)
+
+
+def _add_model_options(p) -> None:
+    """One option per model parameter, named as in the paper (read back by ``_params_from_args``)."""
+    from ._model import CHANNELS, PARAM_NAMES, PARAM_UNITS, SENSORS, TABLE1
+
     m = p.add_argument_group("model parameters (Table 1 names; default: Table 1, T_t = 4 N)")
     for name in PARAM_NAMES:
         if name in ("channel", "sensor"):
@@ -80,7 +87,6 @@ def _add_point(sub) -> None:
         default = TABLE1[name][0] if name in TABLE1 else None
         hint = f"{PARAM_UNITS.get(name, '')}" + (f", default {default}" if default is not None else "")
         m.add_argument(f"--{name}", type=str, default=None, metavar="X", help=hint)
-    p.set_defaults(func=_cmd_point)
 
 
 def _number(name: str, text: str) -> float | str:
@@ -281,11 +287,13 @@ def _add_plot(sub) -> None:
         help="PNG figures from a sweep or runs file",
         description="Write every applicable figure of a helijax HDF5 file as PNG: maps with regime contours, "
         "regime maps, basins, spectra with error bands, time series, 3-D phase portraits.",
-        epilog="example:\n  helijax plot fig6c.h5 --out figures/",
+        epilog="examples:\n  helijax plot fig6c.h5 --out figures/\n  helijax plot fig6c.h5 --overlay curves.h5   # bifurcation curves from helijax continue --curves",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("file", help="a helijax .h5 file")
     p.add_argument("--out", default=None, help="output directory (default: beside the file)")
+    p.add_argument("--overlay", default=None, metavar="CURVES.h5",
+                   help="draw the bifurcation curves of a `helijax continue --curves` file over the 2-D maps")
     p.set_defaults(func=_cmd_plot)
 
 
@@ -298,11 +306,26 @@ def _cmd_plot(args) -> int:
         from .plot import plot_file
     except ImportError as exc:
         raise ValueError(f"plotting needs matplotlib: pip install 'helijax[plot]' ({exc})") from None
+    if args.overlay is not None and not os.path.isfile(args.overlay):
+        raise ValueError(f"no such file: {args.overlay}")
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-    for path in plot_file(args.file, args.out):
+    for path in plot_file(args.file, args.out, overlay=args.overlay):
         print(path)
     return 0
+
+
+def _add_continue(sub) -> None:
+    from ._continue_cli import add_parser
+
+    add_parser(sub, _add_model_options)
+    sub.choices["continue"].set_defaults(func=_cmd_continue)
+
+
+def _cmd_continue(args) -> int:
+    from ._continue_cli import cmd_continue
+
+    return cmd_continue(args, _params_from_args(args))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -312,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_reproduce(sub)
     _add_plot(sub)
+    _add_continue(sub)
     return parser
 
 

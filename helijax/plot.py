@@ -730,7 +730,41 @@ def _jobs(ds) -> list[tuple[str, Any]]:
     return jobs
 
 
-def plot_file(path: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> list[str]:
+#: Line styles of two-parameter bifurcation curves, by kind.
+CURVE_STYLES: dict[str, dict[str, Any]] = {"fold": {"color": "black", "linestyle": "-"},
+                                           "hopf": {"color": "magenta", "linestyle": "--"}}
+
+
+def draw_curves(ax, curves: Sequence[Any], x_name: str | None = None, y_name: str | None = None) -> None:
+    """Draw two-parameter bifurcation curves (``Curve`` objects or ``load_curves`` dicts) over a 2-D map.
+
+    A curve over ``(x_name, y_name)`` swapped is drawn transposed; one over
+    other parameters is skipped. The map's legend gains one entry per kind.
+    """
+    kinds = []
+    limits = ax.get_xlim(), ax.get_ylim()  # the map's extent: a curve's last point may lie past its edge
+    for c in curves:
+        pts = np.asarray(c["points"] if isinstance(c, dict) else c.points)
+        names = tuple(c["parameters"] if isinstance(c, dict) else c.parameters)
+        kind = c["kind"] if isinstance(c, dict) else c.kind
+        if x_name is not None and names != (x_name, y_name):
+            if names != (y_name, x_name):
+                continue
+            pts = pts[:, ::-1]
+        ax.plot(pts[:, 0], pts[:, 1], linewidth=1.4, zorder=5, **CURVE_STYLES.get(kind, {"color": "k"}))
+        if kind not in kinds:
+            kinds.append(kind)
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
+    leg = ax.get_legend()
+    handles = list(leg.legend_handles) if leg is not None else []
+    handles += [Line2D([], [], linewidth=1.4, label=f"{k} curve", **CURVE_STYLES.get(k, {"color": "k"}))
+                for k in kinds]
+    _legend(ax, handles, leg.get_title().get_text() if leg is not None else None)
+
+
+def plot_file(path: str | os.PathLike, out_dir: str | os.PathLike | None = None,
+              overlay: str | os.PathLike | None = None) -> list[str]:
     """Write every figure that applies to a sweep or runs file as PNG; returns their paths.
 
     Sweep, 1-D: ``<stem>_spectrum.png``, ``<stem>_regime_map.png``; 2-D:
@@ -739,16 +773,24 @@ def plot_file(path: str | os.PathLike, out_dir: str | os.PathLike | None = None)
     (3-D: those of the middle slice of the third axis, suffixed
     ``_<axis><index>``). Runs: ``<stem>_timeseries_<run>.png`` and
     ``<stem>_phase_portrait_<run>.png`` per run. ``out_dir`` defaults to the
-    file's directory and is created if missing.
+    file's directory and is created if missing. ``overlay``: a curves file
+    (``helijax continue --curves``) whose curves are drawn over the 2-D maps.
     """
     path = os.fspath(path)
     ds = load(path)
+    curves = None
+    if overlay is not None:
+        from ._continuation import load_curves
+
+        curves = load_curves(os.fspath(overlay))
     out_dir = os.fspath(out_dir) if out_dir is not None else os.path.dirname(os.path.abspath(path))
     os.makedirs(out_dir, exist_ok=True)
     stem = _stem(path)
     written = []
     for suffix, make in _jobs(ds):
         fig = make()
+        if curves is not None and suffix.startswith(("regime_map", "lyapunov_map")) and len(_sweep_axes(ds)) == 2:
+            draw_curves(fig.axes[0], curves, *_sweep_axes(ds)[:2])
         try:
             out = os.path.join(out_dir, f"{stem}_{suffix}.png")
             fig.savefig(out, dpi=_DPI)

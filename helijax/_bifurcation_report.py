@@ -1,0 +1,272 @@
+"""Which bifurcations bound the stable hover of Fig. 6c and the sink intervals of Sect. 4.
+
+The stable equilibrium E1 at a seed inside the map's sink region is continued
+in I_z both ways; each end event (a fold or a Hopf point) is continued in
+I_y, giving the curves that bound E1's stability region in the (I_y, I_z)
+plane at I_x = 0.29. The map's sink/non-sink border (a Lyapunov
+classification of the orbit from the origin) is then compared with those
+curves cell by cell: a bifurcation curve can only explain a border where
+the border is a loss of E1, not where the orbit from the origin merely
+misses E1's basin.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from ._continuation import Branch, Curve, continue_curve, continue_equilibrium
+from ._equilibria import find_equilibria
+from ._model import HeliParams, vector_field
+from ._regimes import Regime
+
+IX = 0.29
+SEED = (0.55, 0.5)
+BOX = ((0.01, 1.0), (0.01, 1.0))
+#: Settings of the one-parameter branches. Past its folds the branch (then the
+#: saddle E2) runs on to yaw rates of thousands of rad/s; it is cut at 200.
+BRANCH_KW = dict(ds=0.01, ds_max=0.5, max_steps=1500, max_norm=200.0)
+
+
+def seed_equilibrium(iy: float, iz: float, ix: float = IX) -> np.ndarray:
+    """E1: the stable equilibrium at (I_x, I_y, I_z), the one nearest the origin if several."""
+    eq = find_equilibria(HeliParams(I_x=ix, I_y=iy, I_z=iz), n_starts=256)
+    st = np.asarray(eq.stable())
+    if not len(st):
+        raise ValueError(f"no stable equilibrium at I_x={ix}, I_y={iy}, I_z={iz} to continue")
+    return st[0]
+
+
+def stable_branches(iy: float, iz: float, ix: float = IX, box=BOX) -> list[Branch]:
+    """E1 at (I_y, I_z) continued in I_z down to box[1][0] and up to box[1][1]."""
+    p = HeliParams(I_x=ix, I_y=iy, I_z=iz)
+    y0 = seed_equilibrium(iy, iz, ix)
+    return [continue_equilibrium(vector_field, y0, p, "I_z", (iz, end), **BRANCH_KW) for end in box[1]]
+
+
+def end_reason(b: Branch) -> tuple[str, Any]:
+    """Why E1's stable run ends along the branch: the event at its edge, or the branch's own end."""
+    st = np.asarray(b.stable)
+    if st.all():
+        return f"still stable where the branch ends ({b.end})", None
+    k = int(np.argmin(st))  # first unstable point
+    for e in b.events:
+        if e.index == k - 1:
+            what = {"fold": "fold (saddle-node: E1 meets the saddle E2 and both vanish)",
+                    "hopf": f"Hopf point ({e.criticality}, l1 = {e.coefficient:.3g})",
+                    "branch_point": "branch point"}[e.kind]
+            return what, e
+    return "loses stability between two branch points without a detected event", None
+
+
+def fig6c_curves(seed=SEED, ix: float = IX, box=BOX) -> tuple[list[Branch], list[Curve]]:
+    """The curves bounding E1's stability in the (I_y, I_z) plane: each end event continued in I_y both ways."""
+    branches = stable_branches(*seed, ix=ix, box=box)
+    curves = []
+    for b in branches:
+        _, e = end_reason(b)
+        if e is None or not e.refined:
+            continue
+        p = HeliParams(I_x=ix, I_y=seed[0], I_z=e.parameter)
+        for end in box[0]:
+            curves.append(continue_curve(vector_field, e, p, ("I_y", "I_z"), (seed[0], end), free=0, box=box))
+    return branches, curves
+
+
+def _point_segment_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Distance of each point in P (k, 2) to the nearest of the segments A[i]-B[i] (m, 2)."""
+    d = B - A
+    L2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
+    t = np.clip(((P[:, None, :] - A[None]) * d[None]).sum(-1) / L2[None], 0.0, 1.0)
+    C = A[None] + t[..., None] * d[None]
+    return np.sqrt(((P[:, None, :] - C) ** 2).sum(-1)).min(axis=1)
+
+
+def border_agreement(iy: np.ndarray, iz: np.ndarray, regime: np.ndarray, curves: list) -> dict[str, Any]:
+    """Compare a map's sink/non-sink border with the curves, in grid cells.
+
+    A border cell is a computed cell whose sink-ness differs from one of its
+    four computed neighbours. Its distance to the curves is measured in units
+    of the grid spacing (per axis); ``within`` counts the border cells at
+    most one cell away. ``isolated`` counts far cells that differ from all
+    their neighbours: single-cell specks, not a border any curve could draw.
+    """
+    reg = np.asarray(regime)
+    sink = reg == int(Regime.SINK)
+    valid = reg >= 0
+    border = np.zeros_like(sink)
+    differs_all = np.ones_like(sink)
+    for ax in (0, 1):
+        for sh in (1, -1):
+            nb_sink = np.roll(sink, sh, axis=ax)
+            nb_valid = np.roll(valid, sh, axis=ax)
+            edge = np.zeros_like(sink)
+            idx = [slice(None)] * 2
+            idx[ax] = 0 if sh == 1 else -1
+            edge[tuple(idx)] = True
+            ok = nb_valid & ~edge & valid
+            border |= ok & (nb_sink != sink)
+            differs_all &= ~ok | (nb_sink != sink)
+    dy, dz = float(np.mean(np.diff(iy))), float(np.mean(np.diff(iz)))
+    I, J = np.nonzero(border)
+    P = np.stack([iy[I] / dy, iz[J] / dz], 1)
+    segs = [(np.asarray(c["points"] if isinstance(c, dict) else c.points) / [dy, dz]) for c in curves]
+    A = np.concatenate([s[:-1] for s in segs if len(s) > 1])
+    B = np.concatenate([s[1:] for s in segs if len(s) > 1])
+    dist = np.concatenate([_point_segment_distance(P[k:k + 512], A, B) for k in range(0, len(P), 512)]) \
+        if len(P) else np.zeros(0)
+    far = dist > 1.0
+    iso = differs_all[I, J] & far
+    return {"n_border": int(len(P)), "within": int(np.sum(~far)), "fraction": float(np.mean(~far)) if len(P) else 1.0,
+            "isolated": int(np.sum(iso)),
+            "far_cells": [(float(iy[i]), float(iz[j]), Regime(int(reg[i, j])).name.lower(), float(dd))
+                          for i, j, dd, f in zip(I, J, dist, far) if f],
+            "distance": dist, "cells": (I, J), "spacing": (dy, dz)}
+
+
+def column_sink_interval(iy: np.ndarray, iz: np.ndarray, regime: np.ndarray, y: float, z: float):
+    """The map's sink run in the column nearest I_y = y that contains (or is nearest) I_z = z, or None."""
+    i = int(np.argmin(np.abs(iy - y)))
+    col = np.asarray(regime)[i] == int(Regime.SINK)
+    j = int(np.argmin(np.abs(iz - z)))
+    if not col[j]:
+        return float(iy[i]), None
+    lo = j
+    while lo > 0 and col[lo - 1]:
+        lo -= 1
+    hi = j
+    while hi < len(col) - 1 and col[hi + 1]:
+        hi += 1
+    return float(iy[i]), (float(iz[lo]), float(iz[hi]))
+
+
+def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = None) -> str:
+    """The regime map with the curves over it (and the far border cells marked), saved as PNG."""
+    import matplotlib.pyplot as plt
+
+    from .plot import draw_curves, regime_map
+
+    fig = regime_map(map_ds)
+    ax = fig.axes[0]
+    draw_curves(ax, curves, "I_y", "I_z")
+    if agreement is not None and agreement["far_cells"]:
+        far = np.asarray([c[:2] for c in agreement["far_cells"]])
+        ax.plot(far[:, 0], far[:, 1], "x", color="white", markersize=3, mew=0.8,
+                label="border cell > 1 cell from a curve")
+        from .plot import _legend
+        leg = ax.get_legend()
+        _legend(ax, list(leg.legend_handles) + [ax.lines[-1]], leg.get_title().get_text())
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
+    """Append the bifurcation rows and the overlay figure to a report context (the ``helijax reproduce`` hook)."""
+    from ._continuation import save_curves
+    from ._store import load
+
+    mp = load(map_path)
+    iy, iz, reg = mp.I_y.values, mp.I_z.values, mp.regime.transpose("I_y", "I_z").values
+    branches, curves = fig6c_curves()
+    save_curves(str(ctx.data / "fig6c_curves.h5"), curves, {"I_x": IX, "seed": list(SEED)})
+    rows = bifurcation_rows(iy, iz, reg, branches, curves, row_cls, f"{len(iy)}x{len(iz)} map")
+    ctx.rows.extend(rows)
+    agr = border_agreement(iy, iz, reg, curves)
+    png = overlay_figure(mp, curves, str(ctx.figs / "fig6c_regime_map_curves.png"), agr)
+    ctx.sections.append(("Fig. 6c: bifurcation curves over the regime map",
+                         "Fold curves of E1 (continued in I_y from the folds of E1's I_z branch at I_y = "
+                         f"{SEED[0]}); white crosses: border cells more than one cell from a curve.",
+                         [os.path.relpath(png, ctx.out)]))
+
+
+def _curve_summary(curves: list) -> str:
+    parts = []
+    for c in curves:
+        pts = np.asarray(c.points)
+        if c.end == "box":
+            pts = pts[:-1]  # the last point inside the map
+        parts.append(f"{c.kind} from ({pts[0, 0]:.3f}, {pts[0, 1]:.4f}) to ({pts[-1, 0]:.4f}, {pts[-1, 1]:.4f}) "
+                     f"[{c.end}]")
+    return "; ".join(parts)
+
+
+def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, extra_iy=(0.8,)) -> list:
+    """Report rows: what ends E1's stability along I_z, where the curves run, whether the map's border is on them."""
+    rows = []
+    settings = "pseudo-arclength (jaxcont engine), events by helijax test functions, |f| < 1e-10 along branches"
+    dy, dz = float(np.mean(np.diff(iy))), float(np.mean(np.diff(iz)))
+    for y, bs in [(SEED[0], branches)] + [(y, stable_branches(y, SEED[1])) for y in extra_iy]:
+        (lo_why, lo_e), (hi_why, hi_e) = end_reason(bs[0]), end_reason(bs[1])
+        lo = bs[0].stability_interval()[0]
+        hi = bs[1].stability_interval()[1]
+        col_y, mint = column_sink_interval(iy, iz, reg, y, SEED[1])
+        ok = mint is not None and abs(mint[0] - lo) <= dz and abs(mint[1] - hi) <= dz
+        mtxt = f"map column I_y = {col_y:.3f}: sink on [{mint[0]:.3f}, {mint[1]:.3f}]" if mint else \
+            f"map column I_y = {col_y:.3f}: no sink at I_z = {SEED[1]}"
+        rows.append(row_cls(f"E1 along I_z at I_x = {IX}, I_y = {y}: stability interval and its ends",
+                            "stable (blue) band of Fig. 6c",
+                            f"stable on [{lo:.5f}, {hi:.5f}]; below: {lo_why}; above: {hi_why}. {mtxt}",
+                            settings + f"; {map_label}, grid step {dz:.4f}", "agrees" if ok else "differs",
+                            "" if ok else "the map's sink run ends more than one grid step from the fold"))
+    agr = border_agreement(iy, iz, reg, curves)
+    ok = agr["fraction"] >= 0.9
+    far = agr["far_cells"]
+    reason = "" if ok else "far cells are listed under the overlay figure"
+    if far:
+        kinds: dict[str, int] = {}
+        for *_, name, _d in far:
+            kinds[name] = kinds.get(name, 0) + 1
+        reason = (f"{len(far)} border cells farther than one cell ({agr['isolated']} isolated specks; by regime: "
+                  + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())) + ")")
+    rows.append(row_cls("Fig. 6c: what bounds the stable-hover (sink) region",
+                        "blue area: stable (no mechanism named)",
+                        "two fold curves of E1 (E1 meets the saddle E2): " + _curve_summary(curves)
+                        + "; they close toward I_y = I_x = 0.29, where |E1| grows without bound",
+                        settings, "agrees" if ok else "differs",
+                        f"{100 * agr['fraction']:.1f}% of the map's {agr['n_border']} sink/non-sink border cells lie "
+                        f"within one grid cell of a curve. " + reason))
+    for claim, line, fixed, vals in (("Sect. 4 (1): sink for I_z outside [0.0014, 0.018] and [0.231, 0.245] "
+                                      "(I_y = 0.233)", "I_z", ("I_y", 0.233), np.array([0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9])),
+                                     ("Sect. 4 (2): stable for I_y > 0.236 (I_z = 0.236)", "I_y", ("I_z", 0.236),
+                                      np.linspace(0.3, 1.0, 7))):
+        e1, far, regimes = 0, [], []
+        for v in vals:
+            kw = {fixed[0]: fixed[1], line: float(v)}
+            y, z = kw["I_y"], kw["I_z"]
+            for s in np.asarray(find_equilibria(HeliParams(I_x=IX, **kw), n_starts=256).stable()):
+                if _between_curves(curves, y, z):
+                    e1 += 1
+                else:
+                    far.append(float(np.max(np.abs(s[3:]))))
+            i, j = int(np.argmin(np.abs(iy - y))), int(np.argmin(np.abs(iz - z)))
+            regimes.append(Regime(int(reg[i, j])).name.lower() if reg[i, j] >= 0 else "not computed")
+        counts = {r: regimes.count(r) for r in sorted(set(regimes))}
+        text = (f"E1 is stable at {e1} of {len(vals)} points along the line ({line} = {vals[0]:.2f}..{vals[-1]:.2f}): "
+                "the line runs outside the region between the fold curves")
+        if far:
+            text += (f"; {len(far)} other stable equilibria, all with a flapping angle of {min(far):.1f} to "
+                     f"{max(far):.1f} rad (not the hover)")
+        text += ". Map at the nearest cells: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+        rows.append(row_cls(claim, "L1 < 0: sink", text,
+                            "find_equilibria, 256 Newton starts per point; the fold curves above",
+                            "agrees" if e1 else "differs",
+                            "" if e1 else "no fold or Hopf curve is crossed: the hover equilibrium E1 does not "
+                            "exist on this line (it exists only for I_y > I_x, between the fold curves), so its "
+                            "L1 < 0 is not a stable hover"))
+    return rows
+
+
+def _between_curves(curves: list, y: float, z: float) -> bool:
+    """Whether (y, z) lies between the lower and the upper fold curve at I_y = y (False outside their I_y range)."""
+    pts = [np.asarray(c.points if not isinstance(c, dict) else c["points"]) for c in curves]
+    zs = []
+    for p in pts:
+        if len(p) > 1 and p[:, 0].min() <= y <= p[:, 0].max():
+            o = np.argsort(p[:, 0])
+            zs.append(float(np.interp(y, p[o, 0], p[o, 1])))
+    zs = sorted(set(round(v, 12) for v in zs))
+    return len(zs) >= 2 and zs[0] < z < zs[-1]
