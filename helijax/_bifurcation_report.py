@@ -13,6 +13,7 @@ misses E1's basin.
 from __future__ import annotations
 
 import os
+import sys
 from typing import Any
 
 import numpy as np
@@ -165,7 +166,11 @@ def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = Non
 
 
 def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
-    """Append the bifurcation rows and the overlay figure to a report context (the ``helijax reproduce`` hook)."""
+    """Append the bifurcation rows and the overlay figure to a report context (the ``helijax reproduce`` hook).
+
+    In the test suite's "smoke" mode the second I_y branch is skipped and the
+    Sect. 4 lines are probed at 2 points each with fewer Newton starts.
+    """
     from ._continuation import save_curves
     from ._store import load
 
@@ -173,10 +178,17 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
     iy, iz, reg = mp.I_y.values, mp.I_z.values, mp.regime.transpose("I_y", "I_z").values
     branches, curves = fig6c_curves()
     save_curves(str(ctx.data / "fig6c_curves.h5"), curves, {"I_x": IX, "seed": list(SEED)})
-    rows = bifurcation_rows(iy, iz, reg, branches, curves, row_cls, f"{len(iy)}x{len(iz)} map")
+    light = ctx.mode == "smoke"
+    rows = bifurcation_rows(iy, iz, reg, branches, curves, row_cls, f"{len(iy)}x{len(iz)} map",
+                            extra_iy=() if light else (0.8,), n_line=2 if light else 7,
+                            n_starts=64 if light else 256)
     ctx.rows.extend(rows)
     agr = border_agreement(iy, iz, reg, curves)
-    png = overlay_figure(mp, curves, str(ctx.figs / "fig6c_regime_map_curves.png"), agr)
+    try:
+        png = overlay_figure(mp, curves, str(ctx.figs / "fig6c_regime_map_curves.png"), agr)
+    except ImportError as exc:  # matplotlib missing: the rows are still written
+        print(f"helijax: no bifurcation figure ({exc})", file=sys.stderr)
+        return
     ctx.sections.append(("Fig. 6c: bifurcation curves over the regime map",
                          "Fold curves of E1 (continued in I_y from the folds of E1's I_z branch at I_y = "
                          f"{SEED[0]}); white crosses: border cells more than one cell from a curve.",
@@ -194,7 +206,8 @@ def _curve_summary(curves: list) -> str:
     return "; ".join(parts)
 
 
-def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, extra_iy=(0.8,)) -> list:
+def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, extra_iy=(0.8,), n_line: int = 7,
+                     n_starts: int = 256) -> list:
     """Report rows: what ends E1's stability along I_z, where the curves run, whether the map's border is on them."""
     rows = []
     settings = "pseudo-arclength (jaxcont engine), events by helijax test functions, |f| < 1e-10 along branches"
@@ -233,11 +246,12 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
                                       "(I_y = 0.233)", "I_z", ("I_y", 0.233), np.array([0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9])),
                                      ("Sect. 4 (2): stable for I_y > 0.236 (I_z = 0.236)", "I_y", ("I_z", 0.236),
                                       np.linspace(0.3, 1.0, 7))):
+        vals = vals[np.linspace(0, len(vals) - 1, n_line).round().astype(int)]
         e1, far, regimes = 0, [], []
         for v in vals:
             kw = {fixed[0]: fixed[1], line: float(v)}
             y, z = kw["I_y"], kw["I_z"]
-            for s in np.asarray(find_equilibria(HeliParams(I_x=IX, **kw), n_starts=256).stable()):
+            for s in np.asarray(find_equilibria(HeliParams(I_x=IX, **kw), n_starts=n_starts).stable()):
                 if _between_curves(curves, y, z):
                     e1 += 1
                 else:
@@ -252,7 +266,7 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
                      f"{max(far):.1f} rad (not the hover)")
         text += ". Map at the nearest cells: " + ", ".join(f"{k} {v}" for k, v in counts.items())
         rows.append(row_cls(claim, "L1 < 0: sink", text,
-                            "find_equilibria, 256 Newton starts per point; the fold curves above",
+                            f"find_equilibria, {n_starts} Newton starts per point; the fold curves above",
                             "agrees" if e1 else "differs",
                             "" if e1 else "no fold or Hopf curve is crossed: the hover equilibrium E1 does not "
                             "exist on this line (it exists only for I_y > I_x, between the fold curves), so its "

@@ -554,6 +554,9 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     ctx.sections.append(("Fig. 6c: the (I_y, I_z) map at I_x = 0.29",
                          "Share of the map: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items()),
                          _plots(ctx, paths["fig6c_inertia_map"])))
+    from ._bifurcation_report import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
+
+    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row)
     d6 = load(paths["fig6d_points"])
     for name, ((iy, iz), claim, l1p, l2p) in paper.FIG6D.items():
         code = int(d6.regime.sel(run=name).values)
