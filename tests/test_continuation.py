@@ -162,3 +162,63 @@ def test_bad_input_one_line(kwargs, match):
 def test_unknown_dict_key_suggests():
     with pytest.raises(ContinuationError, match="did you mean 'mu'"):
         continue_equilibrium(saddle_node, [1.0], {"mu": 1.0}, "mux", (1.0, 0.0))
+
+
+def test_cli_continue_json_and_branches_file(tmp_path, capsys):
+    import json
+
+    import h5py
+
+    from helijax.cli import main
+
+    out = tmp_path / "b.h5"
+    rc = main(["continue", "--I_x", "0.29", "--I_y", "0.55", "--I_z", "0.5", "--parameter", "I_z",
+               "--span", "0.25", "0.6", "--stable-only", "--n-starts", "128", "--json", "--out", str(out)])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    (eq,) = res["equilibria"]
+    assert eq["label"].startswith("stable") and len(eq["branches"]) == 2
+    p = hj.HeliParams(I_x=0.29, I_y=0.55)
+    for b in eq["branches"]:
+        fold = [e for e in b["events"] if e["kind"] == "fold"][0]
+        J = np.asarray(hj.jacobian(hj.vector_field, np.asarray(fold["state"]), p.replace(I_z=fold["parameter"])))
+        assert np.min(np.abs(np.linalg.eigvals(J))) < 1e-6 * np.abs(J).max()
+        assert b["max_residual"] < 1e-10
+    with h5py.File(out) as h:
+        assert h.attrs["helijax_format"] == "helijax-branches-1" and len(h) == 2
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--parameter", "I_q", "--span", "0.2", "0.6"], "unknown parameter 'I_q'"),
+    (["--parameter", "I_z", "--span", "0.5", "0.5"], "span is empty"),
+    (["--parameter", "I_z", "--span", "0.2", "0.6", "--y0", "1", "1", "1", "1", "1"], "not an equilibrium"),
+    (["--parameter", "I_z", "--span", "0.6", "0.9"], "outside --span"),
+])
+def test_cli_continue_bad_input(argv, match, capsys):
+    from helijax.cli import main
+
+    rc = main(["continue", "--I_y", "0.55", "--I_z", "0.5", *argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and match in err and err.count("\n") == 1
+
+
+def test_overlay_draws_curves_on_the_map(tmp_path):
+    pytest.importorskip("matplotlib")
+    import xarray as xr
+
+    from helijax import plot
+    from helijax._continuation import Curve
+
+    iy = np.linspace(0.3, 0.9, 4)
+    ds = xr.Dataset({"regime": (("I_y", "I_z"), np.zeros((4, 4), np.int8),
+                                {"flag_values": np.arange(7, dtype=np.int8), "flag_meanings": hj.Regime.flag_meanings()})},
+                    coords={"I_y": iy, "I_z": iy})
+    pts = np.stack([iy, 0.5 * iy], 1)
+    c = Curve("fold", ("I_z", "I_y"), jnp.asarray(pts), jnp.zeros((4, 5)), jnp.zeros(4), "box")
+    fig = plot.regime_map(ds)
+    plot.draw_curves(fig.axes[0], [c], "I_y", "I_z")
+    (line,) = [ln for ln in fig.axes[0].lines if ln.get_label() != "sample points"]
+    assert np.allclose(line.get_xdata(), pts[:, 1]) and np.allclose(line.get_ydata(), pts[:, 0])  # transposed
+    assert "fold curve" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    save_curves(str(tmp_path / "c.h5"), [c])
+    assert load_curves(str(tmp_path / "c.h5"))[0]["parameters"] == ("I_z", "I_y")
