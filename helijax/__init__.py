@@ -49,6 +49,14 @@ from ._sweep import sweep_main as sweep_main  # noqa: E402
 from ._dask import ClusterError as ClusterError  # noqa: E402
 from ._dask import DaskExecutor as DaskExecutor  # noqa: E402
 from ._status import Status as Status  # noqa: E402
+from ._continuation import Branch as Branch  # noqa: E402
+from ._continuation import ContinuationError as ContinuationError  # noqa: E402
+from ._continuation import Curve as Curve  # noqa: E402
+from ._continuation import Event as BifurcationEvent  # noqa: E402
+from ._continuation import continue_all as continue_all  # noqa: E402
+from ._continuation import continue_curve as continue_curve  # noqa: E402
+from ._continuation import continue_equilibrium as continue_equilibrium  # noqa: E402
+from ._continuation import load_curves as load_curves  # noqa: E402
 
 try:
     __version__ = _version("helijax")

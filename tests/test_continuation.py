@@ -222,3 +222,15 @@ def test_overlay_draws_curves_on_the_map(tmp_path):
     assert "fold curve" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     save_curves(str(tmp_path / "c.h5"), [c])
     assert load_curves(str(tmp_path / "c.h5"))[0]["parameters"] == ("I_z", "I_y")
+
+
+def test_hopf_curve_of_the_brusselator():
+    """The Brusselator's Hopf point continued in a: the curve b = 1 + a^2."""
+    args = {"a": 1.0, "b": 1.0}
+    b = continue_equilibrium(brusselator, [1.0, 1.0], args, "b", (1.0, 3.0))
+    hopf = [e for e in b.events if e.kind == "hopf"][0]
+    c = continue_curve(brusselator, hopf, {**args, "b": hopf.parameter}, ("a", "b"), (1.0, 2.0), free=0,
+                       ds=0.01, ds_max=0.05)
+    pts = np.asarray(c.points)
+    assert c.end == "box" and pts[:, 0].min() <= 1.0 + 1e-12 and pts[:, 0].max() >= 2.0
+    assert np.max(np.abs(pts[:, 1] - 1 - pts[:, 0] ** 2)) < 1e-8
