@@ -416,25 +416,59 @@ def continue_equilibrium(
 
     Returns a ``Branch``. Bad input raises ``ContinuationError`` (a ValueError).
     """
-    fld = _field_of(args, parameter)
-    p0, p1 = _check_span(span)
     y0 = jnp.asarray(y0, float)
     if y0.ndim != 1 or not bool(jnp.all(jnp.isfinite(y0))):
         raise ContinuationError(f"y0 must be a finite 1-D state, got shape {tuple(y0.shape)}")
+    (b,) = _continue(f, y0[None], args, parameter, span, strict=True, t=t, ds=ds, ds_max=ds_max,
+                     max_steps=max_steps, max_norm=max_norm, events=events)
+    return b
+
+
+def continue_all(f: Callable, states: Float[Array, "k n"], args: PyTree, parameter: str,
+                 span: tuple[float, float], **settings: Any) -> list[Branch | str]:
+    """Continue every equilibrium in ``states`` (e.g. ``find_equilibria(...).states``) in one batched call.
+
+    The same continuation as ``continue_equilibrium`` (whose keyword
+    ``settings`` it takes: ``t``, ``ds``, ``ds_max``, ``max_steps``,
+    ``max_norm``, ``events``), vmapped over the starts. Returns one ``Branch``
+    per start or, for a start that is not an equilibrium, a one-line reason
+    instead: a batch never raises for one point.
+    """
+    defaults = dict(t=0.0, ds=1e-3, ds_max=0.05, max_steps=2000, max_norm=1e4, events=True)
+    unknown = set(settings) - set(defaults)
+    if unknown:
+        raise ContinuationError(f"unknown setting {sorted(unknown)[0]!r}{did_you_mean(sorted(unknown)[0], defaults)}")
+    return _continue(f, jnp.asarray(states, float).reshape(len(states), -1), args, parameter, span, strict=False,
+                     **{**defaults, **settings})
+
+
+def _continue(f, Y, args, parameter, span, *, strict, t, ds, ds_max, max_steps, max_norm, events):
+    fld = _field_of(args, parameter)
+    p0, p1 = _check_span(span)
     if max_steps < 1 or not ds > 0 or not ds_max >= ds:
         raise ContinuationError(f"need max_steps >= 1 and 0 < ds <= ds_max, got {max_steps}, {ds}, {ds_max}")
     a = _as_arrays(args)
-    r0 = float(jnp.max(jnp.abs(f(t, y0, _set(a, fld, jnp.asarray(p0))))))
-    if not r0 < START_TOL:
-        raise ContinuationError(f"y0 is not an equilibrium at {parameter} = {p0:g}: max|f(y0)| = {r0:.3g} "
-                                f"(needs < {START_TOL:g}; find_equilibria gives one)")
-    y0, r0 = _newton_start(f, t, fld, a, y0, jnp.asarray(p0))
-    if not float(r0) < BRANCH_TOL:
+    pj = jnp.asarray(p0)
+    if strict:  # one start: a bad one is the caller's error, named before any compile
+        r0 = float(jnp.max(jnp.abs(f(t, Y[0], _set(a, fld, pj)))))
+        if not r0 < START_TOL:
+            raise ContinuationError(f"y0 is not an equilibrium at {parameter} = {p0:g}: max|f(y0)| = {r0:.3g} "
+                                    f"(needs < {START_TOL:g}; find_equilibria gives one)")
+    polished, r0 = jax.vmap(lambda y: _newton_start(f, t, fld, a, y, pj))(Y)
+    r0 = np.asarray(r0)
+    if strict and not r0[0] < BRANCH_TOL:
         raise ContinuationError(f"y0 does not polish to an equilibrium at {parameter} = {p0:g}: "
-                                f"max|f| = {float(r0):.3g} after Newton")
-    out = _scan(f, t, fld, a, y0, jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(ds), jnp.asarray(ds_max),
-                jnp.asarray(1e-11), int(max_steps), jnp.asarray(25))
-    return _assemble(f, t, fld, a, parameter, (p0, p1), max_norm, events, *(np.asarray(o) for o in out))
+                                f"max|f| = {r0[0]:.3g} after Newton")
+    out = jax.vmap(lambda y: _scan(f, t, fld, a, y, pj, jnp.asarray(p1), jnp.asarray(ds), jnp.asarray(ds_max),
+                                   jnp.asarray(1e-11), int(max_steps), jnp.asarray(25)))(polished)
+    out = [np.asarray(o) for o in out]
+    branches: list[Branch | str] = []
+    for k in range(Y.shape[0]):
+        if not r0[k] < BRANCH_TOL:
+            branches.append(f"start {k} is not an equilibrium: max|f| = {r0[k]:.3g} after Newton")
+            continue
+        branches.append(_assemble(f, t, fld, a, parameter, (p0, p1), max_norm, events, *(o[k] for o in out)))
+    return branches
 
 
 def _assemble(f, t, fld, args, parameter, span, max_norm, events, params, states, dpds, res, J, n_valid) -> Branch:
@@ -445,45 +479,6 @@ def _assemble(f, t, fld, args, parameter, span, max_norm, events, params, states
     evs = tuple(_events(f, t, fld, args, params, states, dpds, ev)) if events else ()
     return Branch(parameter, jnp.asarray(params), jnp.asarray(states), jnp.asarray(ev), jnp.asarray(stable),
                   jnp.asarray(res), evs, end)
-
-
-def continue_all(
-    f: Callable,
-    states: Float[Array, "k n"],
-    args: PyTree,
-    parameter: str,
-    span: tuple[float, float],
-    *,
-    t: float = 0.0,
-    ds: float = 1e-3,
-    ds_max: float = 0.05,
-    max_steps: int = 2000,
-    max_norm: float = 1e4,
-    events: bool = True,
-) -> list[Branch | str]:
-    """Continue every equilibrium in ``states`` (e.g. ``find_equilibria(...).states``) in one batched call.
-
-    The same continuation as ``continue_equilibrium``, vmapped over the
-    starts. Returns one ``Branch`` per start, or, for a start that is not an
-    equilibrium, a one-line reason instead (a batch never raises for one point).
-    Arguments as for ``continue_equilibrium``.
-    """
-    fld = _field_of(args, parameter)
-    p0, p1 = _check_span(span)
-    a = _as_arrays(args)
-    Y = jnp.asarray(states, float).reshape(len(states), -1)
-    pj = jnp.asarray(p0)
-    polished, r0 = jax.vmap(lambda y: _newton_start(f, t, fld, a, y, pj))(Y)
-    out = jax.vmap(lambda y: _scan(f, t, fld, a, y, pj, jnp.asarray(p1), jnp.asarray(ds), jnp.asarray(ds_max),
-                                   jnp.asarray(1e-11), int(max_steps), jnp.asarray(25)))(polished)
-    out = [np.asarray(o) for o in out]
-    branches: list[Branch | str] = []
-    for k in range(Y.shape[0]):
-        if not float(r0[k]) < BRANCH_TOL:
-            branches.append(f"start {k} is not an equilibrium: max|f| = {float(r0[k]):.3g} after Newton")
-            continue
-        branches.append(_assemble(f, t, fld, a, parameter, (p0, p1), max_norm, events, *(o[k] for o in out)))
-    return branches
 
 
 # ---------------------------------------------------------------------------
@@ -595,38 +590,38 @@ BRANCHES_FORMAT = "helijax-branches-1"
 CURVES_FORMAT = "helijax-curves-1"
 
 
-def save_branches(path: str, branches: Sequence[Branch], attrs: dict | None = None) -> None:
-    """Write branches to an HDF5 "branches" file: one group per branch, events as a table."""
+def _save_groups(path: str, fmt: str, prefix: str, items: Sequence, datasets: tuple[str, ...],
+                 attrs_of: Callable[[Any], dict[str, str]], attrs: dict | None) -> None:
     import json
 
     import h5py
 
     with h5py.File(path, "w") as h:
-        h.attrs["helijax_format"] = BRANCHES_FORMAT
+        h.attrs["helijax_format"] = fmt
         h.attrs["attrs_json"] = json.dumps(attrs or {})
-        for k, b in enumerate(branches):
-            g = h.create_group(f"branch_{k:03d}")
-            g.attrs["parameter"], g.attrs["end"] = b.parameter, b.end
-            for name in ("params", "states", "eigenvalues", "stable", "residual"):
-                g.create_dataset(name, data=np.asarray(getattr(b, name)))
-            g.attrs["events_json"] = json.dumps([e.describe() for e in b.events])
+        for k, item in enumerate(items):
+            g = h.create_group(f"{prefix}_{k:03d}")
+            for key, val in attrs_of(item).items():
+                g.attrs[key] = val
+            for name in datasets:
+                g.create_dataset(name, data=np.asarray(getattr(item, name)))
+
+
+def save_branches(path: str, branches: Sequence[Branch], attrs: dict | None = None) -> None:
+    """Write branches to an HDF5 "branches" file: one group per branch, its events as JSON."""
+    import json
+
+    _save_groups(path, BRANCHES_FORMAT, "branch", branches, ("params", "states", "eigenvalues", "stable", "residual"),
+                 lambda b: {"parameter": b.parameter, "end": b.end,
+                            "events_json": json.dumps([e.describe() for e in b.events])}, attrs)
 
 
 def save_curves(path: str, curves: Sequence[Curve], attrs: dict | None = None) -> None:
     """Write two-parameter curves to an HDF5 "curves" file (``helijax plot MAP.h5 --overlay`` reads it)."""
     import json
 
-    import h5py
-
-    with h5py.File(path, "w") as h:
-        h.attrs["helijax_format"] = CURVES_FORMAT
-        h.attrs["attrs_json"] = json.dumps(attrs or {})
-        for k, c in enumerate(curves):
-            g = h.create_group(f"curve_{k:03d}")
-            g.attrs["kind"], g.attrs["end"] = c.kind, c.end
-            g.attrs["parameters"] = json.dumps(list(c.parameters))
-            for name in ("points", "states", "residual"):
-                g.create_dataset(name, data=np.asarray(getattr(c, name)))
+    _save_groups(path, CURVES_FORMAT, "curve", curves, ("points", "states", "residual"),
+                 lambda c: {"kind": c.kind, "end": c.end, "parameters": json.dumps(list(c.parameters))}, attrs)
 
 
 def load_curves(path: str) -> list[dict[str, Any]]:
