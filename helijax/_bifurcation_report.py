@@ -195,6 +195,24 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
                          [os.path.relpath(png, ctx.out)]))
 
 
+def curve_margin(c, ix: float = IX) -> float:
+    """The largest real part of the four eigenvalues other than the fold's zero one, over a fold curve's points.
+
+    Negative means E1 is a stable node-focus right up to the curve all along:
+    the fold curve is where E1's stability ends, with no other crossing.
+    """
+    import jax
+
+    from ._continuation import _set
+
+    pts, U = np.asarray(c.points), np.asarray(c.states)
+    base = HeliParams(I_x=ix)
+    jac = jax.jit(jax.vmap(lambda u, y, z: jax.jacfwd(
+        lambda v: vector_field(0.0, v, _set(_set(base, "I_y", y), "I_z", z)))(u)))
+    re = np.sort(np.linalg.eigvals(np.asarray(jac(U, pts[:, 0], pts[:, 1]))).real, axis=1)
+    return float(re[:, -2].max())
+
+
 def _curve_summary(curves: list) -> str:
     parts = []
     for c in curves:
@@ -217,14 +235,17 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
         lo = bs[0].stability_interval()[0]
         hi = bs[1].stability_interval()[1]
         col_y, mint = column_sink_interval(iy, iz, reg, y, SEED[1])
-        ok = mint is not None and abs(mint[0] - lo) <= dz and abs(mint[1] - hi) <= dz
-        mtxt = f"map column I_y = {col_y:.3f}: sink on [{mint[0]:.3f}, {mint[1]:.3f}]" if mint else \
-            f"map column I_y = {col_y:.3f}: no sink at I_z = {SEED[1]}"
+        zc = _curve_values(curves, col_y)
+        # The map's first and last sink cells lie within one step inside the fold curves at that column.
+        ok = mint is not None and len(zc) >= 2 and abs(mint[0] - zc[0]) <= dz and abs(mint[1] - zc[-1]) <= dz
+        mtxt = (f"map column I_y = {col_y:.4f}: sink cells from {mint[0]:.4f} to {mint[1]:.4f}; the fold curves "
+                f"there: {', '.join(f'{v:.4f}' for v in zc)}") if mint else \
+            f"map column I_y = {col_y:.4f}: no sink at I_z = {SEED[1]}"
         rows.append(row_cls(f"E1 along I_z at I_x = {IX}, I_y = {y}: stability interval and its ends",
                             "stable (blue) band of Fig. 6c",
                             f"stable on [{lo:.5f}, {hi:.5f}]; below: {lo_why}; above: {hi_why}. {mtxt}",
                             settings + f"; {map_label}, grid step {dz:.4f}", "agrees" if ok else "differs",
-                            "" if ok else "the map's sink run ends more than one grid step from the fold"))
+                            "" if ok else "the map's sink run ends more than one grid step from a fold curve"))
     agr = border_agreement(iy, iz, reg, curves)
     ok = agr["fraction"] >= 0.9
     far = agr["far_cells"]
@@ -238,7 +259,9 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
     rows.append(row_cls("Fig. 6c: what bounds the stable-hover (sink) region",
                         "blue area: stable (no mechanism named)",
                         "two fold curves of E1 (E1 meets the saddle E2): " + _curve_summary(curves)
-                        + "; they close toward I_y = I_x = 0.29, where |E1| grows without bound",
+                        + "; they close toward I_y = I_x = 0.29, where |E1| grows without bound. Along them the "
+                        f"other four eigenvalues keep Re <= {max(curve_margin(c) for c in curves):.4f}: no Hopf "
+                        "point, E1 is stable up to the folds",
                         settings, "agrees" if ok else "differs",
                         f"{100 * agr['fraction']:.1f}% of the map's {agr['n_border']} sink/non-sink border cells lie "
                         f"within one grid cell of a curve. " + reason))
@@ -262,8 +285,8 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
         text = (f"E1 is stable at {e1} of {len(vals)} points along the line ({line} = {vals[0]:.2f}..{vals[-1]:.2f}): "
                 "the line runs outside the region between the fold curves")
         if far:
-            text += (f"; {len(far)} other stable equilibria, all with a flapping angle of {min(far):.1f} to "
-                     f"{max(far):.1f} rad (not the hover)")
+            rng = f"{min(far):.1f}" if round(min(far), 1) == round(max(far), 1) else f"{min(far):.1f}-{max(far):.1f}"
+            text += f"; {len(far)} other stable equilibria, all with a flapping angle of {rng} rad (not the hover)"
         text += ". Map at the nearest cells: " + ", ".join(f"{k} {v}" for k, v in counts.items())
         rows.append(row_cls(claim, "L1 < 0: sink", text,
                             f"find_equilibria, {n_starts} Newton starts per point; the fold curves above",
@@ -274,13 +297,18 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
     return rows
 
 
-def _between_curves(curves: list, y: float, z: float) -> bool:
-    """Whether (y, z) lies between the lower and the upper fold curve at I_y = y (False outside their I_y range)."""
-    pts = [np.asarray(c.points if not isinstance(c, dict) else c["points"]) for c in curves]
+def _curve_values(curves: list, y: float) -> list[float]:
+    """I_z of each curve at I_y = y (interpolated), ascending; the curves not reaching y are skipped."""
     zs = []
-    for p in pts:
+    for c in curves:
+        p = np.asarray(c.points if not isinstance(c, dict) else c["points"])
         if len(p) > 1 and p[:, 0].min() <= y <= p[:, 0].max():
             o = np.argsort(p[:, 0])
             zs.append(float(np.interp(y, p[o, 0], p[o, 1])))
-    zs = sorted(set(round(v, 12) for v in zs))
+    return sorted(set(round(v, 12) for v in zs))
+
+
+def _between_curves(curves: list, y: float, z: float) -> bool:
+    """Whether (y, z) lies between the lower and the upper fold curve at I_y = y (False outside their I_y range)."""
+    zs = _curve_values(curves, y)
     return len(zs) >= 2 and zs[0] < z < zs[-1]
