@@ -152,6 +152,8 @@ def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = Non
     fig = regime_map(map_ds)
     ax = fig.axes[0]
     draw_curves(ax, curves, "I_y", "I_z")
+    ax.set_title(f"Regime map ({map_ds.sizes['I_y']} x {map_ds.sizes['I_z']}, from the origin) and the fold curves "
+                 f"of E1\nat I_x = {IX}: E1 is stable between them")
     if agreement is not None and agreement["far_cells"]:
         far = np.asarray([c[:2] for c in agreement["far_cells"]])
         ax.plot(far[:, 0], far[:, 1], "x", color="white", markersize=3, mew=0.8,
