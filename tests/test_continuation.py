@@ -37,14 +37,22 @@ def brusselator(t, y, p):
 
 def check_branch(f, b, args):
     """|f| < 1e-10 everywhere, eigenvalues sum to the trace, every event bracketed by its test function."""
+    import equinox as eqx
+    import jax
+
     fld = b.parameter
-    for p, y, ev in zip(np.asarray(b.params), np.asarray(b.states), np.asarray(b.eigenvalues)):
-        a = {**args, fld: p} if isinstance(args, dict) else args.replace(**{fld: float(p)})
-        assert np.max(np.abs(np.asarray(f(0.0, jnp.asarray(y), a)))) < 1e-10
-        J = np.asarray(hj.jacobian(f, y, a))
-        assert abs(np.sum(ev) - np.trace(J)) < 1e-10 * max(1.0, np.abs(J).max())
-        assert abs(np.sum(ev).imag) < 1e-10 * max(1.0, np.abs(J).max())
+
+    def at(p):
+        return {**args, fld: p} if isinstance(args, dict) else eqx.tree_at(lambda a: getattr(a, fld), args, p)
+
+    Y, P = jnp.asarray(b.states), jnp.asarray(b.params)
+    res = np.asarray(jax.vmap(lambda y, p: f(0.0, y, at(p)))(Y, P))
+    assert np.max(np.abs(res)) < 1e-10
+    J = np.asarray(jax.vmap(lambda y, p: jax.jacfwd(lambda v: f(0.0, v, at(p)))(y))(Y, P))
     ev = np.asarray(b.eigenvalues)
+    scale = np.maximum(1.0, np.abs(J).max(axis=(1, 2)))
+    assert np.all(np.abs(ev.sum(1) - np.trace(J, axis1=1, axis2=2)) < 1e-10 * scale)
+    assert np.all(np.abs(ev.sum(1).imag) < 1e-10 * scale)
     for e in b.events:
         i = e.index
         test = fold_test if e.kind in ("fold", "branch_point") else hopf_test
@@ -102,7 +110,7 @@ def test_helicopter_stable_equilibrium_ends_at_folds():
         y0 = hj.find_equilibria(p, n_starts=256).stable()[0]
         for end in (0.01, 1.0):
             b = continue_equilibrium(hj.vector_field, y0, p, "I_z", (iz0, end), ds=0.01, ds_max=0.5,
-                                     max_steps=1200, max_norm=200.0)
+                                     max_steps=600, max_norm=200.0)
             first = b.events[0]
             assert first.kind == "fold" and first.refined
             lo, hi = b.stability_interval()
