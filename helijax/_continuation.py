@@ -301,13 +301,22 @@ def hopf_test(ev: Complex[Array, "... n"]) -> np.ndarray:
 
 
 def _crossing_pair_is_complex(ev0: np.ndarray, ev1: np.ndarray) -> bool:
-    """Whether the eigenvalue pair whose sum crosses 0 between two points is complex (Hopf), not real."""
-    i, j = np.triu_indices(ev0.size, 1)
-    s0, s1 = (ev0[i] + ev0[j]), (ev1[i] + ev1[j])
-    k = int(np.argmin(np.abs(s0.real) + np.abs(s1.real)))
-    scale = max(1.0, float(np.abs(ev0).max()))
-    return bool(abs(ev0[i[k]].imag) > 1e-9 * scale and np.isclose(ev0[i[k]], np.conj(ev0[j[k]]),
-                                                                  rtol=1e-6, atol=1e-9 * scale))
+    """Whether a sign change of ``hopf_test`` between two points comes from a complex pair (Hopf).
+
+    The bialternate product factors into ``2 Re(l)`` over the complex pairs,
+    ``l_i + l_j`` over the real pairs (a neutral saddle where one vanishes)
+    and ``|l_i + l_j|^2 > 0`` over the mixed ones; a Hopf point is a sign
+    change of the first factor. Where the number of pairs differs (a real
+    pair became complex in between) the refinement decides.
+    """
+    def pairs(ev):
+        scale = max(1.0, float(np.abs(ev).max()))
+        return ev[ev.imag > 1e-9 * scale]
+
+    c0, c1 = pairs(ev0), pairs(ev1)
+    if len(c0) != len(c1):
+        return True
+    return bool(np.prod(c0.real) * np.prod(c1.real) < 0)
 
 
 def _sort_ev(ev: np.ndarray) -> np.ndarray:

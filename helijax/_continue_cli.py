@@ -89,7 +89,8 @@ def cmd_continue(args, params) -> int:
             raise ContinuationError(f"{cname} = {cv:g} lies outside --curve [{clo:g}, {chi:g}]")
     if args.n_starts < 1:
         raise ContinuationError(f"--n-starts must be >= 1, got {args.n_starts}")
-    kw = dict(ds=args.ds, ds_max=args.ds_max, max_steps=args.max_steps, max_norm=args.max_norm)
+    # t = inf: a switched controller in its on state, as find_equilibria evaluates it (Eq. 16 with Eq. 19).
+    kw = dict(t=float("inf"), ds=args.ds, ds_max=args.ds_max, max_steps=args.max_steps, max_norm=args.max_norm)
     ends = [e for e in (lo, hi) if e != v0]
 
     t0 = time.perf_counter()
@@ -119,7 +120,7 @@ def cmd_continue(args, params) -> int:
                     pe = params.replace(**{args.parameter: e.parameter})
                     for end in [x for x in (clo, chi) if x != cv]:
                         c = continue_curve(vector_field, e, pe, (cname, args.parameter), (cv, end), free=0,
-                                           box=((clo, chi), (lo, hi)), max_norm=1e3)
+                                           box=((clo, chi), (lo, hi)), max_norm=1e3, t=float("inf"))
                         curves.append(c)
     wall = time.perf_counter() - t0
 

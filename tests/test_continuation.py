@@ -242,3 +242,15 @@ def test_hopf_curve_of_the_brusselator():
     pts = np.asarray(c.points)
     assert c.end == "box" and pts[:, 0].min() <= 1.0 + 1e-12 and pts[:, 0].max() >= 2.0
     assert np.max(np.abs(pts[:, 1] - 1 - pts[:, 0] ** 2)) < 1e-8
+
+
+def test_hopf_found_beside_a_slow_real_eigenvalue():
+    """A complex pair crossing next to a real eigenvalue -0.02: the mixed pair sums must not hide the Hopf point."""
+    def f(t, y, a):
+        return jnp.concatenate([hopf_normal_form(t, y[:2], a), -0.02 * y[2:]])
+
+    args = {"mu": -0.5, "w": 6.5, "s": -1.0}
+    b = continue_equilibrium(f, [0.0, 0.0, 0.0], args, "mu", (-0.5, 0.5))
+    (hopf,) = [e for e in b.events if e.kind == "hopf"]
+    assert hopf.refined and abs(hopf.parameter) < 1e-6 and abs(hopf.frequency - 6.5) < 1e-6
+    check_branch(f, b, args)
