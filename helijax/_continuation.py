@@ -108,7 +108,9 @@ class Event(eqx.Module):
     in the parameter), ``"branch_point"`` (det J changes sign without a turn)
     or ``"hopf"``. ``coefficient`` is the first Lyapunov coefficient l1 at a
     Hopf point and the quadratic normal-form coefficient ``a = <w, B(v, v)>/2``
-    at a fold (NaN for a branch point). ``bracket`` holds the parameter values
+    at a fold, oriented by ``w . f_p > 0``: ``a < 0`` means the two equilibria
+    meeting there exist for parameters above the fold, ``a > 0`` below (NaN
+    for a branch point). ``bracket`` holds the parameter values
     of the two branch points whose test values ``test_values`` have opposite
     signs; ``refined`` is False where the extended-system Newton failed or
     converged farther than one chord from the bracket, and ``parameter`` is then the secant estimate.
@@ -194,21 +196,25 @@ def _polish(g, u):
 
 
 @eqx.filter_jit
-def _scan(f, t, fld, args, y0, p0, p1, ds, ds_max, tol, max_steps, max_iter):
+def _scan(f, t, fld, args, y0, p0, p1, pscale, ds, ds_max, tol, max_steps, max_iter):
     from jaxcont.core.scan_continuation import pseudo_arclength_scan
     from jaxcont.solvers.protocols import Dense
 
     rhs = _rhs(f, t, fld, args)
-    res = pseudo_arclength_scan(rhs, y0, p0, p1, ds, ds * 1e-4, ds_max, tol, max_steps, max_iter, Dense(),
-                                jnp.asarray(True))
+    # Continue in q = (p - p0) / pscale: an arclength step <= ds_max then moves p by <= ds_max * pscale =
+    # dp_max, however little y changes (unscaled, a branch with a flat y leaps over its events).
+    g = lambda u, q: rhs(u, p0 + pscale * q)
+    res = pseudo_arclength_scan(g, y0, jnp.zeros_like(p0), (p1 - p0) / pscale, ds, ds * 1e-4, ds_max, tol,
+                                max_steps, max_iter, Dense(), jnp.asarray(True))
+    params = p0 + pscale * res.params
 
     def point(u, p):
         g = lambda v: rhs(v, p)
         u = _polish(g, u)
         return u, jnp.max(jnp.abs(g(u))), jax.jacfwd(g)(u)
 
-    u, r, J = jax.vmap(point)(res.states, res.params)
-    return res.params, u, res.tangents[:, -1], r, J, res.n_valid
+    u, r, J = jax.vmap(point)(res.states, params)
+    return params, u, res.tangents[:, -1], r, J, res.n_valid
 
 
 @eqx.filter_jit
@@ -225,7 +231,14 @@ def _fold_refine(f, t, fld, args, u, p):
 
     f3 = lambda uu, pp, a: _rhs(f, t, fld, a)(uu, pp)
     u, p, v, ok = fold_point(f3, u, p, args, tol=1e-11, max_iter=40)
-    return u, p, fold_coefficient(f3, u, p, v, args), ok
+    a = fold_coefficient(f3, u, p, v, args)  # <w, B(v, v)>/2 with w f_u = 0, w . v = 1
+    # Orient (v, w) by w . f_p > 0, so that the sign of a says on which side the two equilibria exist:
+    # near the fold, w . y' = (w . f_p) (p - p*) + a x^2 + ..., hence a < 0: they exist for p > p*.
+    J = jax.jacfwd(lambda uu: f3(uu, p, args))(u)
+    fp = jax.jacfwd(lambda pp: f3(u, pp, args))(p)
+    w = jnp.linalg.svd(J)[0][:, -1]
+    w = w / jnp.dot(w, v)
+    return u, p, a * jnp.sign(jnp.dot(w, fp)), ok
 
 
 @eqx.filter_jit
@@ -374,6 +387,13 @@ def _check_span(span) -> tuple[float, float]:
     return p0, p1
 
 
+def _pscale(p0: float, p1: float, ds_max: float, dp_max: float | None) -> float:
+    dp = abs(p1 - p0) / 100.0 if dp_max is None else float(dp_max)
+    if not dp > 0:
+        raise ContinuationError(f"dp_max must be positive, got {dp_max!r}")
+    return dp / ds_max
+
+
 def _trim(params, states, res, n_valid, span, max_norm) -> tuple[int, str]:
     lo, hi = min(span), max(span)
     outside = (params[:n_valid] < lo - 1e-12) | (params[:n_valid] > hi + 1e-12)
@@ -384,8 +404,6 @@ def _trim(params, states, res, n_valid, span, max_norm) -> tuple[int, str]:
     if not stops:
         return n_valid, "max_steps"
     k, why = min(stops)
-    if why == "span" and k < n_valid:
-        return k + 1, why  # keep the point just past the end: it brackets the span's edge
     return k, why
 
 
@@ -402,6 +420,7 @@ def continue_equilibrium(
     max_steps: int = 2000,
     max_norm: float = 1e4,
     events: bool = True,
+    dp_max: float | None = None,
 ) -> Branch:
     """Continue the equilibrium ``y0`` of ``f(t, y, args)`` in ``args[parameter]`` from ``span[0]`` toward ``span[1]``.
 
@@ -418,7 +437,8 @@ def continue_equilibrium(
         parameter: the name of the continued field (a Table 1 name for ``HeliParams``).
         span: ``(start, end)``; the branch stops when it leaves ``[min, max]``.
         t: the time at which the (autonomous) field is evaluated.
-        ds, ds_max: initial and largest arclength step in (y, p).
+        ds, ds_max: initial and largest arclength step in (y, q), q = p / (dp_max / ds_max).
+        dp_max: the largest step in the parameter (default: a hundredth of the span).
         max_steps: most continuation steps.
         max_norm: the branch stops when |y| passes this.
         events: detect and refine fold and Hopf points.
@@ -429,7 +449,7 @@ def continue_equilibrium(
     if y0.ndim != 1 or not bool(jnp.all(jnp.isfinite(y0))):
         raise ContinuationError(f"y0 must be a finite 1-D state, got shape {tuple(y0.shape)}")
     (b,) = _continue(f, y0[None], args, parameter, span, strict=True, t=t, ds=ds, ds_max=ds_max,
-                     max_steps=max_steps, max_norm=max_norm, events=events)
+                     max_steps=max_steps, max_norm=max_norm, events=events, dp_max=dp_max)
     return b
 
 
@@ -439,11 +459,11 @@ def continue_all(f: Callable, states: Float[Array, "k n"], args: PyTree, paramet
 
     The same continuation as ``continue_equilibrium`` (whose keyword
     ``settings`` it takes: ``t``, ``ds``, ``ds_max``, ``max_steps``,
-    ``max_norm``, ``events``), vmapped over the starts. Returns one ``Branch``
+    ``max_norm``, ``events``, ``dp_max``), vmapped over the starts. Returns one ``Branch``
     per start or, for a start that is not an equilibrium, a one-line reason
     instead: a batch never raises for one point.
     """
-    defaults = dict(t=0.0, ds=1e-3, ds_max=0.05, max_steps=2000, max_norm=1e4, events=True)
+    defaults = dict(t=0.0, ds=1e-3, ds_max=0.05, max_steps=2000, max_norm=1e4, events=True, dp_max=None)
     unknown = set(settings) - set(defaults)
     if unknown:
         raise ContinuationError(f"unknown setting {sorted(unknown)[0]!r}{did_you_mean(sorted(unknown)[0], defaults)}")
@@ -451,11 +471,12 @@ def continue_all(f: Callable, states: Float[Array, "k n"], args: PyTree, paramet
                      **{**defaults, **settings})
 
 
-def _continue(f, Y, args, parameter, span, *, strict, t, ds, ds_max, max_steps, max_norm, events):
+def _continue(f, Y, args, parameter, span, *, strict, t, ds, ds_max, max_steps, max_norm, events, dp_max):
     fld = _field_of(args, parameter)
     p0, p1 = _check_span(span)
     if max_steps < 1 or not ds > 0 or not ds_max >= ds:
         raise ContinuationError(f"need max_steps >= 1 and 0 < ds <= ds_max, got {max_steps}, {ds}, {ds_max}")
+    pscale = _pscale(p0, p1, ds_max, dp_max)
     a = _as_arrays(args)
     pj = jnp.asarray(p0)
     if strict:  # one start: a bad one is the caller's error, named before any compile
@@ -468,7 +489,8 @@ def _continue(f, Y, args, parameter, span, *, strict, t, ds, ds_max, max_steps, 
     if strict and not r0[0] < BRANCH_TOL:
         raise ContinuationError(f"y0 does not polish to an equilibrium at {parameter} = {p0:g}: "
                                 f"max|f| = {r0[0]:.3g} after Newton")
-    out = jax.vmap(lambda y: _scan(f, t, fld, a, y, pj, jnp.asarray(p1), jnp.asarray(ds), jnp.asarray(ds_max),
+    out = jax.vmap(lambda y: _scan(f, t, fld, a, y, pj, jnp.asarray(p1), jnp.asarray(pscale), jnp.asarray(ds),
+                                   jnp.asarray(ds_max),
                                    jnp.asarray(1e-11), int(max_steps), jnp.asarray(25)))(polished)
     out = [np.asarray(o) for o in out]
     branches: list[Branch | str] = []
@@ -513,7 +535,7 @@ class Curve(eqx.Module):
 
 
 @eqx.filter_jit
-def _curve_scan(f, t, flds, free, kind, args, u, pvec, q1, ds, ds_max, max_steps):
+def _curve_scan(f, t, flds, free, kind, args, u, pvec, q1, pscale, ds, ds_max, max_steps):
     from jaxcont.bifurcations.curves import fold_curve_problem, hopf_curve_problem
     from jaxcont.core.scan_continuation import pseudo_arclength_scan
     from jaxcont.solvers.protocols import Dense
@@ -524,10 +546,12 @@ def _curve_scan(f, t, flds, free, kind, args, u, pvec, q1, ds, ds_max, max_steps
     make = fold_curve_problem if kind == "fold" else hopf_curve_problem
     prob = make(f2, u, pvec, free=free, args=args, tol=1e-10, max_iter=40)
     F = lambda X, q: prob.f(X, q, args)
-    res = pseudo_arclength_scan(F, prob.u0, prob.p0, q1, ds, ds * 1e-4, ds_max, jnp.asarray(1e-10), max_steps,
-                                jnp.asarray(25), Dense(), jnp.asarray(True))
+    q0 = prob.p0
+    G = lambda X, s: F(X, q0 + pscale * s)  # scaled as in _scan
+    res = pseudo_arclength_scan(G, prob.u0, jnp.zeros_like(q0), (q1 - q0) / pscale, ds, ds * 1e-4, ds_max,
+                                jnp.asarray(1e-10), max_steps, jnp.asarray(25), Dense(), jnp.asarray(True))
     n = u.shape[0]
-    X, q = res.states, res.params
+    X, q = res.states, q0 + pscale * res.params
     other = X[:, n]
     pts = jnp.stack([q, other], 1) if free == 0 else jnp.stack([other, q], 1)
     resid = jax.vmap(lambda x, qq: jnp.max(jnp.abs(F(x, qq))))(X, q)
@@ -548,6 +572,7 @@ def continue_curve(
     max_steps: int = 4000,
     box: tuple[tuple[float, float], tuple[float, float]] | None = None,
     max_norm: float = 1e3,
+    dp_max: float | None = None,
 ) -> Curve:
     """Continue a fold or Hopf point in two parameters: the curve of such points in their plane.
 
@@ -559,7 +584,8 @@ def continue_curve(
         parameters: the two names, e.g. ``("I_y", "I_z")``.
         span: ``(start, end)`` of ``parameters[free]``; start must be its value in ``args``.
         free: which of the two is the continuation parameter; the other is solved for.
-        ds, ds_max, max_steps: the arclength steps in (y, p, null vector) and their number.
+        ds, ds_max, max_steps: the arclength steps in (y, other parameter, eigenvector, q) and their number.
+        dp_max: the largest step in ``parameters[free]`` (default: a hundredth of the span).
         box: stop where the curve leaves ``[lo0, hi0] x [lo1, hi1]``.
         max_norm: stop where the equilibrium's |y| passes this.
     """
@@ -574,7 +600,7 @@ def continue_curve(
     pvec[free] = p0
     pts, U, res, nv = (np.asarray(o) for o in _curve_scan(
         f, t, flds, free, event.kind, a, jnp.asarray(event.state), jnp.asarray(pvec), jnp.asarray(p1),
-        jnp.asarray(ds), jnp.asarray(ds_max), int(max_steps)))
+        jnp.asarray(_pscale(p0, p1, ds_max, dp_max)), jnp.asarray(ds), jnp.asarray(ds_max), int(max_steps)))
     nv = int(nv)
     if box is None:
         box = ((min(p0, p1), max(p0, p1)), (-np.inf, np.inf)) if free == 0 else \

@@ -79,16 +79,22 @@ def test_hopf_normal_form(sigma, omega):
     check_branch(hopf_normal_form, b, args)
 
 
-def test_saddle_node_fold():
-    b = continue_equilibrium(saddle_node, [1.0], {"mu": 1.0}, "mu", (1.0, -1.0))
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_saddle_node_fold(side):
+    """x' = side mu - x^2: fold at mu = 0, equilibria on the side where side mu > 0, a = -side."""
+    def f(t, y, a):
+        return jnp.stack([side * a["mu"] - y[0] ** 2])
+
+    b = continue_equilibrium(f, [1.0], {"mu": side}, "mu", (side, -side))
     folds = [e for e in b.events if e.kind == "fold"]
     assert len(folds) == 1 and folds[0].refined
     assert abs(folds[0].parameter) < 1e-6 and abs(float(folds[0].state[0])) < 1e-6
-    assert abs(folds[0].coefficient - (-1.0)) < 1e-6  # a = <w, B(v, v)>/2 = -1
+    # a = <w, B(v, v)>/2 with w f_mu > 0: -1 where the equilibria lie above the fold, +1 below
+    assert abs(folds[0].coefficient - (-side)) < 1e-6
     # Passed the fold: the branch continues on the unstable half x < 0.
     x = np.asarray(b.states[:, 0])
     assert x.min() < -0.5 and np.all(np.asarray(b.stable) == (x > 0))
-    check_branch(saddle_node, b, {"mu": 1.0})
+    check_branch(f, b, {"mu": side})
 
 
 @pytest.mark.parametrize("a", [1.0, 1.5])
@@ -116,6 +122,8 @@ def test_helicopter_stable_equilibrium_ends_at_folds():
             lo, hi = b.stability_interval()
             edge = lo if end < iz0 else hi
             assert abs(edge - first.parameter) < 1e-5  # stable right up to the fold
+            # E1 exists on the start's side of the fold: a < 0 for the fold below, a > 0 for the one above
+            assert np.sign(first.coefficient) == (-1.0 if end < iz0 else 1.0)
             # the fold is a double zero eigenvalue of the Jacobian there
             J = np.asarray(hj.jacobian(hj.vector_field, first.state, p.replace(I_z=first.parameter)))
             assert np.min(np.abs(np.linalg.eigvals(J))) < 1e-6 * np.abs(J).max()
