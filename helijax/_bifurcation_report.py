@@ -120,11 +120,63 @@ def border_agreement(iy: np.ndarray, iz: np.ndarray, regime: np.ndarray, curves:
         if len(P) else np.zeros(0)
     far = dist > 1.0
     iso = differs_all[I, J] & far
+    # Cells of a small connected patch of one kind (sink or not) inside the other, and their neighbours,
+    # are specks: single orbits that went elsewhere, not a border a curve of equilibria could draw.
+    small = _small_components(sink, valid, SPECK_CELLS)
+    near_small = small.copy()
+    for ax in (0, 1):
+        for sh in (1, -1):
+            near_small |= np.roll(small, sh, axis=ax)
+    speck = near_small[I, J]
+    main = ~speck
     return {"n_border": int(len(P)), "within": int(np.sum(~far)), "fraction": float(np.mean(~far)) if len(P) else 1.0,
-            "isolated": int(np.sum(iso)),
+            "isolated": int(np.sum(iso)), "n_speck_border": int(np.sum(speck)),
+            "n_main": int(np.sum(main)), "main_within": int(np.sum(main & ~far)),
+            "main_fraction": float(np.mean(~far[main])) if main.any() else 1.0,
+            "n_specks": int(_count_components(small)),
+            "speck_cells": [(float(iy[i]), float(iz[j])) for i, j in zip(*np.nonzero(small))],
+            "main_far_cells": [(float(iy[i]), float(iz[j]), Regime(int(reg[i, j])).name.lower(), float(dd))
+                               for i, j, dd, f, m in zip(I, J, dist, far, main) if f and m],
             "far_cells": [(float(iy[i]), float(iz[j]), Regime(int(reg[i, j])).name.lower(), float(dd))
                           for i, j, dd, f in zip(I, J, dist, far) if f],
             "distance": dist, "cells": (I, J), "spacing": (dy, dz)}
+
+
+#: A connected patch (4-neighbour) of at most this many cells is a speck.
+SPECK_CELLS = 8
+
+
+def _components(mask: np.ndarray) -> np.ndarray:
+    """4-connected component labels of a boolean grid (0 outside the mask)."""
+    lab = np.zeros(mask.shape, int)
+    n = 0
+    for start in zip(*np.nonzero(mask)):
+        if lab[start]:
+            continue
+        n += 1
+        stack = [start]
+        lab[start] = n
+        while stack:
+            i, j = stack.pop()
+            for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+                if 0 <= a < mask.shape[0] and 0 <= b < mask.shape[1] and mask[a, b] and not lab[a, b]:
+                    lab[a, b] = n
+                    stack.append((a, b))
+    return lab
+
+
+def _small_components(sink: np.ndarray, valid: np.ndarray, max_cells: int) -> np.ndarray:
+    """Cells in a sink or non-sink component of at most ``max_cells`` cells."""
+    out = np.zeros(sink.shape, bool)
+    for m in (sink & valid, ~sink & valid):
+        lab = _components(m)
+        sizes = np.bincount(lab.ravel())
+        out |= (lab > 0) & (sizes[lab] <= max_cells)
+    return out
+
+
+def _count_components(mask: np.ndarray) -> int:
+    return int(_components(mask).max())
 
 
 def column_sink_interval(iy: np.ndarray, iz: np.ndarray, regime: np.ndarray, y: float, z: float):
@@ -154,13 +206,25 @@ def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = Non
     draw_curves(ax, curves, "I_y", "I_z")
     ax.set_title(f"Regime map ({map_ds.sizes['I_y']} x {map_ds.sizes['I_z']}, from the origin) and the fold curves "
                  f"of E1\nat I_x = {IX}: E1 is stable between them")
-    if agreement is not None and agreement["far_cells"]:
-        far = np.asarray([c[:2] for c in agreement["far_cells"]])
-        ax.plot(far[:, 0], far[:, 1], "x", color="white", markersize=3, mew=0.8,
-                label="border cell > 1 cell from a curve")
+    if agreement is not None:
         from .plot import _legend
-        leg = ax.get_legend()
-        _legend(ax, list(leg.legend_handles) + [ax.lines[-1]], leg.get_title().get_text())
+
+        new = []
+        for cells, style, label in (
+                (agreement["speck_cells"], dict(marker="o", markerfacecolor="none", markeredgecolor="white",
+                                                markersize=5, mew=0.9), "sink speck (a far equilibrium)"),
+                (agreement["main_far_cells"], dict(marker="X", markerfacecolor="white", markeredgecolor="black",
+                                                   markersize=6, mew=0.6), "border cell > 1 cell from a curve")):
+            if len(cells):
+                xy = np.asarray([c[:2] for c in cells])
+                (ln,) = ax.plot(xy[:, 0], xy[:, 1], linestyle="none", zorder=6, label=label, **style)
+                new.append(ln)
+        if new:
+            leg = ax.get_legend()
+            if new[0].get_label().startswith("sink speck"):
+                new[0] = ax.plot([], [], linestyle="none", marker="o", markerfacecolor="none", markeredgecolor="k",
+                                 markersize=5, label=new[0].get_label())[0]  # visible on the legend's white
+            _legend(ax, list(leg.legend_handles) + new, leg.get_title().get_text())
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -181,9 +245,10 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
     branches, curves = fig6c_curves()
     save_curves(str(ctx.data / "fig6c_curves.h5"), curves, {"I_x": IX, "seed": list(SEED)})
     light = ctx.mode == "smoke"
+    fs = mp.final_state.transpose("I_y", "I_z", "state").values if "final_state" in mp else None
     rows = bifurcation_rows(iy, iz, reg, branches, curves, row_cls, f"{len(iy)}x{len(iz)} map",
                             extra_iy=() if light else (0.8,), n_line=2 if light else 7,
-                            n_starts=64 if light else 256)
+                            n_starts=64 if light else 256, final_state=fs)
     ctx.rows.extend(rows)
     agr = border_agreement(iy, iz, reg, curves)
     try:
@@ -193,7 +258,8 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
         return
     ctx.sections.append(("Fig. 6c: bifurcation curves over the regime map",
                          "Fold curves of E1 (continued in I_y from the folds of E1's I_z branch at I_y = "
-                         f"{SEED[0]}); white crosses: border cells more than one cell from a curve.",
+                         f"{SEED[0]}). Circles: sink specks (orbits that ended on equilibria far from the hover); "
+                         "crosses: border cells of the sink region more than one grid cell from a curve.",
                          [os.path.relpath(png, ctx.out)]))
 
 
@@ -227,7 +293,7 @@ def _curve_summary(curves: list) -> str:
 
 
 def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, extra_iy=(0.8,), n_line: int = 7,
-                     n_starts: int = 256) -> list:
+                     n_starts: int = 256, final_state=None) -> list:
     """Report rows: what ends E1's stability along I_z, where the curves run, whether the map's border is on them."""
     rows = []
     settings = "pseudo-arclength (jaxcont engine), events by helijax test functions, |f| < 1e-10 along branches"
@@ -249,24 +315,33 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
                             settings + f"; {map_label}, grid step {dz:.4f}", "agrees" if ok else "differs",
                             "" if ok else "the map's sink run ends more than one grid step from a fold curve"))
     agr = border_agreement(iy, iz, reg, curves)
-    ok = agr["fraction"] >= 0.9
-    far = agr["far_cells"]
-    reason = "" if ok else "far cells are listed under the overlay figure"
-    if far:
-        kinds: dict[str, int] = {}
-        for *_, name, _d in far:
-            kinds[name] = kinds.get(name, 0) + 1
-        reason = (f"{len(far)} border cells farther than one cell ({agr['isolated']} isolated specks; by regime: "
-                  + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())) + ")")
     rows.append(row_cls("Fig. 6c: what bounds the stable-hover (sink) region",
                         "blue area: stable (no mechanism named)",
                         "two fold curves of E1 (E1 meets the saddle E2): " + _curve_summary(curves)
                         + "; they close toward I_y = I_x = 0.29, where |E1| grows without bound. Along them the "
                         f"other four eigenvalues keep Re <= {max(curve_margin(c) for c in curves):.4f}: no Hopf "
                         "point, E1 is stable up to the folds",
-                        settings, "agrees" if ok else "differs",
-                        f"{100 * agr['fraction']:.1f}% of the map's {agr['n_border']} sink/non-sink border cells lie "
-                        f"within one grid cell of a curve. " + reason))
+                        settings, "agrees" if agr["main_fraction"] >= 0.9 else "differs",
+                        f"{100 * agr['main_fraction']:.1f}% of the {agr['n_main']} border cells of the map's sink "
+                        "region (specks excluded) lie within one grid cell of a fold curve"
+                        + (_far_text(agr["main_far_cells"], curves) if agr["main_far_cells"] else "")))
+    speck_text = ""
+    if agr["n_specks"]:
+        speck_text = f"; the rest border {agr['n_specks']} specks of at most {SPECK_CELLS} cells"
+        if final_state is not None:
+            sp = _speck_states(iy, iz, reg, final_state, agr)
+            if sp:
+                speck_text += (f" ({sp['n_sink']} sink cells, every one an orbit that ended on an equilibrium "
+                               f"(max|f| <= {sp['max_f']:.0e}) with a flapping angle |a| or |b| of {sp['min_ab']:.1f} to "
+                               f"{sp['max_ab']:.0f} rad and |omega| up to {sp['max_w']:.0f} rad/s: copies of the "
+                               "equilibria far from the hover, which no bifurcation of E1 bounds)")
+    rows.append(row_cls("Fig. 6c: the map's sink/non-sink border cells within one cell of the fold curves",
+                        "(the issue's test: >= 90%)",
+                        f"{100 * agr['fraction']:.1f}% of {agr['n_border']} border cells ({agr['within']})",
+                        f"{map_label}; distance in grid steps to the curves' polylines",
+                        "agrees" if agr["fraction"] >= 0.9 else "differs",
+                        f"{agr['main_within']} of the {agr['n_main']} cells on the sink region's border are within "
+                        f"one cell" + speck_text))
     for claim, line, fixed, vals in (("Sect. 4 (1): sink for I_z outside [0.0014, 0.018] and [0.231, 0.245] "
                                       "(I_y = 0.233)", "I_z", ("I_y", 0.233), np.array([0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9])),
                                      ("Sect. 4 (2): stable for I_y > 0.236 (I_z = 0.236)", "I_y", ("I_z", 0.236),
@@ -297,6 +372,39 @@ def bifurcation_rows(iy, iz, reg, branches, curves, row_cls, map_label: str, ext
                             "exist on this line (it exists only for I_y > I_x, between the fold curves), so its "
                             "L1 < 0 is not a stable hover"))
     return rows
+
+
+def _far_text(cells, curves) -> str:
+    """Where the sink region's far border cells are: at the curves' open ends, or along them."""
+    ends = [np.asarray(c.points if not isinstance(c, dict) else c["points"])[-1] for c in curves
+            if (c.end if not isinstance(c, dict) else c["end"]) == "state bound"]
+    tip = [c for c in cells if ends and min(np.hypot(c[0] - e[0], c[1] - e[1]) for e in ends) < 0.03]
+    rest = [c for c in cells if c not in tip]
+    parts = []
+    if tip:
+        parts.append(f"{len(tip)} near the tip (I_y < {max(c[0] for c in tip) + 0.005:.3f}), where the curves stop "
+                     "because |E1| passes 1000 rad/s")
+    if rest:
+        parts.append(f"{len(rest)} along the curves at {min(c[3] for c in rest):.2f} to {max(c[3] for c in rest):.2f} "
+                     "cells")
+    return "; the others: " + ", ".join(parts)
+
+
+def _speck_states(iy, iz, reg, final_state, agr) -> dict | None:
+    """What the map's sink specks converged to: residual, flapping angles and rates of their final states."""
+    import jax.numpy as jnp
+
+    cells = [(int(np.argmin(np.abs(iy - y))), int(np.argmin(np.abs(iz - z)))) for y, z in agr["speck_cells"]]
+    cells = [(i, j) for i, j in cells if reg[i, j] == int(Regime.SINK)]
+    if not cells:
+        return None
+    fs = np.asarray([final_state[i, j] for i, j in cells])
+    res = [float(jnp.max(jnp.abs(vector_field(0.0, jnp.asarray(y), HeliParams(I_x=IX, I_y=float(iy[i]),
+                                                                               I_z=float(iz[j]))))))
+           for y, (i, j) in zip(fs, cells)]
+    ab = np.max(np.abs(fs[:, 3:5]), axis=1)
+    return {"n_sink": len(cells), "max_f": max(res), "min_ab": float(ab.min()), "max_ab": float(ab.max()),
+            "max_w": float(np.max(np.abs(fs[:, :3])))}
 
 
 def _curve_values(curves: list, y: float) -> list[float]:
