@@ -19,8 +19,8 @@ with a one-line message naming the worker where they do not.
 Fault tolerance is Dask's: a task on a lost worker is rescheduled on another
 one. Task keys are unique per tile, and the driver writes a tile once, the
 first time its result arrives. If the scheduler is lost, the driver raises
-:class:`ClusterError`; every tile written before is flushed, so the file
-resumes with ``--resume``.
+:class:`ClusterError`; every tile written before is in the file's journal,
+so the file resumes with ``--resume``.
 
 ``distributed`` is imported lazily: helijax works without it.
 """

@@ -436,8 +436,8 @@ def run_sweep(
 
     With ``resume``, an existing file's pending tiles are computed and the
     finished ones kept; a file whose config differs is refused. Every tile is
-    written and flushed as it finishes, so a crash loses at most the tile in
-    flight. Ctrl-C stops after the current tile and leaves a resumable file.
+    journalled (fsync'd, renamed) as it finishes, so a crash, even inside a
+    write, loses at most the tiles in flight (see ``_store``). Ctrl-C stops after the current tile and leaves a resumable file.
 
     ``executor`` says where the tiles run: in this process by default, on a
     dask.distributed cluster with a :class:`helijax.DaskExecutor`; any callable
