@@ -4,7 +4,9 @@ A per-lane function (RK4 step of a vector field and its tangents, built by
 ``jax.linearize``) is traced to a jaxpr; every array in it has a small static
 shape, so each element becomes one named scalar. The result is Python source
 in which each line is one primitive on scalars, e.g. ``v12 = np.sin(v7)``,
-which numba compiles to a tight loop (see ``_native``).
+which numba compiles into a loop over a chunk of lanes (see ``_native``).
+An :class:`Emitter` may replace the libm calls by other functions (the
+branch-free ones of ``_vecmath``, which keep that loop vectorisable).
 
 Two things the compiler cannot do for us are done here:
 
@@ -55,7 +57,9 @@ class Unsupported(NotImplementedError):
 class Emitter:
     """Accumulates scalar assignments; names invariant (parameter-only) values once, in a prelude."""
 
-    def __init__(self):
+    def __init__(self, functions: dict[str, str] | None = None):
+        #: Per-primitive templates that replace ``_UNARY``'s (e.g. ``"sin": "vsin({0})"``: branch-free math).
+        self.functions = dict(functions or {})
         self.prelude: list[str] = []
         self.body: list[str] = []
         self.invariant: set[str] = set()
@@ -203,7 +207,7 @@ def transcribe(em: Emitter, jaxpr, consts, args: list[np.ndarray]) -> list[np.nd
             else:
                 outs = transcribe(em, sub, [], ins)
         elif name in _UNARY:
-            outs = [_elementwise(em, _UNARY[name], ins)]
+            outs = [_elementwise(em, em.functions.get(name, _UNARY[name]), ins)]
         elif name in _BINARY:
             outs = [_elementwise(em, _BINARY[name], ins)]
         elif name == "integer_pow":
