@@ -253,13 +253,10 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
           out_vmax, out_exit, out_nblocks, out_t):
     ln = np.empty(W, dtype=np.int64)
     act = np.zeros(W, dtype=np.bool_)
-    C = np.empty(({ncols}, W), dtype=F)
-    Y = np.empty(({n}, W), dtype=F)
-    GY = np.empty(({n}, W), dtype=F)
-    FY = np.empty(({n}, W), dtype=F)
-    Q = np.empty(({nk}, W), dtype=F)
-    LG = np.empty(({k}, W), dtype=F)
-    ACC = np.zeros(({k}, W))
+    # Every array the lane loops touch lives in one buffer at constant offsets: LLVM then sees
+    # that rows do not overlap and vectorises without runtime alias checks (W is a tiny trip count).
+    S = np.zeros({size}, dtype=F)
+    ACC = np.zeros({k} * W)
     NSUM = np.zeros(W)
     st = np.zeros(W, dtype=np.int64)
     ex = np.zeros(W, dtype=np.int64)
@@ -276,8 +273,8 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
         c = prelude(dt, P, ln[l])
 {store_c}
         for i in range({n}):
-            Y[i, l] = Y0[ln[l], i]
-            GY[i, l] = Y[i, l]
+            S[{OY} + (i) * W + l] = Y0[ln[l], i]
+            S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
     # Transient: state only, each lane checked every n_check steps.
     s = 0
     while s < n_tr and nact > 0:
@@ -295,11 +292,11 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
                 if stl != 0:
                     st[l] = stl
                     for i in range({n}):
-                        Y[i, l] = GY[i, l]
+                        S[{OY} + (i) * W + l] = S[{OGY} + (i) * W + l]
                     done = True
                 else:
                     for i in range({n}):
-                        GY[i, l] = Y[i, l]
+                        S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
                     if sink_exit:
                         t = t0 + F(s) * dt
 {field_load}
@@ -313,23 +310,23 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
                     itl[l] = s
                     vmax[l] = {vabs}
                     for i in range({n}):
-                        FY[i, l] = Y[i, l]
+                        S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
     it = s
     if nact > 0:
         for l in range(W):
             vmax[l] = {vabs}
             for i in range({n}):
                 for j in range({k}):
-                    Q[i * {k} + j, l] = Q0[i, j]
+                    S[{OQ} + (i * {k} + j) * W + l] = Q0[i, j]
         for b in range(nb):
             for l in range(W):
                 NSUM[l] = 0.0
                 for j in range({k}):
-                    ACC[j, l] = 0.0
+                    ACC[(j) * W + l] = 0.0
             for r in range(rpb):
                 for i in range({n}):
                     for l in range(W):
-                        GY[i, l] = Y[i, l]
+                        S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
                 for j in range(spr):
                     t = t0 + F(it + j) * dt
                     for l in range(W):
@@ -344,28 +341,28 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
                         if stl != 0:
                             st[l] = stl
                             for i in range({n}):
-                                Y[i, l] = GY[i, l]
+                                S[{OY} + (i) * W + l] = S[{OGY} + (i) * W + l]
                             for j in range({k}):
-                                out_blogs[ln[l], b, j] = ACC[j, l]
+                                out_blogs[ln[l], b, j] = ACC[(j) * W + l]
                             out_bnorm[ln[l], b] = np.nan
                             nblk[l] = b + 1
                             act[l] = False
                             nact -= 1
                             itl[l] = it
                             for i in range({n}):
-                                FY[i, l] = Y[i, l]
+                                S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
                         else:
                             if vabs > vmax[l]:
                                 vmax[l] = vabs
                             for j in range({k}):
-                                ACC[j, l] += LG[j, l]
+                                ACC[(j) * W + l] += S[{OLG} + (j) * W + l]
                             NSUM[l] += math.sqrt({norm_sq})
                 if nact == 0:
                     break
             for l in range(W):
                 if act[l]:
                     for j in range({k}):
-                        out_blogs[ln[l], b, j] = ACC[j, l]
+                        out_blogs[ln[l], b, j] = ACC[(j) * W + l]
                     out_bnorm[ln[l], b] = NSUM[l] / rpb
                     nblk[l] = b + 1
                     done = False
@@ -386,14 +383,14 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
                         nact -= 1
                         itl[l] = it
                         for i in range({n}):
-                            FY[i, l] = Y[i, l]
+                            S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
             if nact == 0:
                 break
     for l in range(W):
         if act[l]:
             itl[l] = it
             for i in range({n}):
-                FY[i, l] = Y[i, l]
+                S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
     for l in range(hi - lo):
         lane = lo + l
         out_status[lane] = st[l]
@@ -402,7 +399,7 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
         out_vmax[lane] = vmax[l]
         out_t[lane] = t0 + F(itl[l]) * dt
         for i in range({n}):
-            out_y[lane, i] = FY[i, l]
+            out_y[lane, i] = S[{OFY} + (i) * W + l]
 """
 
 #: numpy/libm calls the lane loops replace by the branch-free functions of ``_vecmath``.
@@ -426,20 +423,30 @@ def _file_hash(module) -> str:
         return hashlib.sha256(fh.read()).hexdigest()[:16]
 
 
-def _lane_block(code: list[str], loads: list[str], stores: list[str], cols: dict[str, int], ind: int) -> str:
+def _lane_block(code: list[str], loads: list[str], stores: list[str], cols: dict[str, int], ind: int,
+                W: int, oc: int) -> str:
     """The body of a lane loop: load the lane's state and the invariants ``code`` reads, run it, store."""
     used = cg.used_names(code)
-    cload = [f"{name} = C[{i}, l]" for name, i in cols.items() if name in used]
+    cload = [f"{name} = S[{oc + i * W} + l]" for name, i in cols.items() if name in used]
     return _indent(loads + cload + code + stores, ind)
 
 
 def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_code) -> str:
     from . import _lanes, _vecmath
 
+    W = lane_width(dtype)
+    cols = list(p_names) + [ln.split(" = ", 1)[0] for ln in prelude]
+    # Offsets of the rows of the chunk buffer S (state, tangents, invariants, logs, last good and final state).
+    OY = 0
+    OQ = OY + n * W
+    OC = OQ + n * k * W
+    OLG = OC + max(len(cols), 1) * W
+    OGY = OLG + k * W
+    OFY = OGY + n * W
+    size = OFY + n * W
     ys = [f"y_{i}" for i in range(n)]
     qs = [[f"q_{i}_{j}" for j in range(k)] for i in range(n)]
     qflat = [qs[i][j] for i in range(n) for j in range(k)]
-    cols = list(p_names) + [ln.split(" = ", 1)[0] for ln in prelude]
     colmap = {c: i for i, c in enumerate(cols)}
     mgs = []
     for j in range(k):
@@ -450,37 +457,38 @@ def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_co
                 mgs.append(f"{qs[m][j]} = {qs[m][j]} - rr * {qs[m][i]}")
         nrm = " + ".join(f"{qs[m][j]} * {qs[m][j]}" for m in range(n))
         mgs.append(f"rn = math.sqrt({nrm})")
-        mgs.append(f"LG[{j}, l] = vlog(rn)")
+        mgs.append(f"S[{OLG + j * W} + l] = vlog(rn)")
         for m in range(n):
             mgs.append(f"{qs[m][j]} = {qs[m][j]} / rn")
-    Yl = [f"Y[{i}, l]" for i in range(n)]
+    Yl = [f"S[{OY + i * W} + l]" for i in range(n)]
     fin = " and ".join(f"np.isfinite({y})" for y in Yl)
-    logs_fin = " and ".join(f"np.isfinite(LG[{j}, l])" for j in range(k))
+    logs_fin = " and ".join(f"np.isfinite(S[{OLG + j * W} + l])" for j in range(k))
     vabs = f"max({', '.join(f'abs({y})' for y in Yl)})" if n > 1 else f"abs({Yl[0]})"
     norm_sq = " + ".join(f"({y} * {y} if {i} < norm_dims else 0.0)" for i, y in enumerate(Yl))
-    load_y = [f"{y} = Y[{i}, l]" for i, y in enumerate(ys)]
-    store_y = [f"Y[{i}, l] = {y}" for i, y in enumerate(ys)]
-    load_q = [f"{q} = Q[{i}, l]" for i, q in enumerate(qflat)]
-    store_q = [f"Q[{i}, l] = {q}" for i, q in enumerate(qflat)]
+    load_y = [f"{y} = S[{OY + i * W} + l]" for i, y in enumerate(ys)]
+    store_y = [f"S[{OY + i * W} + l] = {y}" for i, y in enumerate(ys)]
+    load_q = [f"{q} = S[{OQ + i * W} + l]" for i, q in enumerate(qflat)]
+    store_q = [f"S[{OQ + i * W} + l] = {q}" for i, q in enumerate(qflat)]
     suffix = "64" if np.dtype(dtype) == np.float64 else "32"
     field_used = cg.used_names(field_code)
     return _TEMPLATE.format(
         version=TEMPLATE_VERSION, vm_hash=_file_hash(_vecmath), lanes_hash=_file_hash(_lanes),
         vm_imports=", ".join(f"{fn}{suffix} as v{fn}" for fn in ("sin", "cos", "tanh", "exp", "log")),
-        dtype=dtype, n=n, k=k, nk=n * k, W=lane_width(dtype), ncols=max(len(cols), 1),
+        dtype=dtype, n=n, k=k, nk=n * k, W=W, ncols=max(len(cols), 1),
         load_p=_indent([f"{p} = P[lane, {i}]" for i, p in enumerate(p_names)], 4),
         prelude=_indent(prelude, 4),
         cols=", ".join(cols or ["dt"]),
-        store_c=_indent([f"C[{i}, l] = c[{i}]" for i in range(len(cols))], 8),
-        state_step=_lane_block(state_code, load_y, store_y, colmap, 16),
-        tan_step=_lane_block(tan_code, load_y + load_q, store_y + store_q, colmap, 24),
+        store_c=_indent([f"S[{OC + i * W} + l] = c[{i}]" for i in range(len(cols))], 8),
+        state_step=_lane_block(state_code, load_y, store_y, colmap, 16, W, OC),
+        tan_step=_lane_block(tan_code, load_y + load_q, store_y + store_q, colmap, 24, W, OC),
         mgs_step=_indent(load_q + mgs + store_q, 20),
         field_load=_indent([ln for ln in load_y if ln.split(" = ")[0] in field_used]
-                           + [f"{c} = C[{i}, l]" for c, i in colmap.items() if c in field_used], 24),
+                           + [f"{c} = S[{OC + i * W} + l]" for c, i in colmap.items() if c in field_used], 24),
         field_code=_indent(field_code, 24),
         all_finite=fin, logs_finite=logs_fin, vabs=vabs, norm_sq=norm_sq,
         NONFINITE=int(Status.NONFINITE), ESCAPED=int(Status.ESCAPED),
         EXIT_SINK=EXIT_SINK, EXIT_UNBOUNDED=EXIT_UNBOUNDED,
+        OY=OY, OQ=OQ, OC=OC, OLG=OLG, OGY=OGY, OFY=OFY, size=size,
     )
 
 
