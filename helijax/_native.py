@@ -80,6 +80,7 @@ def flatten_args(args, in_axes):
 
 def build(f: Callable, n: int, k: int, dtype: str, args, in_axes) -> tuple[Any, list[int], bool]:
     """Compile (or fetch) the kernel for field ``f``; returns (kernel, per-lane leaf ids, autonomous)."""
+    wide_vectors()  # before numba's first compilation in this process
     leaves, tree, axes = flatten_args(args, in_axes)
     # Every leaf is a per-lane input except unswept Python zeros: a literal
     # zero lets the field drop what it multiplies (the open loop skips the
@@ -407,15 +408,51 @@ _VECTOR_MATH = {"sin": "vsin({0})", "cos": "vcos({0})", "tanh": "vtanh({0})", "e
                 "log": "vlog({0})", "logistic": "(F(1.0) / (F(1.0) + vexp(-{0})))"}
 
 
-def lane_width(dtype: str) -> int:
-    """Lanes per chunk: two 256-bit vectors' worth (LLVM's preferred width on AVX2 and AVX-512 alike).
+def vector_bits() -> int:
+    """The SIMD width the lane loops compile to: 512 on AVX-512 (see :func:`wide_vectors`), else 256."""
+    return 512 if wide_vectors() else 256
 
-    HELIJAX_LANES overrides (a multiple of 8 keeps every slot in the vector body).
+
+_wide: list[bool] = []
+
+
+def wide_vectors() -> bool:
+    """Let LLVM use 512-bit vectors where the CPU has AVX-512 (1.4-1.5x the 256-bit lane loops here).
+
+    LLVM's tuning for Intel AVX-512 CPUs prefers 256-bit vectors (a clock
+    penalty that matters for mixed code, not for these all-vector loops). Its
+    ``-prefer-256-bit`` feature is process-wide in numba, so it is set once,
+    before helijax's first compilation, and only if the user set no
+    NUMBA_CPU_FEATURES / NUMBA_CPU_NAME; HELIJAX_AVX512=0 leaves LLVM's choice.
+    Only the vector width changes: every lane runs the same instructions either way.
+    """
+    if _wide:
+        return _wide[0]
+    import llvmlite.binding as llvm
+    import numba.core.config as nconfig
+
+    try:
+        feats = llvm.get_host_cpu_features()
+        has512 = bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
+    except RuntimeError:
+        feats, has512 = None, False
+    ok = (has512 and os.environ.get("HELIJAX_AVX512", "1") != "0" and nconfig.CPU_FEATURES is None
+          and nconfig.CPU_NAME is None)
+    if ok:
+        nconfig.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
+    _wide.append(ok)
+    return ok
+
+
+def lane_width(dtype: str) -> int:
+    """Lanes per chunk: two vectors' worth at the width the loops compile to (HELIJAX_LANES overrides).
+
+    A multiple of the vector length keeps every slot in the vector body (no scalar remainder).
     """
     env = os.environ.get("HELIJAX_LANES")
     if env:
         return max(1, int(env))
-    return 8 if np.dtype(dtype) == np.float64 else 16
+    return 2 * vector_bits() // (64 if np.dtype(dtype) == np.float64 else 32)
 
 
 def _file_hash(module) -> str:

@@ -163,3 +163,53 @@ def test_float32_agrees_with_float64_on_a_sink():
     err = np.hypot(r64.stderr[0], r32.stderr[0])
     assert np.all(np.abs(r32.exponents[0] - r64.exponents[0]) < 3 * err + 1e-3)
     assert classify(r32, spec.t_measure)[0] == classify(r64, spec.t_measure)[0] == Regime.SINK
+
+
+def test_kernel_runaway_test_matches_regimes_growth():
+    """The in-kernel run-away test (_lanes.runaway) decides as _regimes.growth on random block norms."""
+    from helijax._lanes import runaway
+    from helijax._regimes import DOMINANCE, Z_SIGMA, growth
+
+    rng = np.random.default_rng(7)
+    decided = {True: 0, False: 0}
+    for trial in range(400):
+        m = int(rng.integers(3, 21))
+        i = np.arange(m)
+        # Trends that are linear, accelerating or saturating, under noise from none to overwhelming.
+        shape = [i, i**2 / m, np.sqrt(i + 1.0) * m**0.5, np.tanh(i / 3.0) * m][trial % 4]
+        bn = 5.0 + rng.uniform(-1, 3) * shape + rng.uniform(0, 2) ** 3 * rng.standard_normal(m)
+        want = bool(growth(bn, 0.37)[2])
+        assert runaway(bn, m, Z_SIGMA, DOMINANCE, 0.5) == want, (m, bn.tolist())
+        decided[want] += 1
+    assert min(decided.values()) > 50  # both outcomes were exercised
+
+
+def test_lane_bits_do_not_depend_on_slot_in_chunk():
+    """The same lanes shifted by 3 and reversed in the batch (other chunks, other slots): equal bits."""
+    L = 11
+    iy = np.linspace(0.2, 0.3, L)
+    spec = hj.Benettin(dt=2e-3, t_transient=2.0, t_measure=4.0, t_renorm=0.1, n_blocks=4)
+
+    def run(order):
+        p = hj.HeliParams(I_x=0.29, I_y=iy[order], I_z=0.236)
+        return hj.lyapunov_batch(hj.vector_field, np.tile(CHAOS_Y0, (len(order), 1)), p, in_axes=hj.batch_axes(p),
+                                 k=3, spec=spec, threads=2)
+
+    base = run(np.arange(L))
+    shifted = run(np.concatenate([[0, 0, 0], np.arange(L)]))
+    rev = run(np.arange(L)[::-1])
+    for name in ("exponents", "final_state", "block_norm", "max_abs"):
+        np.testing.assert_array_equal(getattr(shifted, name)[3:], getattr(base, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(rev, name)[::-1], getattr(base, name), err_msg=name)
+
+
+def test_native_matches_reference_on_a_non_chaotic_run():
+    """A periodic/sink run (no chaos to amplify rounding): native = XLA reference to ~1e-12."""
+    spec = hj.Benettin(dt=2e-3, t_transient=2.0, t_measure=6.0, t_renorm=0.1, n_blocks=4)
+    p = hj.HeliParams(k=18.0, t_on=0.0)  # Table 1 with the tanh feedback: a stable hover
+    y0 = np.array([0.05, -0.03, 0.1, -0.2, 0.3])
+    ref = hj.lyapunov_spectrum(hj.vector_field, jnp.asarray(y0), p, k=3, dt=spec.dt, t_transient=spec.t_transient,
+                               t_measure=spec.t_measure, t_renorm=spec.t_renorm, n_blocks=spec.n_blocks)
+    nat = hj.lyapunov_batch(hj.vector_field, y0[None], p, k=3, spec=spec, backend="native")
+    np.testing.assert_allclose(nat.exponents[0], ref.exponents, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(nat.final_state[0], ref.final_state, rtol=1e-12, atol=1e-13)
