@@ -14,6 +14,7 @@ See benchmarks/_baselines.py for the two yardsticks.
 
     python benchmarks/throughput.py                 # k 1,2,5 x f64,f32 x 1,2 devices, 1024 points: ~3 min
     python benchmarks/throughput.py --full          # also 1e2, 1e4, 1e5 points (~30 min or more)
+    python benchmarks/throughput.py --targets          # the issue-11 goals only: k 2,5 x f64,f32, 1024 points, 2 cores
     python benchmarks/throughput.py --points 4096 --steps 2000 --k 2 --json [--baselines] [--check]
 
 ``--json`` prints one JSON object on stdout (``tangent_steps_per_s`` of the
@@ -188,6 +189,70 @@ def auto_steps(engine: str, points: int, devices: int, target_s: float) -> int:
     return max(unit, round(target_s / (points * ns * 1e-9) / unit) * unit)
 
 
+# --- where the time goes ---------------------------------------------------------
+
+
+def profile(points: int = 1024, k: int = 2, dtype: str = "float64", threads: int = 2, target_s: float = 1.0) -> dict:
+    """ns per point-step of the native kernel, split by variants timed side by side in this process.
+
+    * ``state``: transient steps (the state alone);
+    * ``tangent``: RK4 of state + k tangents, QR every 100 steps;
+    * ``tangent, QR every 1000``: the same with 10x fewer QR steps (QR's share is the difference);
+    * ``tangent, math stubbed``: sin/cos/tanh/exp/log replaced by one multiply-add each (a wrong
+      result, timed only), so the math functions' share is the difference to ``tangent``.
+    Memory: the chunk buffer (state, tangents, invariants of W lanes) stays in L1, so loads and
+    stores are what remains of ``tangent`` besides arithmetic and math.
+    """
+    from helijax import _native
+
+    y0s, iz = batch(points)
+    p = hj.HeliParams(I_z=iz)
+    steps = max(800, int(target_s / (points * 20e-9) / 800) * 800)
+
+    def run(t_tr, t_meas, renorm_steps, kk):
+        spec = hj.Benettin(dt=DT, t_transient=t_tr, t_measure=t_meas, t_renorm=renorm_steps * DT,
+                           n_blocks=max(2, min(4, int(round(t_meas / (renorm_steps * DT))))))
+        args = dict(in_axes=hj.batch_axes(p), k=kk, spec=spec, backend="native", dtype=dtype, threads=threads)
+        hj.lyapunov_batch(hj.vector_field, y0s[:32], hj.HeliParams(I_z=iz[:32]), **args)  # compile
+        best = math.inf
+        for _ in range(2):
+            t = time.perf_counter()
+            hj.lyapunov_batch(hj.vector_field, y0s, p, **args)
+            best = min(best, time.perf_counter() - t)
+        return best
+
+    T = steps * DT
+    rows = {}
+    rows["tangent"] = run(0.0, T, 100, k) / (points * steps) * 1e9
+    rows["state"] = (run(T, 0.2, 100, k) / (points * steps) * 1e9) - rows["tangent"] * 200 / steps
+    rows["tangent, QR every 1000"] = run(0.0, T * 5, 1000, k) / (points * steps * 5) * 1e9
+    saved = dict(_native._VECTOR_MATH)
+    _native._VECTOR_MATH.update({fn: "(F(0.5) * {0} + F(0.25))" for fn in ("sin", "cos", "tanh", "exp", "log")})
+    _native._built.clear()
+    try:
+        rows["tangent, math stubbed"] = run(0.0, T, 100, k) / (points * steps) * 1e9
+    finally:
+        _native._VECTOR_MATH.clear()
+        _native._VECTOR_MATH.update(saved)
+        _native._built.clear()
+    qr = (rows["tangent"] - rows["tangent, QR every 1000"]) / 0.9
+    mathfn = rows["tangent"] - rows["tangent, math stubbed"]
+    split = {"QR (per step, at 1 QR / 100 steps)": qr, "math functions": mathfn,
+             "arithmetic + memory (the rest)": rows["tangent"] - qr - mathfn}
+    return {"points": points, "k": k, "dtype": dtype, "threads": threads, "steps": steps,
+            "ns_per_point_step": rows, "tangent_split_ns": split}
+
+
+def print_profile(pr: dict) -> None:
+    print(f"native kernel profile: {pr['points']} points, k = {pr['k']}, {pr['dtype']}, {pr['threads']} threads "
+          f"(ns per point-step, wall / (points x steps))")
+    for name, v in pr["ns_per_point_step"].items():
+        print(f"  {name:<34} {v:7.2f}")
+    tot = pr["ns_per_point_step"]["tangent"]
+    for name, v in pr["tangent_split_ns"].items():
+        print(f"    {name:<36} {v:7.2f}  ({100 * v / tot:4.0f} %)")
+
+
 # --- correctness ---------------------------------------------------------------
 
 
@@ -230,7 +295,12 @@ def print_check(c: dict) -> None:
 # --- the table -----------------------------------------------------------------
 
 
-def matrix(full: bool, points: list[int] | None, ks: list[int] | None):
+def matrix(full: bool, points: list[int] | None, ks: list[int] | None, targets: bool = False):
+    if targets:
+        for k in ks or [2, 5]:
+            for dtype in ("float64", "float32"):
+                yield {"points": 1024, "k": k, "dtype": dtype, "devices": 2}
+        return
     ks = ks or [1, 2, 5]
     pts = points or ([100, 1000, 10000, 100000] if full else [1024])
     for p in pts:
@@ -238,6 +308,34 @@ def matrix(full: bool, points: list[int] | None, ks: list[int] | None):
             for dtype in ("float64", "float32"):
                 for dev in (1, 2):
                     yield {"points": p, "k": k, "dtype": dtype, "devices": dev}
+
+
+#: (what, numerator row, denominator row, engine pair, goal): the speed goals, all 1024 points on 2 cores.
+TARGETS = (
+    ("helijax / numba, float64 k=2", (2, "float64"), "numba", 4.0),
+    ("helijax / naive, float64 k=2", (2, "float64"), "naive", 30.0),
+    ("helijax / numba, float64 k=5", (5, "float64"), "numba", 3.0),
+    ("helijax float32 / float64, k=2", (2, "float32"), ("helijax", 2, "float64"), 1.6),
+    ("helijax float32 / float64, k=5", (5, "float32"), ("helijax", 5, "float64"), 1.6),
+)
+
+
+def print_targets(rows: list[dict]) -> list[dict]:
+    """The goal ratios from the table rows (2 devices), each with its goal and whether it is met."""
+    by = {(r["k"], r["dtype"]): r["engines"] for r in rows if r["devices"] == 2 and r["points"] == 1024}
+    out = []
+    for what, (k, dt), den, goal in TARGETS:
+        num = by.get((k, dt), {}).get("helijax", {"na": "not run"})
+        d = by.get((k, dt), {}).get(den, {"na": "not run"}) if isinstance(den, str) else \
+            by.get((den[1], den[2]), {}).get(den[0], {"na": "not run"})
+        if "na" in num or "na" in d:
+            out.append({"what": what, "goal": goal, "ratio": None})
+            print(f"  {what:<34} n/a (goal {goal:g}x)")
+            continue
+        ratio = num["tangent_steps_per_s"] / d["tangent_steps_per_s"]
+        out.append({"what": what, "goal": goal, "ratio": ratio, "met": ratio >= goal})
+        print(f"  {what:<34} {ratio:6.2f}x  (goal {goal:g}x: {'met' if ratio >= goal else 'NOT met'})")
+    return out
 
 
 def print_table(rows: list[dict]) -> None:
@@ -291,6 +389,8 @@ def main(argv=None):
     ap.add_argument("--dtype", default="float64", choices=("float64", "float32"), help="--json mode only")
     ap.add_argument("--devices", type=int, default=None, help="--json mode only (default: all local)")
     ap.add_argument("--full", action="store_true", help="batch sizes 1e2, 1e3, 1e4, 1e5")
+    ap.add_argument("--profile", action="store_true", help="only the native kernel's per-step profile")
+    ap.add_argument("--targets", action="store_true", help="only the goal rows (k 2, 5 x f64, f32; 1024 points, 2 cores)")
     ap.add_argument("--target-s", type=float, default=1.0, help="approximate seconds per measurement")
     ap.add_argument("--repeats", type=int, default=2, help="timed runs per measurement, best kept")
     ap.add_argument("--json", action="store_true", help="print one JSON object (helijax engine) and nothing else")
@@ -307,7 +407,7 @@ def main(argv=None):
             ap.error(f"--k must be in 1..5, got {k}")
     n_dev = jax.local_device_count()
     common = {"dt": DT, "renorm_steps": RENORM_STEPS, "iz_range": IZ_RANGE, "y0": CHAOS_Y0, "params": BASE,
-              "cache_dir": CACHE_DIR, "numba_fastmath": True, "helijax_revision": helijax_revision()}
+              "cache_dir": CACHE_DIR, "numba_fastmath": True, "helijax_revision": helijax_revision(), "isa": isa()}
 
     if a.json:
         if not a.points or len(a.points) != 1 or a.steps is None or not a.k or len(a.k) != 1:
@@ -325,17 +425,25 @@ def main(argv=None):
         print(json.dumps(out))
         return out
 
-    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, {n_dev} JAX CPU devices, jax {jax.__version__}; "
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, ISA {isa()}, {n_dev} JAX CPU devices, jax {jax.__version__}; "
           f"helijax {common['helijax_revision']}; dt = {DT}, QR every {RENORM_STEPS} steps, "
           f"numba {_numba_version()} prange (fastmath)", flush=True)
     out = {**common, "target_s": a.target_s, "repeats": a.repeats}
+    if a.profile:
+        for k in a.k or [2]:
+            for dt in ("float64", "float32"):
+                pr = profile(k=k, dtype=dt, threads=a.devices or 2, target_s=a.target_s)
+                print_profile(pr)
+                out.setdefault("profiles", []).append(pr)
+        finish(out, a.out)
+        return out
     if not a.no_check:
-        c = check()
+        c = check(ks=(2, 5) if a.targets else (1, 2, 5))
         print_check(c)
         out["check"] = c
     rows = []
     t_all = time.perf_counter()
-    for cfg in matrix(a.full, a.points, a.k):
+    for cfg in matrix(a.full, a.points, a.k, a.targets):
         row = {**cfg, "engines": {}}
         for e in ENGINES:
             steps = a.steps or auto_steps(e, cfg["points"], cfg["devices"], a.target_s)
@@ -344,6 +452,8 @@ def main(argv=None):
         print(f"  done {cfg} ({time.perf_counter() - t_all:.0f} s)", file=sys.stderr, flush=True)
     print_table(rows)
     out["rows"] = rows
+    print("goals (side by side in this run):")
+    out["targets"] = print_targets(rows)
     finish(out, a.out)
     print(f"wrote {a.out} ({time.perf_counter() - t_all:.0f} s of measurements)")
     return out
@@ -362,6 +472,23 @@ def helijax_revision() -> str:
         return (rev or "unknown") + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def isa() -> str:
+    """The x86 vector extensions of this CPU (from /proc/cpuinfo) and the width helijax's lane loops use."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            flags = next((ln.split(":", 1)[1].split() for ln in fh if ln.startswith("flags")), [])
+    except OSError:
+        flags = []
+    ext = [f for f in ("avx2", "fma", "avx512f", "avx512dq") if f in flags]
+    try:
+        from helijax import _native
+
+        bits = f"{_native.vector_bits()}-bit lane loops"
+    except Exception as exc:  # numba missing
+        bits = f"no native backend ({exc})"
+    return f"{'+'.join(ext) or 'no AVX'}; {bits}"
 
 
 def _numba_version() -> str:

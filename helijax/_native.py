@@ -1,18 +1,26 @@
-"""The native CPU backend: Benettin's algorithm as one compiled loop per lane.
+"""The native CPU backend: Benettin's algorithm on chunks of lanes, in SIMD loops.
 
 XLA:CPU evaluates a vmapped RK4 step as a dozen separate loops over the batch,
 each re-reading the state and recomputing shared subexpressions; a point-step
 then costs several hundred ns. Here JAX still derives everything (the RK4
 step of ``f`` and of its tangent system from ``jax.linearize``), but the
-resulting jaxpr is transcribed to scalar code (:mod:`._codegen`) and compiled
-by numba with the whole run of one lane (transient, tangent steps, QR,
-block statistics, early exits) in registers. Lanes run in parallel threads
-(``prange``), independently, so a lane's result never depends on the batch
-it ran in, and a lane that finishes early frees its thread for the next.
+resulting jaxpr is transcribed to straight-line scalar code (:mod:`._codegen`),
+and numba compiles a kernel that runs a chunk of W lanes in lockstep: each
+RK4 step (and each QR step) is one loop over the chunk's lanes, with the
+state, tangents and invariants of the chunk in one small buffer
+(structure of arrays, in L1) and sin/cos/tanh/exp/log the branch-free
+arithmetic of :mod:`._vecmath`, so LLVM vectorises the loop (W/8 or W/16
+lanes per instruction). Between QR steps each lane is checked on its own
+(blow-up, sink, run-away); a lane that stops is masked and its results kept,
+and a chunk returns when all its lanes have stopped, freeing its thread
+for the next chunk. Every lane runs the same instructions, so its result
+does not depend on its batch, chunk, slot or the thread count, bit for bit.
 
 The numerics follow :func:`._lyapunov._benettin`: same steps, same time
 formula, same block statistics; QR is modified Gram-Schmidt (``|R_jj|`` equal
-to Householder's up to rounding). Compiled kernels are cached on disk.
+to Householder's up to rounding). Compiled kernels are cached on disk under
+a hash of their text, which names the template version and the hashes of
+``_vecmath`` and ``_lanes``: a change to any of them compiles afresh.
 """
 
 from __future__ import annotations
@@ -245,11 +253,13 @@ def prelude(dt, P, lane):
 # branch-free math), which LLVM vectorises. Between QR steps each lane is
 # checked on its own; a lane that stops is masked (its results are kept,
 # its slot keeps computing and is ignored), and the chunk returns when all
-# its lanes have stopped. fastmath "contract" only lets LLVM fuse a*b+c into
+# its lanes have stopped. The lane loops run to ``nl`` (= W, a run-time
+# value): with a constant trip count LLVM unrolls a short body in full and
+# leaves it scalar. fastmath "contract" only lets LLVM fuse a*b+c into
 # an FMA: NaN/inf semantics and the order of operations stay IEEE. All lanes
 # run the same vector instructions, so a lane's bits do not depend on its slot.
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={{"contract"}})
-def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm_dims, sink_tol, sink_exit,
+def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm_dims, sink_tol, sink_exit,
           unb_exit, unb_min, unb_sigma, unb_dom, unb_late, out_y, out_blogs, out_bnorm, out_status,
           out_vmax, out_exit, out_nblocks, out_t):
     ln = np.empty(W, dtype=np.int64)
@@ -282,7 +292,7 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
         m = min(n_check, n_tr - s)
         for j in range(m):
             t = t0 + F(s + j) * dt
-            for l in range(W):
+            for l in range(nl):
 {state_step}
         s += m
         for l in range(W):
@@ -326,14 +336,14 @@ def drive(lo, hi, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm
                     ACC[(j) * W + l] = 0.0
             for r in range(rpb):
                 for i in range({n}):
-                    for l in range(W):
+                    for l in range(nl):
                         S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
                 for j in range(spr):
                     t = t0 + F(it + j) * dt
-                    for l in range(W):
+                    for l in range(nl):
 {tan_step}
                 it += spr
-                for l in range(W):
+                for l in range(nl):
 {mgs_step}
                 for l in range(W):
                     if act[l]:
@@ -553,7 +563,7 @@ def run(f: Callable, spec, y0: np.ndarray, args, in_axes, *, k: int, t0: float =
     F = np.dtype(dtype).type
     norm_dims = n if spec.norm_dims is None else int(spec.norm_dims)
     Q0 = np.ascontiguousarray(initial_tangents(n, k, dtype))
-    argv = (y0, P, Q0, F(t0), F(spec.dt), spec.transient_steps, spr, spr, rpb, nb, float(spec.max_norm), norm_dims,
+    argv = (lane_width(dtype), y0, P, Q0, F(t0), F(spec.dt), spec.transient_steps, spr, spr, rpb, nb, float(spec.max_norm), norm_dims,
             SINK_TOL, bool(sink_exit and autonomous), bool(unbounded_exit), max(nb // 2, 3),
             2 * Z_SIGMA, 2 * DOMINANCE, 0.75,
             out["y"], out["blogs"], out["bnorm"], out["status"], out["vmax"], out["exit"], out["nblocks"],
