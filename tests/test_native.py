@@ -171,17 +171,19 @@ def test_kernel_runaway_test_matches_regimes_growth():
     from helijax._regimes import DOMINANCE, Z_SIGMA, growth
 
     rng = np.random.default_rng(7)
-    decided = {True: 0, False: 0}
-    for trial in range(400):
-        m = int(rng.integers(3, 21))
-        i = np.arange(m)
-        # Trends that are linear, accelerating or saturating, under noise from none to overwhelming.
-        shape = [i, i**2 / m, np.sqrt(i + 1.0) * m**0.5, np.tanh(i / 3.0) * m][trial % 4]
-        bn = 5.0 + rng.uniform(-1, 3) * shape + rng.uniform(0, 2) ** 3 * rng.standard_normal(m)
-        want = bool(growth(bn, 0.37)[2])
-        assert runaway(bn, m, Z_SIGMA, DOMINANCE, 0.5) == want, (m, bn.tolist())
-        decided[want] += 1
-    assert min(decided.values()) > 50  # both outcomes were exercised
+    M, trials = 20, 600
+    m = rng.integers(3, M + 1, trials)
+    i = np.arange(M)
+    # Trends that are linear, accelerating or saturating, under noise from none to overwhelming.
+    shapes = np.stack([i, i**2 / M, np.sqrt(i + 1.0) * M**0.5, np.tanh(i / 3.0) * M])
+    bn = (5.0 + rng.uniform(-1, 3, (trials, 1)) * shapes[np.arange(trials) % 4]
+          + rng.uniform(0, 2, (trials, 1)) ** 3 * rng.standard_normal((trials, M)))
+    bn[i[None, :] >= m[:, None]] = np.nan  # blocks not run (as after an early exit): growth leaves them out
+    want = np.asarray(growth(bn, 0.37)[2])
+    got = np.array([runaway(row, mm, Z_SIGMA, DOMINANCE, 0.5) for row, mm in zip(bn, m)])
+    bad = np.flatnonzero(got != want)
+    assert bad.size == 0, [(int(m[j]), bn[j, :m[j]].tolist()) for j in bad[:3]]
+    assert min(want.sum(), (~want).sum()) > 100  # both outcomes were exercised
 
 
 def test_lane_bits_do_not_depend_on_slot_in_chunk():
@@ -206,7 +208,7 @@ def test_lane_bits_do_not_depend_on_slot_in_chunk():
 def test_native_matches_reference_on_a_non_chaotic_run():
     """A periodic/sink run (no chaos to amplify rounding): native = XLA reference to ~1e-12."""
     spec = hj.Benettin(dt=2e-3, t_transient=2.0, t_measure=6.0, t_renorm=0.1, n_blocks=4)
-    p = hj.HeliParams(k=18.0, t_on=0.0)  # Table 1 with the tanh feedback: a stable hover
+    p = hj.HeliParams(k=18.0, t_on=2.0)  # Table 1, the tanh feedback on from t = 2 s: a stable hover
     y0 = np.array([0.05, -0.03, 0.1, -0.2, 0.3])
     ref = hj.lyapunov_spectrum(hj.vector_field, jnp.asarray(y0), p, k=3, dt=spec.dt, t_transient=spec.t_transient,
                                t_measure=spec.t_measure, t_renorm=spec.t_renorm, n_blocks=spec.n_blocks)
