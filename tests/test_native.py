@@ -215,3 +215,22 @@ def test_native_matches_reference_on_a_non_chaotic_run():
     nat = hj.lyapunov_batch(hj.vector_field, y0[None], p, k=3, spec=spec, backend="native")
     np.testing.assert_allclose(nat.exponents[0], ref.exponents, rtol=0, atol=1e-11)
     np.testing.assert_allclose(nat.final_state[0], ref.final_state, rtol=1e-12, atol=1e-13)
+
+
+def test_kernel_cache_key_follows_template_and_math(monkeypatch):
+    """A kernel's text (whose hash names its cache file) changes with _vecmath, _lanes and the template."""
+    from helijax import _lanes, _vecmath
+
+    def source():
+        return _native._driver_source(1, 1, "float64", [], [], ["v1 = (-y_0)", "y_0, = v1,"],
+                                      ["v2 = (-q_0_0)", "y_0, q_0_0, = y_0, v2,"], ["fmax = abs(y_0)"])
+
+    base = source()
+    assert _native._file_hash(_vecmath) in base and _native._file_hash(_lanes) in base
+    assert _native.TEMPLATE_VERSION in base
+    real = _native._file_hash
+    monkeypatch.setattr(_native, "_file_hash", lambda mod: "0" * 16 if mod is _vecmath else real(mod))
+    assert source() != base
+    monkeypatch.undo()
+    monkeypatch.setattr(_native, "TEMPLATE_VERSION", "lanes-test")
+    assert source() != base
