@@ -192,54 +192,63 @@ def auto_steps(engine: str, points: int, devices: int, target_s: float) -> int:
 # --- where the time goes ---------------------------------------------------------
 
 
-def profile(points: int = 1024, k: int = 2, dtype: str = "float64", threads: int = 2, target_s: float = 1.0) -> dict:
+def profile(points: int = 1024, k: int = 2, dtype: str = "float64", threads: int = 2, target_s: float = 1.0,
+            rounds: int = 3) -> dict:
     """ns per point-step of the native kernel, split by variants timed side by side in this process.
 
     * ``state``: transient steps (the state alone);
     * ``tangent``: RK4 of state + k tangents, QR every 100 steps;
-    * ``tangent, QR every 1000``: the same with 10x fewer QR steps (QR's share is the difference);
+    * ``tangent, QR every 10``: QR ten times as often (QR's share at 1 per 100 steps is a ninth
+      of the difference);
     * ``tangent, math stubbed``: sin/cos/tanh/exp/log replaced by one multiply-add each (a wrong
       result, timed only), so the math functions' share is the difference to ``tangent``.
-    Memory: the chunk buffer (state, tangents, invariants of W lanes) stays in L1, so loads and
-    stores are what remains of ``tangent`` besides arithmetic and math.
+    The variants are timed in turn, ``rounds`` times, and the best of each is kept (other
+    processes on a shared machine inflate single runs). Memory: the chunk buffer (state,
+    tangents, invariants of W lanes) stays in L1, so loads and stores are part of the rest.
     """
     from helijax import _native
 
     y0s, iz = batch(points)
     p = hj.HeliParams(I_z=iz)
     steps = max(800, int(target_s / (points * 20e-9) / 800) * 800)
-
-    def run(t_tr, t_meas, renorm_steps, kk):
-        spec = hj.Benettin(dt=DT, t_transient=t_tr, t_measure=t_meas, t_renorm=renorm_steps * DT,
-                           n_blocks=max(2, min(4, int(round(t_meas / (renorm_steps * DT))))))
-        args = dict(in_axes=hj.batch_axes(p), k=kk, spec=spec, backend="native", dtype=dtype, threads=threads)
-        hj.lyapunov_batch(hj.vector_field, y0s[:32], hj.HeliParams(I_z=iz[:32]), **args)  # compile
-        best = math.inf
-        for _ in range(2):
-            t = time.perf_counter()
-            hj.lyapunov_batch(hj.vector_field, y0s, p, **args)
-            best = min(best, time.perf_counter() - t)
-        return best
-
     T = steps * DT
-    rows = {}
-    rows["tangent"] = run(0.0, T, 100, k) / (points * steps) * 1e9
-    rows["state"] = (run(T, 0.2, 100, k) / (points * steps) * 1e9) - rows["tangent"] * 200 / steps
-    rows["tangent, QR every 1000"] = run(0.0, T * 5, 1000, k) / (points * steps * 5) * 1e9
-    saved = dict(_native._VECTOR_MATH)
-    _native._VECTOR_MATH.update({fn: "(F(0.5) * {0} + F(0.25))" for fn in ("sin", "cos", "tanh", "exp", "log")})
-    _native._built.clear()
+    real = dict(_native._VECTOR_MATH)
+    stub = {**real, **{fn: "(F(0.5) * {0} + F(0.25))" for fn in ("sin", "cos", "tanh", "exp", "log")}}
+    variants = {  # name: (t_transient, t_measure, steps per QR, math)
+        "tangent": (0.0, T, 100, real),
+        "state": (T, 0.2, 100, real),
+        "tangent, QR every 10": (0.0, T, 10, real),
+        "tangent, math stubbed": (0.0, T, 100, stub),
+    }
+
+    def run(t_tr, t_meas, renorm_steps, math_fns, lanes):
+        spec = hj.Benettin(dt=DT, t_transient=t_tr, t_measure=t_meas, t_renorm=renorm_steps * DT,
+                           n_blocks=2 if t_meas < 1.0 else 4)
+        _native._VECTOR_MATH.clear()
+        _native._VECTOR_MATH.update(math_fns)
+        _native._built.clear()  # re-trace with these functions (compiled kernels stay cached)
+        args = dict(in_axes=hj.batch_axes(p), k=k, spec=spec, backend="native", dtype=dtype, threads=threads)
+        hj.lyapunov_batch(hj.vector_field, y0s[:32], hj.HeliParams(I_z=iz[:32]), **args)
+        t = time.perf_counter()
+        hj.lyapunov_batch(hj.vector_field, y0s[:lanes], hj.HeliParams(I_z=iz[:lanes]), **args)
+        return time.perf_counter() - t
+
+    best = dict.fromkeys(variants, math.inf)
     try:
-        rows["tangent, math stubbed"] = run(0.0, T, 100, k) / (points * steps) * 1e9
+        for _ in range(rounds):
+            for name, v in variants.items():
+                best[name] = min(best[name], run(*v, points))
     finally:
         _native._VECTOR_MATH.clear()
-        _native._VECTOR_MATH.update(saved)
+        _native._VECTOR_MATH.update(real)
         _native._built.clear()
-    qr = (rows["tangent"] - rows["tangent, QR every 1000"]) / 0.9
+    rows = {name: w / (points * steps) * 1e9 for name, w in best.items()}
+    rows["state"] -= rows["tangent"] * 200 / steps  # its 0.2 s of tangent steps
+    qr = (rows["tangent, QR every 10"] - rows["tangent"]) / 9
     mathfn = rows["tangent"] - rows["tangent, math stubbed"]
-    split = {"QR (per step, at 1 QR / 100 steps)": qr, "math functions": mathfn,
+    split = {"QR (at 1 QR / 100 steps)": qr, "math functions": mathfn,
              "arithmetic + memory (the rest)": rows["tangent"] - qr - mathfn}
-    return {"points": points, "k": k, "dtype": dtype, "threads": threads, "steps": steps,
+    return {"points": points, "k": k, "dtype": dtype, "threads": threads, "steps": steps, "rounds": rounds,
             "ns_per_point_step": rows, "tangent_split_ns": split}
 
 
@@ -250,7 +259,7 @@ def print_profile(pr: dict) -> None:
         print(f"  {name:<34} {v:7.2f}")
     tot = pr["ns_per_point_step"]["tangent"]
     for name, v in pr["tangent_split_ns"].items():
-        print(f"    {name:<36} {v:7.2f}  ({100 * v / tot:4.0f} %)")
+        print(f"    {name:<36} {v:7.2f}  ({100 * v / tot:4.0f} % of a tangent step)")
 
 
 # --- correctness ---------------------------------------------------------------
