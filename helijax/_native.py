@@ -568,7 +568,13 @@ def run(f: Callable, spec, y0: np.ndarray, args, in_axes, *, k: int, t0: float =
             2 * Z_SIGMA, 2 * DOMINANCE, 0.75,
             out["y"], out["blogs"], out["bnorm"], out["status"], out["vmax"], out["exit"], out["nblocks"],
             out["t_end"])
-    _parallel(kern, L, threads or default_threads(), argv, lane_width(dtype))
+    threads = threads or default_threads()
+    # A chunk costs W lanes whatever it holds, so a small batch (a refinement rerun of a few
+    # points) is split into as many chunks as threads rather than left to one thread, and a
+    # mid-sized one into a multiple of the thread count.
+    W = lane_width(dtype)
+    n_chunks = threads * -(-L // (threads * W))  # a multiple of the threads, each chunk <= W lanes
+    _parallel(kern, L, threads, argv, -(-L // n_chunks))
     out["autonomous"] = autonomous
     return out
 
