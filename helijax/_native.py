@@ -248,6 +248,14 @@ def prelude(dt, P, lane):
     return ({cols},)
 
 
+# max |f(t, y)| of slot l: the sink test, once per check and lane (scalar).
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={{"contract"}})
+def field_fmax(S, l, t):
+{field_load}
+{field_code}
+    return fmax
+
+
 # One chunk of W lanes, in lockstep: every RK4 step is one loop over the
 # chunk's lanes (structure of arrays, the whole step straight-line code with
 # branch-free math), which LLVM vectorises. Between QR steps each lane is
@@ -308,13 +316,9 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                 else:
                     for i in range({n}):
                         S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
-                    if sink_exit:
-                        t = t0 + F(s) * dt
-{field_load}
-{field_code}
-                        if fmax <= sink_tol * (1.0 + vabs):
-                            ex[l] = {EXIT_SINK}
-                            done = True
+                    if sink_exit and field_fmax(S, l, t0 + F(s) * dt) <= sink_tol * (1.0 + vabs):
+                        ex[l] = {EXIT_SINK}
+                        done = True
                 if done:
                     act[l] = False
                     nact -= 1
@@ -377,14 +381,9 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                     out_bnorm[ln[l], b] = NSUM[l] / rpb
                     nblk[l] = b + 1
                     done = False
-                    if sink_exit:
-                        vabs = {vabs}
-                        t = t0 + F(it) * dt
-{field_load}
-{field_code}
-                        if fmax <= sink_tol * (1.0 + vabs):
-                            ex[l] = {EXIT_SINK}
-                            done = True
+                    if sink_exit and field_fmax(S, l, t0 + F(it) * dt) <= sink_tol * (1.0 + {vabs}):
+                        ex[l] = {EXIT_SINK}
+                        done = True
                     if not done and unb_exit and nblk[l] >= unb_min:
                         if runaway(out_bnorm[ln[l]], nblk[l], unb_sigma, unb_dom, unb_late):
                             ex[l] = {EXIT_UNBOUNDED}
@@ -530,8 +529,8 @@ def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_co
         tan_step=_lane_block(tan_code, load_y + load_q, store_y + store_q, colmap, 24, W, OC),
         mgs_step=_indent(load_q + mgs + store_q, 20),
         field_load=_indent([ln for ln in load_y if ln.split(" = ")[0] in field_used]
-                           + [f"{c} = S[{OC + i * W} + l]" for c, i in colmap.items() if c in field_used], 24),
-        field_code=_indent(field_code, 24),
+                           + [f"{c} = S[{OC + i * W} + l]" for c, i in colmap.items() if c in field_used], 4),
+        field_code=_indent(field_code, 4),
         all_finite=fin, logs_finite=logs_fin, vabs=vabs, norm_sq=norm_sq,
         NONFINITE=int(Status.NONFINITE), ESCAPED=int(Status.ESCAPED),
         EXIT_SINK=EXIT_SINK, EXIT_UNBOUNDED=EXIT_UNBOUNDED,
