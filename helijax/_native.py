@@ -418,7 +418,7 @@ _VECTOR_MATH = {"sin": "vsin({0})", "cos": "vcos({0})", "tanh": "vtanh({0})", "e
 
 
 def vector_bits() -> int:
-    """The SIMD width the lane loops compile to: 512 on AVX-512 (see :func:`wide_vectors`), else 256."""
+    """The SIMD width the lane loops compile to: 512 with :func:`wide_vectors`, else 256 (LLVM's choice)."""
     return 512 if wide_vectors() else 256
 
 
@@ -426,14 +426,17 @@ _wide: list[bool] = []
 
 
 def wide_vectors() -> bool:
-    """Let LLVM use 512-bit vectors where the CPU has AVX-512 (1.4-1.5x the 256-bit lane loops here).
+    """Whether the lane loops compile to 512-bit vectors: only with HELIJAX_AVX512=1 on an AVX-512 CPU.
 
-    LLVM's tuning for Intel AVX-512 CPUs prefers 256-bit vectors (a clock
-    penalty that matters for mixed code, not for these all-vector loops). Its
-    ``-prefer-256-bit`` feature is process-wide in numba, so it is set once,
-    before helijax's first compilation, and only if the user set no
-    NUMBA_CPU_FEATURES / NUMBA_CPU_NAME; HELIJAX_AVX512=0 leaves LLVM's choice.
-    Only the vector width changes: every lane runs the same instructions either way.
+    LLVM's tuning for Intel AVX-512 CPUs prefers 256-bit vectors; lifting that
+    (its ``-prefer-256-bit`` feature, process-wide in numba, so set before
+    helijax's first compilation and only if the user set no NUMBA_CPU_FEATURES
+    / NUMBA_CPU_NAME) makes the lane loops ~1.4x faster. It is opt-in because
+    it changes the last bits of the results (LLVM fuses multiply-adds
+    differently at the two widths), and it only takes effect if numba has
+    compiled nothing yet in the process: a process that compiled numba code
+    first (a Dask worker, say) would get the other width and other bits.
+    Every process of one computation must set it alike.
     """
     if _wide:
         return _wide[0]
@@ -445,7 +448,7 @@ def wide_vectors() -> bool:
         has512 = bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
     except RuntimeError:
         feats, has512 = None, False
-    ok = (has512 and os.environ.get("HELIJAX_AVX512", "1") != "0" and nconfig.CPU_FEATURES is None
+    ok = (has512 and os.environ.get("HELIJAX_AVX512", "0") == "1" and nconfig.CPU_FEATURES is None
           and nconfig.CPU_NAME is None)
     if ok:
         nconfig.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
