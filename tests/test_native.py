@@ -163,3 +163,74 @@ def test_float32_agrees_with_float64_on_a_sink():
     err = np.hypot(r64.stderr[0], r32.stderr[0])
     assert np.all(np.abs(r32.exponents[0] - r64.exponents[0]) < 3 * err + 1e-3)
     assert classify(r32, spec.t_measure)[0] == classify(r64, spec.t_measure)[0] == Regime.SINK
+
+
+def test_kernel_runaway_test_matches_regimes_growth():
+    """The in-kernel run-away test (_lanes.runaway) decides as _regimes.growth on random block norms."""
+    from helijax._lanes import runaway
+    from helijax._regimes import DOMINANCE, Z_SIGMA, growth
+
+    rng = np.random.default_rng(7)
+    M, trials = 20, 600
+    m = rng.integers(3, M + 1, trials)
+    i = np.arange(M)
+    # Trends that are linear, accelerating or saturating, under noise from none to overwhelming.
+    shapes = np.stack([i, i**2 / M, np.sqrt(i + 1.0) * M**0.5, np.tanh(i / 3.0) * M])
+    bn = (5.0 + rng.uniform(-1, 3, (trials, 1)) * shapes[np.arange(trials) % 4]
+          + rng.uniform(0, 2, (trials, 1)) ** 3 * rng.standard_normal((trials, M)))
+    bn[i[None, :] >= m[:, None]] = np.nan  # blocks not run (as after an early exit): growth leaves them out
+    want = np.asarray(growth(bn, 0.37)[2])
+    got = np.array([runaway(row, mm, Z_SIGMA, DOMINANCE, 0.5) for row, mm in zip(bn, m)])
+    bad = np.flatnonzero(got != want)
+    assert bad.size == 0, [(int(m[j]), bn[j, :m[j]].tolist()) for j in bad[:3]]
+    assert min(want.sum(), (~want).sum()) > 100  # both outcomes were exercised
+
+
+def test_lane_bits_do_not_depend_on_slot_in_chunk():
+    """The same lanes shifted by 3 and reversed in the batch (other chunks, other slots): equal bits."""
+    L = 11
+    iy = np.linspace(0.2, 0.3, L)
+    spec = hj.Benettin(dt=2e-3, t_transient=2.0, t_measure=4.0, t_renorm=0.1, n_blocks=4)
+
+    def run(order):
+        p = hj.HeliParams(I_x=0.29, I_y=iy[order], I_z=0.236)
+        return hj.lyapunov_batch(hj.vector_field, np.tile(CHAOS_Y0, (len(order), 1)), p, in_axes=hj.batch_axes(p),
+                                 k=3, spec=spec, threads=2)
+
+    base = run(np.arange(L))
+    shifted = run(np.concatenate([[0, 0, 0], np.arange(L)]))
+    rev = run(np.arange(L)[::-1])
+    for name in ("exponents", "final_state", "block_norm", "max_abs"):
+        np.testing.assert_array_equal(getattr(shifted, name)[3:], getattr(base, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(rev, name)[::-1], getattr(base, name), err_msg=name)
+
+
+def test_native_matches_reference_on_a_non_chaotic_run():
+    """A periodic/sink run (no chaos to amplify rounding): native = XLA reference to ~1e-12."""
+    spec = hj.Benettin(dt=2e-3, t_transient=2.0, t_measure=6.0, t_renorm=0.1, n_blocks=4)
+    p = hj.HeliParams(k=18.0, t_on=2.0)  # Table 1, the tanh feedback on from t = 2 s: a stable hover
+    y0 = np.array([0.05, -0.03, 0.1, -0.2, 0.3])
+    ref = hj.lyapunov_spectrum(hj.vector_field, jnp.asarray(y0), p, k=3, dt=spec.dt, t_transient=spec.t_transient,
+                               t_measure=spec.t_measure, t_renorm=spec.t_renorm, n_blocks=spec.n_blocks)
+    nat = hj.lyapunov_batch(hj.vector_field, y0[None], p, k=3, spec=spec, backend="native")
+    np.testing.assert_allclose(nat.exponents[0], ref.exponents, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(nat.final_state[0], ref.final_state, rtol=1e-12, atol=1e-13)
+
+
+def test_kernel_cache_key_follows_template_and_math(monkeypatch):
+    """A kernel's text (whose hash names its cache file) changes with _vecmath, _lanes and the template."""
+    from helijax import _lanes, _vecmath
+
+    def source():
+        return _native._driver_source(1, 1, "float64", [], [], ["v1 = (-y_0)", "y_0, = v1,"],
+                                      ["v2 = (-q_0_0)", "y_0, q_0_0, = y_0, v2,"], ["fmax = abs(y_0)"])
+
+    base = source()
+    assert _native._file_hash(_vecmath) in base and _native._file_hash(_lanes) in base
+    assert _native.TEMPLATE_VERSION in base
+    real = _native._file_hash
+    monkeypatch.setattr(_native, "_file_hash", lambda mod: "0" * 16 if mod is _vecmath else real(mod))
+    assert source() != base
+    monkeypatch.undo()
+    monkeypatch.setattr(_native, "TEMPLATE_VERSION", "lanes-test")
+    assert source() != base
