@@ -38,6 +38,7 @@ import numpy as np
 
 from . import _codegen as cg
 from ._status import Status
+from ._runtime import cpu_cores
 
 #: Early-exit codes per lane (``LyapunovResult.exit``).
 EXIT_NONE, EXIT_SINK, EXIT_UNBOUNDED = 0, 1, 2
@@ -591,10 +592,7 @@ def default_threads() -> int:
     env = os.environ.get("HELIJAX_THREADS")
     if env:
         return max(1, int(env))
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+    return cpu_cores()
 
 
 def _parallel(kern, L: int, threads: int, argv, chunk: int) -> None:

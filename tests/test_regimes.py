@@ -40,15 +40,24 @@ def test_k7_control_tames_the_chaos_from_the_chaotic_state(tmp_path):
     backends take different sides: the XLA run lands mostly on the periodic
     orbit, the native run on a sink). What holds either way is the paper's
     point: none stays chaotic, and the outcome is a sink or a periodic orbit.
+
+    The free orbit from the origin is itself a rounding lottery: with the
+    SIMD native kernel (its own sin/cos, <= 1 ulp from libm) it leaves the
+    chaotic transient for a periodic orbit before 400 s (L1 = 0.013 +- 0.015),
+    while XLA's stays chaotic (L1 = 0.52). Both runs here therefore use one
+    arithmetic, XLA's, so that "chaotic without the feedback, tamed with it"
+    is a statement about one orbit. The ensemble version of this claim, with
+    fractions and intervals, is issue 10's.
     """
     spec = hj.SweepSpec("k7", axes=(hj.Axis.linspace("t_on", 200.0, 205.0, 8),),
-                        params={**SEC34, "k": 7.0, "beta": 10.0}, k=3, t_transient=400.0, t_measure=200.0)
+                        params={**SEC34, "k": 7.0, "beta": 10.0}, k=3, t_transient=400.0, t_measure=200.0,
+                        backend="xla")
     hj.run_sweep(spec, str(tmp_path / "k7.h5"), progress=False)
     regimes = hj.load(str(tmp_path / "k7.h5")).regime.values
     assert set(regimes.tolist()) <= {R.PERIODIC, R.SINK}
     # Without the feedback the same orbit is chaotic over the same window.
     free = hj.lyapunov_batch(hj.vector_field, np.zeros((1, 5)), hj.HeliParams(**SEC34), k=3,
-                             spec=spec.benettin())
+                             spec=spec.benettin(), backend="xla")
     assert free.exponents[0, 0] > 0.3
 
 
