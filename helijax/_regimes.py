@@ -197,3 +197,55 @@ def regime_outputs(result: LyapunovResult,
         hit = close & (regime == Regime.SINK)[..., None]
         attractor = jnp.where(jnp.any(hit, axis=-1), jnp.argmax(hit, axis=-1), -1).astype(jnp.int8)
     return {"regime": regime, "attractor": attractor, "omega_growth": slope, "omega_growth_stderr": slope_se}
+
+
+def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
+    """The regime after the evidence window (``helijax._evidence``), and the evidence flags with CONFLICT set.
+
+    The exponents' zero band cannot tell a torus from a slowly attracting
+    cycle, or a weakly damped spiral from either. Where the exponents say
+    periodic or quasi-periodic (L1 in the band), the orbit decides:
+
+    * amplitude extrapolating to zero (``decaying``): ``sink``;
+    * amplitude still changing after the budget (``converging``): ``undetermined``;
+    * one base frequency and its harmonics: ``periodic``;
+    * two incommensurate base frequencies: ``quasi_periodic`` where L2 is in
+      the band too, else (L2 < 0 says a cycle) ``undetermined``, a conflict;
+    * neither (broadband): ``undetermined``, a conflict.
+
+    A positive L1 stays ``chaotic`` unless the 0-1 test and the spectrum both
+    say regular (K <= 0.5 and a one- or two-base spectrum): then
+    ``undetermined``, a conflict. Points not examined keep their label.
+
+    Arguments:
+        regime: the exponent-based :class:`Regime` codes (:func:`classify`).
+        evidence: the :class:`~helijax._evidence.EvidenceFlag` bits per point.
+
+    Returns ``(regime int8, evidence int16)``. NumPy in, NumPy out.
+    """
+    from ._evidence import EvidenceFlag as E
+
+    reg = np.asarray(regime).astype(np.int8)
+    ev = np.asarray(evidence).astype(np.int16)
+    has = lambda bit: (ev & int(bit)) != 0  # noqa: E731
+    seen = has(E.EXAMINED) & (has(E.ONE_BASE) | has(E.TWO_BASE) | has(E.BROADBAND))
+    banded = seen & ((reg == Regime.PERIODIC) | (reg == Regime.QUASI_PERIODIC))
+    out = reg.copy()
+    conflict = np.zeros(reg.shape, bool)
+    out = np.where(banded & has(E.ONE_BASE), Regime.PERIODIC, out)
+    two_ok = banded & has(E.TWO_BASE) & (reg == Regime.QUASI_PERIODIC)
+    out = np.where(two_ok, Regime.QUASI_PERIODIC, out)
+    bad = banded & ((has(E.TWO_BASE) & (reg == Regime.PERIODIC)) | has(E.BROADBAND))
+    conflict |= bad & ~has(E.DECAYING) & ~has(E.CONVERGING)
+    out = np.where(bad, Regime.UNDETERMINED, out)
+    out = np.where(banded & has(E.CONVERGING), Regime.UNDETERMINED, out)
+    out = np.where(banded & has(E.DECAYING), Regime.SINK, out)
+    chaos_bad = seen & (reg == Regime.CHAOTIC) & ~has(E.CHAOS_01) & (has(E.ONE_BASE) | has(E.TWO_BASE))
+    out = np.where(chaos_bad, Regime.UNDETERMINED, out)
+    conflict |= chaos_bad
+    ev = np.where(conflict, ev | int(E.CONFLICT), ev).astype(np.int16)
+    return out.astype(np.int8), ev
+
+
+#: Exponent labels whose orbits get an evidence window (sinks, run-aways and failures do not).
+NEEDS_EVIDENCE = (Regime.PERIODIC, Regime.QUASI_PERIODIC, Regime.CHAOTIC)

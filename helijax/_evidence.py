@@ -1,0 +1,593 @@
+"""Regime evidence beyond the signs of the exponents: frequencies, amplitude trend, 0-1 test.
+
+The exponents' zero band (3 se + 3/T) cannot tell a 2-torus from a cycle that
+attracts slowly (its L2 of a few 1e-3 /s lies inside the band), nor an orbit
+still spiralling onto a cycle or an equilibrium. This module looks at the
+orbit itself. From each point's final state of the Lyapunov run it integrates
+the state only (no tangents: ~1/(k+1) of the Lyapunov run's cost per step,
+with helijax's own :func:`~helijax._lyapunov.rk4_step`) over an *evidence
+window*, recording one component (the observable, ω_x by default) every
+``sample_steps`` steps, and derives from that series:
+
+* **frequencies**: Laskar's NAFF idea done with an FFT: the strongest peak of
+  the Hann-windowed spectrum, its frequency refined by maximising the windowed
+  Fourier integral (golden section, to ~1e-5 of a bin, far below 1/T), its
+  sinusoid fitted (weighted least squares over all peaks found so far) and
+  subtracted, and again, ``n_peaks`` times. A peak within 2 bins (the Hann
+  main lobe's half-width, 2/T) of a stronger one is unresolved and dropped;
+  one below ``rel_amplitude`` of the strongest is not significant.
+* **structure**: whether every significant peak is ``n f_b`` for one base
+  frequency f_b (a cycle: its fundamental and harmonics) or ``n1 f_a + n2 f_b``
+  for two (a 2-torus), each within ``1/(2T)``: two frequencies closer than that
+  beat over more than twice the window, so no window of length T tells them
+  apart (the tolerance is the resolution, not a tuned number).
+* **amplitude trend**: the half peak-to-peak amplitude of the observable in the
+  window's three thirds, a1, a2, a3. An orbit that converges geometrically
+  (onto a cycle or an equilibrium) has q = (a3-a2)/(a2-a1) in (0, 1), and
+  Aitken's extrapolation a_inf = a3 + (a3-a2) q/(1-q) says where it goes:
+  to zero (decaying onto an equilibrium: a sink whose rate is inside the
+  exponents' zero band) or to a finite amplitude, reached when the remaining
+  change |a_inf - a3| is below ``amp_rtol`` of a3. A change over the window
+  below ``amp_rtol`` is settled outright.
+* **0-1 test** (Gottwald & Melbourne 2004, 2009; modified, regression form):
+  K, the median over ``n_c`` random c in (pi/5, 4pi/5) of the correlation of
+  n with the mean square displacement D_c(n) of the translation variables
+  (p, q), n <= N/10. Its known weakness is oversampling: a finely sampled flow
+  looks smooth at short lags and K drops towards 0 for chaos too. The series
+  is therefore decimated to ``samples_per_period_01`` (4) samples per period of
+  the strongest peak before the test: consecutive samples a quarter turn apart,
+  coarse enough for the test yet leaving ~4 samples per period over the window.
+  (Half a period, with a phase-coherent flow such as Rossler's, aliases into
+  a near-alternating series and K falls to ~0.2.) K is a cross-check only:
+  the rules call a positive L1 chaotic unless K and the spectrum both say regular.
+
+The rules that combine this evidence with the exponents are in
+:func:`helijax._regimes.refine_regime` (and the README).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ._errors import HelijaxError
+from ._lyapunov import rk4_step
+from ._status import Status
+
+
+class EvidenceError(HelijaxError, ValueError):
+    """Bad evidence settings; the message is one line and names the culprit."""
+
+
+class EvidenceFlag(enum.IntFlag):
+    """Bits of the ``regime_evidence`` output: what the evidence window saw (0: not examined)."""
+
+    EXAMINED = 1  # an evidence window was run (the exponent label was periodic, quasi-periodic or chaotic)
+    ONE_BASE = 2  # every significant peak is a harmonic of one base frequency
+    TWO_BASE = 4  # not one base, but every significant peak is an integer combination of two
+    BROADBAND = 8  # neither: no small set of base frequencies explains the spectrum
+    CONVERGING = 16  # the amplitude was still changing at the end of the budget
+    DECAYING = 32  # the amplitude extrapolates to zero: converging onto an equilibrium
+    CHAOS_01 = 64  # the 0-1 test says chaotic (K > K01_CHAOS)
+    CONFLICT = 128  # the evidence contradicts the exponents: the label is undetermined
+
+    @classmethod
+    def flag_attrs(cls) -> dict[str, object]:
+        """CF attributes of a bit-set variable (``flag_masks``, ``flag_meanings``)."""
+        return {"flag_masks": [int(m) for m in cls], "flag_meanings": " ".join(m.name.lower() for m in cls)}
+
+    @classmethod
+    def describe(cls, bits: int) -> str:
+        names = [m.name.lower() for m in cls if int(bits) & int(m)]
+        return "+".join(names) if names else "not examined"
+
+
+#: The 0-1 test's K above which an orbit is chaotic: K tends to 1 for chaos and
+#: to 0 for regular motion as N grows; 0.5 is the midpoint used in the literature.
+K01_CHAOS = 0.5
+#: Largest |n1| + |n2| of a two-base combination, and largest divisor tried for
+#: the one base frequency (the fundamental may be weaker than a harmonic).
+MAX_ORDER_TWO = 6
+MAX_DIVISOR = 3
+#: The largest probability that the peaks fit a one- or two-base structure by
+#: chance (a false alarm) for the structure to count.
+FALSE_MATCH = 1e-3
+
+
+class EvidenceSpec(eqx.Module):
+    """Settings of the evidence window (a frozen spec; see the module docstring).
+
+    Arguments:
+        observable: the index of the state component recorded (0: ω_x for the helicopter).
+        t_window: the length of one evidence window (None: the Lyapunov run's t_measure).
+        budget: the most evidence time, in windows (>= 1): an orbit still converging
+            is run on, window after window, up to ``floor(budget)`` windows.
+        n_samples: samples per window (the FFT length; the sampling step is
+            ``t_window / n_samples`` rounded to whole RK4 steps).
+        n_peaks: spectral peaks extracted per window.
+        rel_amplitude: a peak weaker than this fraction of the strongest is not significant.
+        amp_rtol: the relative amplitude change called settled.
+        n_c: random c values of the 0-1 test.
+        samples_per_period_01: the 0-1 test's sampling, per period of the strongest peak.
+    """
+
+    observable: int = 0
+    t_window: float | None = None
+    budget: float = 4.0
+    n_samples: int = 8192
+    n_peaks: int = 8
+    rel_amplitude: float = 1e-3
+    amp_rtol: float = 1e-2
+    n_c: int = 32
+    samples_per_period_01: float = 4.0
+
+    def __check_init__(self):
+        if isinstance(self.observable, bool) or not isinstance(self.observable, (int, np.integer)) or self.observable < 0:
+            raise EvidenceError(f"observable must be a state component index >= 0, got {self.observable!r}")
+        if self.t_window is not None and not (isinstance(self.t_window, (int, float)) and math.isfinite(self.t_window)
+                                              and self.t_window > 0):
+            raise EvidenceError(f"t_window must be None or a positive number, got {self.t_window!r}")
+        if not (isinstance(self.budget, (int, float)) and not isinstance(self.budget, bool)
+                and math.isfinite(self.budget) and self.budget >= 1):
+            raise EvidenceError(f"budget must be a number >= 1 (evidence windows), got {self.budget!r}")
+        for name, least in (("n_samples", 256), ("n_peaks", 1), ("n_c", 4)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+                raise EvidenceError(f"{name} must be an integer >= {least}, got {v!r}")
+        for name in ("rel_amplitude", "amp_rtol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 < v < 1):
+                raise EvidenceError(f"{name} must be in (0, 1), got {v!r}")
+        if not (isinstance(self.samples_per_period_01, (int, float)) and self.samples_per_period_01 > 0):
+            raise EvidenceError(f"samples_per_period_01 must be positive, got {self.samples_per_period_01!r}")
+
+    def check_state(self, n: int, names: tuple[str, ...] | None = None) -> None:
+        """A one-line error unless the observable is a component of an n-state."""
+        if self.observable >= n:
+            what = f" {names}" if names else ""
+            raise EvidenceError(f"unknown observable {self.observable}: the state has {n} components{what}")
+
+    def window(self, t_measure: float) -> float:
+        return float(self.t_window if self.t_window is not None else t_measure)
+
+    def sample_steps(self, t_measure: float, dt: float) -> int:
+        """RK4 steps between samples (>= 1)."""
+        return max(1, round(self.window(t_measure) / self.n_samples / dt))
+
+    @property
+    def max_windows(self) -> int:
+        return int(math.floor(self.budget))
+
+
+def observable_index(observable: int | str, names: tuple[str, ...]) -> int:
+    """The index of an observable given by name (e.g. ``"omega_x"``) or index; one-line error if unknown."""
+    if isinstance(observable, str):
+        if observable not in names:
+            from ._model import did_you_mean
+
+            raise EvidenceError(f"unknown observable {observable!r}{did_you_mean(observable, names)}; "
+                                f"choose from {names}")
+        return names.index(observable)
+    if isinstance(observable, bool) or not isinstance(observable, (int, np.integer)) or not 0 <= observable < len(names):
+        raise EvidenceError(f"unknown observable {observable!r}: choose a component of {names}")
+    return int(observable)
+
+
+# --- the window: state-only RK4, a decimated observable ------------------------------
+
+
+def record(f: Callable, y0: Float[Array, " n"], args: Any, t0: Float[Array, ""], dt: float, sample_steps: int,
+           n_samples: int, observable: int):
+    """Integrate ``dy/dt = f(t, y, args)`` from ``(t0, y0)`` and record ``y[observable]`` every ``sample_steps``.
+
+    Arguments:
+        f: the vector field.
+        y0: the start state (the Lyapunov run's final state).
+        args: the field's parameters.
+        t0: the start time (the field may depend on time).
+        dt: the RK4 step (the Lyapunov run's).
+        sample_steps: steps between samples.
+        n_samples: how many samples.
+        observable: the component recorded.
+
+    Returns ``(series (n_samples,), final state, status)``; a lane that fails is
+    frozen at its last good state and its later samples are NaN. Jittable, vmappable.
+    """
+    dtv = jnp.asarray(dt, y0.dtype)
+
+    def sample(carry, _):
+        y, i, status = carry
+        y_new = jax.lax.fori_loop(0, sample_steps, lambda j, u: rk4_step(f, t0 + (i + j) * dtv, u, args, dtv), y)
+        bad = ~jnp.all(jnp.isfinite(y_new))
+        status = jnp.where((status == Status.OK) & bad, Status.NONFINITE, status)
+        ok = status == Status.OK
+        y_out = jnp.where(ok, y_new, y)
+        return (y_out, i + sample_steps, status), jnp.where(ok, y_new[observable], jnp.nan)
+
+    (y, _, status), series = jax.lax.scan(sample, (y0, jnp.asarray(0), jnp.asarray(Status.OK, jnp.int32)), None,
+                                          length=n_samples)
+    return series, y, status
+
+
+# --- frequencies --------------------------------------------------------------------
+
+
+def _golden_max(g, lo, hi, iters: int = 28):
+    """The argmax of a unimodal g on [lo, hi] by golden-section search."""
+    r = (math.sqrt(5.0) - 1.0) / 2.0
+
+    def body(_, s):
+        a, b = s
+        c, d = b - r * (b - a), a + r * (b - a)
+        left = g(c) > g(d)
+        return jnp.where(left, a, c), jnp.where(left, d, b)
+
+    a, b = jax.lax.fori_loop(0, iters, body, (lo, hi))
+    return 0.5 * (a + b)
+
+
+def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude: float):
+    """The strongest ``n_peaks`` frequencies of a sampled series, refined far below 1/T (NAFF-style).
+
+    Arguments:
+        x: the series, equally spaced by ``dt_s``; NaN anywhere gives all-NaN.
+        dt_s: the sampling step.
+        n_peaks: how many peaks.
+        rel_amplitude: peaks weaker than this fraction of the strongest are not significant.
+
+    Returns ``(freq (n_peaks,) in cycles per time unit, amplitude (n_peaks,), significant (n_peaks,))``,
+    strongest first. Jittable, vmappable.
+    """
+    m = x.shape[-1]
+    T = m * dt_s
+    t = jnp.arange(m) * dt_s
+    w = 0.5 - 0.5 * jnp.cos(2 * jnp.pi * jnp.arange(m) / m)  # Hann
+    finite = jnp.all(jnp.isfinite(x))
+    x = jnp.where(finite, x, 0.0)
+    x = x - jnp.sum(w * x) / jnp.sum(w)
+    df = 1.0 / T
+
+    def dtft(r, fr):
+        ph = 2 * jnp.pi * fr * t
+        return jnp.sum(w * r * jnp.cos(ph)) ** 2 + jnp.sum(w * r * jnp.sin(ph)) ** 2
+
+    def fit(fs, used):
+        # Weighted least squares of x on cos/sin of the frequencies found (Gram-Schmidt of NAFF).
+        ph = 2 * jnp.pi * fs[None, :] * t[:, None]
+        B = jnp.concatenate([jnp.cos(ph), jnp.sin(ph)], axis=1) * jnp.concatenate([used, used])[None, :]
+        G = (B * w[:, None]).T @ B
+        G = G + jnp.diag(1.0 - jnp.concatenate([used, used]))
+        c = jnp.linalg.solve(G, (B * w[:, None]).T @ x)
+        return c, B @ c
+
+    def step(k, s):
+        fs, used, r = s
+        P = jnp.abs(jnp.fft.rfft(w * r)) ** 2
+        P = P.at[:2].set(0.0)  # the mean's leakage
+        j = jnp.clip(jnp.argmax(P), 1, P.shape[0] - 2)
+        la, lb, lc = jnp.log(P[j - 1] + 1e-300), jnp.log(P[j] + 1e-300), jnp.log(P[j + 1] + 1e-300)
+        den = la - 2 * lb + lc
+        off = jnp.where(den < 0, 0.5 * (la - lc) / den, 0.0)
+        f0 = (j + jnp.clip(off, -0.5, 0.5)) * df
+        fr = _golden_max(lambda u: dtft(r, u), f0 - 0.5 * df, f0 + 0.5 * df)
+        # Unresolved: within the Hann main lobe's half-width (2 bins) of a peak already found.
+        near = jnp.any(used * (jnp.abs(fs - fr) < 2 * df) > 0)
+        fs = fs.at[k].set(fr)
+        used = used.at[k].set(1.0)
+        _, model = fit(fs, used)
+        return fs, used, x - model, near
+
+    def loop(k, s):
+        fs, used, r, nearv = s
+        fs2, used2, r2, near = step(k, (fs, used, r))
+        return fs2, used2, r2, nearv.at[k].set(near)
+
+    fs0 = jnp.zeros(n_peaks)
+    fs, used, _, near = jax.lax.fori_loop(0, n_peaks, loop, (fs0, jnp.zeros(n_peaks), x, jnp.zeros(n_peaks, bool)))
+    c, _ = fit(fs, used)
+    amp = jnp.sqrt(c[:n_peaks] ** 2 + c[n_peaks:] ** 2)
+    significant = (amp >= rel_amplitude * jnp.max(amp)) & ~near & (fs > 2 * df) & (fs < 0.5 / dt_s - 2 * df) & finite
+    order = jnp.argsort(-jnp.where(significant, amp, -1.0))
+    nan = jnp.asarray(jnp.nan, fs.dtype)
+    return (jnp.where(significant, fs, nan)[order], jnp.where(significant, amp, nan)[order], significant[order])
+
+
+def base_structure(freq: Float[Array, " p"], significant: Bool[Array, " p"], tol: float):
+    """Whether the significant peaks are harmonics of one base frequency, or combinations of two.
+
+    Arguments:
+        freq: peak frequencies (NaN where not significant).
+        significant: which peaks count.
+        tol: the matching tolerance (``1/(2T)``: see the module docstring).
+
+    Returns ``(one, two, bases (2,))``: ``one`` when every peak is ``n f_b``
+    (n >= 1) for some f_b = f_i / d, d <= MAX_DIVISOR; ``two`` when every peak
+    is ``n1 f_a + n2 f_b`` with |n1| + |n2| <= MAX_ORDER_TWO for two peaks f_a,
+    f_b whose ratio is not such a harmonic relation. ``bases`` are the base
+    frequencies found (NaN where none). Jittable, vmappable.
+    """
+    p = freq.shape[-1]
+    fz = jnp.where(significant, freq, 0.0)
+    # One base: candidates f_i / d.
+    d = jnp.arange(1, MAX_DIVISOR + 1)
+    cand = (fz[:, None] / d[None, :]).reshape(-1)
+    cand_ok = jnp.repeat(significant, MAX_DIVISOR)
+    n = jnp.round(fz[None, :] / jnp.where(cand > 0, cand, 1.0)[:, None])
+    fits = (jnp.abs(fz[None, :] - n * cand[:, None]) <= tol) & (n >= 1)
+    # A match must not be chance: a random frequency falls within tol of some
+    # harmonic of b with probability 2 tol / b, so the peaks beyond the base
+    # are explained by chance with probability (2 tol / b)^(peaks - 1), which
+    # must stay below FALSE_MATCH (a dense comb of tiny bases fits anything).
+    nsig = jnp.sum(significant)
+    chance1 = jnp.minimum(2 * tol / jnp.where(cand > 0, cand, 1.0), 1.0) ** jnp.maximum(nsig - 1, 0)
+    fits_all = jnp.all(fits | ~significant[None, :], axis=1) & cand_ok & (cand > 2 * tol) & ((nsig <= 1) | (chance1 <= FALSE_MATCH))
+    # Prefer the largest base that explains everything (the fundamental, not a subharmonic).
+    best = jnp.argmax(jnp.where(fits_all, cand, -1.0))
+    one = jnp.any(fits_all)
+    base1 = jnp.where(one, cand[best], jnp.nan)
+    # Two bases: pairs of peaks.
+    o = MAX_ORDER_TWO
+    n1, n2 = np.meshgrid(np.arange(-o, o + 1), np.arange(-o, o + 1), indexing="ij")
+    keep = (np.abs(n1) + np.abs(n2) <= o) & ((n1 != 0) | (n2 != 0))
+    n1, n2 = jnp.asarray(n1[keep]), jnp.asarray(n2[keep])
+    ia, ib = np.triu_indices(p, 1)
+    fa, fb = fz[ia], fz[ib]
+    pair_ok = significant[ia] & significant[ib]
+    combo = n1[None, :] * fa[:, None] + n2[None, :] * fb[:, None]  # (pairs, combos)
+    hit = jnp.abs(fz[None, None, :] - combo[:, :, None]) <= tol  # (pairs, combos, peaks)
+    explained = jnp.all(jnp.any(hit, axis=1) | ~significant[None, :], axis=1)
+    # The pair must be independent: f_b is not (nearly) a rational with small terms of f_a.
+    ra = jnp.round(jnp.outer(jnp.arange(1, o + 1), fb / jnp.where(fa > 0, fa, 1.0)))  # (o, pairs)
+    dep = jnp.any(jnp.abs(jnp.arange(1, o + 1)[:, None] * fb[None, :] - ra * fa[None, :]) <= tol, axis=0)
+    # Chance, as for one base: the combinations that fall in (0, f_max] cover
+    # a fraction (their count x 2 tol / f_max) of the band; the peaks beyond
+    # the two bases must not all land on them by chance.
+    fmax = jnp.max(fz)
+    ncomb = jnp.sum((combo > 0) & (combo <= fmax + tol), axis=1)
+    chance2 = jnp.minimum(ncomb * 2 * tol / jnp.where(fmax > 0, fmax, 1.0), 1.0) ** jnp.maximum(nsig - 2, 0)
+    good = explained & pair_ok & ~dep & ((nsig <= 2) | (chance2 <= FALSE_MATCH))
+    two = ~one & jnp.any(good)
+    bi = jnp.argmax(good)
+    bases = jnp.where(one, jnp.stack([base1, jnp.nan]), jnp.where(two, jnp.stack([fa[bi], fb[bi]]), jnp.nan))
+    return one, two, bases
+
+
+# --- amplitude trend -----------------------------------------------------------------
+
+
+def amplitude_trend(x: Float[Array, " m"], amp_rtol: float):
+    """Whether the oscillation's amplitude has settled, is converging, or decays to zero.
+
+    Arguments:
+        x: the series over the window.
+        amp_rtol: the relative change called settled.
+
+    Returns ``(converging, decaying, a3, a_inf)``: the last third's half
+    peak-to-peak amplitude and Aitken's extrapolation of the thirds
+    (see the module docstring). Jittable, vmappable.
+    """
+    m = x.shape[-1]
+    h = m // 3
+    thirds = jnp.stack([x[:h], x[h:2 * h], x[2 * h:3 * h]])
+    a = 0.5 * (jnp.max(thirds, axis=1) - jnp.min(thirds, axis=1))
+    a1, a2, a3 = a[0], a[1], a[2]
+    d1, d2 = a2 - a1, a3 - a2
+    changed = jnp.abs(a3 - a1) > amp_rtol * jnp.maximum(a3, a1)
+    geometric = (d1 * d2 > 0) & (jnp.abs(d2) < jnp.abs(d1))
+    q = jnp.where(geometric, d2 / jnp.where(d1 != 0, d1, 1.0), 0.0)
+    a_inf = jnp.where(geometric, a3 + d2 * q / (1.0 - q), jnp.nan)
+    decaying = changed & geometric & (d2 < 0) & (a_inf <= amp_rtol * a1)
+    remaining = jnp.abs(a_inf - a3) > amp_rtol * a3
+    converging = changed & ~decaying & (~geometric | remaining)
+    return converging, decaying, a3, a_inf
+
+
+# --- the 0-1 test --------------------------------------------------------------------
+
+
+def zero_one_test(x: Float[Array, " m"], stride: Int[Array, ""], cs: Float[Array, " c"]) -> Float[Array, ""]:
+    """Gottwald and Melbourne's 0-1 test for chaos (modified, regression form): K in about [0, 1].
+
+    Arguments:
+        x: the series.
+        stride: use every ``stride``-th sample (the test's sampling; >= 1).
+        cs: the c values, random in (pi/5, 4pi/5); K is the median over them.
+
+    Jittable, vmappable.
+    """
+    m = x.shape[-1]
+    stride = jnp.maximum(stride, 1)
+    N = m // stride
+    j = jnp.arange(m)
+    idx = jnp.minimum(j * stride, m - 1)
+    inside = j < N
+    phi = jnp.where(inside, x[idx], 0.0)
+    Nf = N.astype(x.dtype)
+    phi = jnp.where(inside, phi - jnp.sum(phi) / Nf, 0.0)
+    ncut = jnp.maximum(N // 10, 3)
+    nmax = m // 10
+    ns = jnp.arange(1, nmax + 1)
+    nmask = ns <= ncut
+    L = 1 << (2 * m - 1).bit_length()
+
+    def one_c(c):
+        p = jnp.cumsum(phi * jnp.cos(c * (j + 1)))
+        q = jnp.cumsum(phi * jnp.sin(c * (j + 1)))
+        p, q = jnp.where(inside, p, 0.0), jnp.where(inside, q, 0.0)
+        # M(n) = mean_{k < N-n} |z_{k+n} - z_k|^2, with the cross term an autocorrelation (FFT).
+        def msd(u):
+            s2 = jnp.cumsum(u**2)
+            tot = s2[-1]
+            head = s2[jnp.clip(N - ns - 1, 0, m - 1)]  # sum_{k < N-n} u_k^2
+            tail = tot - s2[jnp.clip(ns - 1, 0, m - 1)]  # sum_{k >= n} u_k^2
+            U = jnp.fft.rfft(u, L)
+            ac = jnp.fft.irfft(U * jnp.conj(U), L)[ns]
+            return head + tail - 2 * ac
+
+        cnt = jnp.maximum(Nf - ns, 1.0)
+        M = (msd(p) + msd(q)) / cnt
+        E = jnp.sum(phi) / Nf  # zero after centring; kept for the formula
+        D = M - E**2 * (1 - jnp.cos(ns * c)) / (1 - jnp.cos(c))
+        w = nmask.astype(x.dtype)
+        k = jnp.sum(w)
+        nm = jnp.sum(w * ns) / k
+        Dm = jnp.sum(w * D) / k
+        cov = jnp.sum(w * (ns - nm) * (D - Dm))
+        var = jnp.sqrt(jnp.sum(w * (ns - nm) ** 2) * jnp.sum(w * (D - Dm) ** 2))
+        return jnp.where(var > 0, cov / var, 0.0)
+
+    return jnp.median(jax.vmap(one_c)(cs))
+
+
+def c_values(n_c: int) -> np.ndarray:
+    """The 0-1 test's c values: random in (pi/5, 4pi/5), avoiding resonances near 0 and pi; fixed seed."""
+    return np.random.default_rng(20261214).uniform(np.pi / 5, 4 * np.pi / 5, n_c)
+
+
+def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str, Array]:
+    """The evidence of one window's series (see the module docstring). Jittable, vmappable."""
+    m = x.shape[-1]
+    T = m * dt_s
+    freq, amp, sig = frequencies(x, dt_s, spec.n_peaks, spec.rel_amplitude)
+    one, two, bases = base_structure(freq, sig, 0.5 / T)
+    conv, dec, a3, a_inf = amplitude_trend(x, spec.amp_rtol)
+    f1 = jnp.where(sig[0], freq[0], 1.0 / T)
+    stride = jnp.maximum(jnp.round(1.0 / (f1 * dt_s * spec.samples_per_period_01)), 1).astype(jnp.int32)
+    k01 = zero_one_test(x, stride, jnp.asarray(c_values(spec.n_c), x.dtype))
+    finite = jnp.all(jnp.isfinite(x))
+    return {"frequency": freq, "amplitude": amp, "base_frequency": bases, "one_base": one & finite,
+            "two_base": two & finite, "converging": conv & finite, "decaying": dec & finite,
+            "amplitude_end": a3, "amplitude_limit": a_inf, "k01": jnp.where(finite, k01, jnp.nan),
+            "finite": finite}
+
+
+# --- the batch driver ------------------------------------------------------------------
+
+_cache: dict[Any, Callable] = {}
+
+
+def _window_fn(f, spec: EvidenceSpec, dt: float, sample_steps: int, in_axes, args_tree):
+    key = (f, spec, float(dt), sample_steps, str(in_axes), args_tree)
+    fn = _cache.get(key)
+    if fn is None:
+        dt_s = sample_steps * dt
+
+        def one(y, a, t0):
+            x, y_end, status = record(f, y, a, t0, dt, sample_steps, spec.n_samples, spec.observable)
+            return analyse(x, dt_s, spec), y_end, status
+
+        fn = _cache[key] = jax.jit(jax.vmap(one, in_axes=(0, in_axes, 0)))
+    return fn
+
+
+def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Float[Array, " b"], dt: float,
+                   t_measure: float, spec: EvidenceSpec, *, in_axes: Any = None, lanes: Int[Array, " l"] | None = None,
+                   ) -> dict[str, np.ndarray]:
+    """The evidence of each lane's orbit, from its state at the end of the Lyapunov run (see the module docstring).
+
+    Arguments:
+        f: the vector field.
+        y_end: the Lyapunov runs' final states (b, n).
+        args: the field's parameters, batched along ``in_axes``.
+        t_end: the time of each final state.
+        dt: the RK4 step the Lyapunov run used.
+        t_measure: its measuring time (the default window length).
+        spec: the :class:`EvidenceSpec`.
+        in_axes: the batch axes of ``args`` (as for ``jax.vmap``).
+        lanes: the lanes that need evidence (default: all); the others get
+            NaN frequencies and ``flags = 0``.
+
+    An orbit still converging after a window is run on from where it ended,
+    up to ``spec.max_windows`` windows; the last window's evidence counts.
+    Returns NumPy arrays per lane: ``frequency``, ``amplitude`` (n_peaks),
+    ``base_frequency`` (2), ``flags`` (:class:`EvidenceFlag` without the
+    exponent-dependent CONFLICT bit), ``converging``, ``k01``, ``t_evidence``.
+    """
+    from ._engine import _take, bucket
+
+    y_end = np.asarray(y_end, float)
+    b, n = y_end.shape
+    spec.check_state(n)
+    P = spec.n_peaks
+    out = {"frequency": np.full((b, P), np.nan), "amplitude": np.full((b, P), np.nan),
+           "base_frequency": np.full((b, 2), np.nan), "flags": np.zeros(b, np.int16),
+           "converging": np.zeros(b, bool), "k01": np.full(b, np.nan), "t_evidence": np.zeros(b)}
+    todo = np.arange(b) if lanes is None else np.asarray(lanes, int)
+    if todo.size == 0:
+        return out
+    steps = spec.sample_steps(t_measure, dt)
+    t_win = steps * spec.n_samples * dt
+    fn = _window_fn(f, spec, dt, steps, in_axes, jax.tree_util.tree_structure(args))
+    y = y_end.copy()
+    t = np.asarray(t_end, float) + np.zeros(b)
+    for _ in range(spec.max_windows):
+        idx = todo[bucket(len(todo))]
+        ev, y_new, status = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
+        ev = {k: np.asarray(v)[:len(todo)] for k, v in ev.items()}
+        y[todo] = np.asarray(y_new)[:len(todo)]
+        t[todo] += t_win
+        out["t_evidence"][todo] += t_win
+        ok = (np.asarray(status)[:len(todo)] == Status.OK) & ev["finite"]
+        for k in ("frequency", "amplitude", "base_frequency", "k01"):
+            out[k][todo] = ev[k]
+        fl = np.full(len(todo), int(EvidenceFlag.EXAMINED), np.int16)
+        fl |= np.where(ev["one_base"], int(EvidenceFlag.ONE_BASE), 0).astype(np.int16)
+        fl |= np.where(ev["two_base"], int(EvidenceFlag.TWO_BASE), 0).astype(np.int16)
+        fl |= np.where(~ev["one_base"] & ~ev["two_base"] & ok, int(EvidenceFlag.BROADBAND), 0).astype(np.int16)
+        fl |= np.where(ev["converging"], int(EvidenceFlag.CONVERGING), 0).astype(np.int16)
+        fl |= np.where(ev["decaying"], int(EvidenceFlag.DECAYING), 0).astype(np.int16)
+        fl |= np.where(ev["k01"] > K01_CHAOS, int(EvidenceFlag.CHAOS_01), 0).astype(np.int16)
+        out["flags"][todo] = fl
+        out["converging"][todo] = ev["converging"]
+        todo = todo[ev["converging"] & ok]
+        if todo.size == 0:
+            break
+    return out
+
+
+def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: EvidenceSpec | None = None,
+                         in_axes: Any = None, t0: float = 0.0) -> dict[str, np.ndarray]:
+    """The regime of each point of a Lyapunov result, decided with the evidence of its orbit.
+
+    Arguments:
+        f: the vector field the result was computed for.
+        result: a batched :class:`~helijax.LyapunovResult` (lanes first), k >= 2.
+        args: the field's parameters, batched along ``in_axes``.
+        spec: the :class:`EvidenceSpec` (default settings if None).
+        in_axes: the batch axes of ``args``.
+        t0: the Lyapunov run's initial time.
+
+    Only points whose exponent label is periodic, quasi-periodic or chaotic
+    get an evidence window. Returns NumPy arrays per point: ``regime``
+    (after :func:`helijax._regimes.refine_regime`), ``regime_exponents`` (before),
+    ``regime_evidence`` (:class:`EvidenceFlag` bits), ``frequency`` (n_peaks,
+    in cycles per time unit: Hz for the helicopter), ``amplitude``,
+    ``base_frequency`` (2), ``converging``, ``k01`` and ``t_measure_used``
+    (the Lyapunov run's measured time plus the evidence windows run).
+    """
+    from ._regimes import NEEDS_EVIDENCE, classify, refine_regime
+
+    spec = spec or EvidenceSpec()
+    r = result
+    b = r.benettin
+    y_end = np.asarray(r.final_state, float)
+    if y_end.ndim != 2:
+        raise EvidenceError(f"result must be batched (lanes, n), got final_state of shape {y_end.shape}")
+    spec.check_state(y_end.shape[1])
+    reg0 = np.asarray(classify(r))
+    need = np.isin(reg0, [int(x) for x in NEEDS_EVIDENCE]) & (np.asarray(r.status) == Status.OK)
+    t_end = np.full(len(y_end), t0 + b.t_transient + b.t_measure)
+    ev = evidence_batch(f, y_end, args, t_end, b.dt, b.t_measure, spec, in_axes=in_axes, lanes=np.flatnonzero(need))
+    reg, flags = refine_regime(reg0, ev["flags"])
+    used = np.asarray(r.blocks_used) * b.t_block + ev["t_evidence"]
+    return {"regime": reg, "regime_exponents": reg0, "regime_evidence": flags, "frequency": ev["frequency"],
+            "amplitude": ev["amplitude"], "base_frequency": ev["base_frequency"], "converging": ev["converging"],
+            "k01": ev["k01"], "t_measure_used": used}

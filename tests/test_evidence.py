@@ -1,0 +1,183 @@
+"""Regime evidence (helijax._evidence) on systems whose answer is known analytically.
+
+All six test systems run as lanes of ONE batch through one vector field (a
+``lax.switch`` on the lane's case index), so the Lyapunov kernel and the
+evidence window compile once: the whole module takes seconds, not minutes.
+Each lane pads its state to 6 components; the padding decays at rate 1,
+below every exponent that matters here, so L1 and L2 are the system's own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax._evidence import (EvidenceError, EvidenceFlag, EvidenceSpec, base_structure, frequencies,
+                               observable_index, regime_with_evidence)
+from helijax._regimes import Regime, refine_regime
+
+GOLD = (1 + math.sqrt(5)) / 2
+MU = 0.002
+
+
+def _torus(y):
+    # A damped oscillator x'' + 0.5 x' + 4 x = c1 + c2 forced by two attracting
+    # unit cycles at 1 and GOLD rad/s: exponents 0, 0 (the two phases), the
+    # rest negative; x carries both frequencies: a 2-torus.
+    x, v, c1, s1, c2, s2 = y
+    r1, r2 = c1 * c1 + s1 * s1, c2 * c2 + s2 * s2
+    return jnp.stack([v, -0.5 * v - 4 * x + c1 + c2, c1 - s1 - r1 * c1, s1 + c1 - r1 * s1,
+                      c2 - GOLD * s2 - r2 * c2, s2 + GOLD * c2 - r2 * s2])
+
+
+def _hopf_mu(mu):
+    # Supercritical Hopf normal form z' = (mu + i) z - |z|^2 z: a cycle of radius
+    # sqrt(mu) attracting at rate 2 mu (0.004 /s at mu = 0.002), inside the zero band (3/500 s).
+    def f(y):
+        x, v = y[0], y[1]
+        r = x * x + v * v
+        return jnp.concatenate([jnp.stack([mu * x - v - r * x, mu * v + x - r * v]), -y[2:]])
+    return f
+
+
+_hopf, _hopf_slow = _hopf_mu(MU), _hopf_mu(MU / 2)
+
+
+def _damped(y):
+    # x'' + 0.01 x' + x = 0: a sink whose exponents, -0.005 (twice), lie inside the zero band.
+    return jnp.concatenate([jnp.stack([y[1], -0.01 * y[1] - y[0]]), -y[2:]])
+
+
+def _lorenz(y):
+    x, u, z = y[0], y[1], y[2]
+    return jnp.concatenate([jnp.stack([10 * (u - x), x * (28 - z) - u, x * u - 8 / 3 * z]), -y[3:]])
+
+
+def _rossler(y):
+    x, u, z = y[0], y[1], y[2]
+    return jnp.concatenate([jnp.stack([-u - z, x + 0.2 * u, 0.2 + z * (x - 5.7)]), -y[3:]])
+
+
+CASES = {  # name: (field, y0, expected regime)
+    "torus": (_torus, [1.0, 0, 1, 0, 1, 0], Regime.QUASI_PERIODIC),
+    "hopf_far": (_hopf, [0.1, 0, 0, 0, 0, 0], Regime.PERIODIC),
+    # mu = 0.001 from r = 0.1: 13 % above the cycle after 700 s, 4 % after one
+    # window, 0.5 % after three: it is run on until it settles.
+    "hopf_slow": (_hopf_slow, [0.1, 0, 0, 0, 0, 0], Regime.PERIODIC),
+    "damped": (_damped, [1.0, 0, 0, 0, 0, 0], Regime.SINK),
+    "lorenz": (_lorenz, [1.0, 1, 1, 0, 0, 0], Regime.CHAOTIC),
+    "rossler": (_rossler, [1.0, 1, 1, 0, 0, 0], Regime.CHAOTIC),
+}
+NAMES = list(CASES)
+FIELDS = [c[0] for c in CASES.values()]
+
+
+def field(t, y, case):
+    return jax.lax.switch(case, FIELDS, y)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    y0 = np.array([c[1] for c in CASES.values()], float)
+    cases = np.arange(len(CASES), dtype=np.int32)
+    r = hj.lyapunov_batch(field, y0, cases, in_axes=0, k=2, backend="xla")
+    out = regime_with_evidence(field, r, cases, in_axes=0)
+    return r, out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_known_systems_get_their_regime_with_default_settings(runs, name):
+    _, out = runs
+    i = NAMES.index(name)
+    got = Regime(int(out["regime"][i]))
+    assert got == CASES[name][2], (name, got.name, EvidenceFlag.describe(out["regime_evidence"][i]),
+                                   out["frequency"][i], out["k01"][i])
+
+
+def test_the_exponents_alone_cannot_tell_these_apart(runs):
+    """The reason for the evidence: by the zero band, the slow cycle and the weak sink look like tori."""
+    _, out = runs
+    before = {n: Regime(int(out["regime_exponents"][i])) for i, n in enumerate(NAMES)}
+    assert before["hopf_far"] == Regime.QUASI_PERIODIC
+    assert before["damped"] == Regime.QUASI_PERIODIC
+
+
+def test_frequencies_are_the_analytic_ones(runs):
+    _, out = runs
+    f = out["frequency"]
+    # The torus: 1/(2 pi) and GOLD/(2 pi) Hz, to far better than 1/T (T ~ 500 s: 2e-3 Hz).
+    tor = np.sort(f[NAMES.index("torus")][np.isfinite(f[NAMES.index("torus")])])
+    np.testing.assert_allclose(tor, [1 / (2 * np.pi), GOLD / (2 * np.pi)], atol=2e-5)
+    # The Hopf cycle turns at exactly 1 rad/s (theta' = 1 in the normal form).
+    np.testing.assert_allclose(out["base_frequency"][NAMES.index("hopf_far"), 0], 1 / (2 * np.pi), atol=2e-5)
+    # The damped oscillator: sqrt(1 - 0.005^2) / (2 pi).
+    np.testing.assert_allclose(out["base_frequency"][NAMES.index("damped"), 0],
+                               math.sqrt(1 - 0.005**2) / (2 * np.pi), atol=2e-5)
+
+
+def test_a_cycle_reached_late_is_run_on_and_the_budget_matters(runs):
+    """At mu = 0.001 the cycle is still 4 % away after the first window: the window is repeated."""
+    r, out = runs
+    i, j = NAMES.index("hopf_slow"), NAMES.index("torus")
+    assert out["t_measure_used"][i] > out["t_measure_used"][j] + 400  # at least one more window
+    assert out["t_measure_used"][i] <= 500 + 4 * 500 + 1  # within the budget of 4 windows
+    assert not out["converging"][i]
+    cases = np.array([i], np.int32)
+    one = jax.tree_util.tree_map(lambda x: x[i:i + 1], r)
+    short = regime_with_evidence(field, one, cases, in_axes=0, spec=EvidenceSpec(budget=1))
+    assert short["converging"][0] and Regime(int(short["regime"][0])) == Regime.UNDETERMINED
+    assert short["regime_evidence"][0] & EvidenceFlag.CONVERGING
+
+
+def test_refine_rules_on_flag_combinations():
+    E, R = EvidenceFlag, Regime
+    ex = int(E.EXAMINED)
+    reg = [R.QUASI_PERIODIC, R.PERIODIC, R.QUASI_PERIODIC, R.CHAOTIC, R.CHAOTIC, R.SINK]
+    ev = [ex | E.ONE_BASE, ex | E.TWO_BASE, ex | E.BROADBAND, ex | E.ONE_BASE, ex | E.BROADBAND, 0]
+    out, flags = refine_regime(np.array(reg), np.array([int(e) for e in ev]))
+    assert [R(int(c)) for c in out] == [R.PERIODIC, R.UNDETERMINED, R.UNDETERMINED, R.UNDETERMINED, R.CHAOTIC,
+                                        R.SINK]
+    assert [bool(f & E.CONFLICT) for f in flags] == [False, True, True, True, False, False]
+
+
+def test_base_structure_on_exact_spectra():
+    tol = 0.5 / 500
+    sig = np.array([True, True, True, True, False])
+    f0 = 0.3
+    one, two, bases = base_structure(jnp.array([f0, 2 * f0, 3 * f0, 5 * f0, np.nan]), jnp.array(sig), tol)
+    assert bool(one) and not bool(two)
+    np.testing.assert_allclose(bases[0], f0)
+    fa, fb = 0.3, 0.3 * GOLD
+    one, two, bases = base_structure(jnp.array([fa, fb, fa + fb, fb - fa, np.nan]), jnp.array(sig), tol)
+    assert not bool(one) and bool(two)
+
+
+def test_frequency_refinement_beats_the_resolution():
+    dt_s, m = 0.06, 8192
+    t = np.arange(m) * dt_s
+    f1, f2 = 0.2371, 0.2371 * math.sqrt(2)
+    x = np.cos(2 * np.pi * f1 * t + 0.3) + 0.2 * np.sin(2 * np.pi * f2 * t)
+    fr, amp, sig = frequencies(jnp.asarray(x), dt_s, 4, 1e-3)
+    assert int(np.sum(sig)) == 2
+    np.testing.assert_allclose(np.asarray(fr[:2]), [f1, f2], atol=1e-3 / (m * dt_s))
+    np.testing.assert_allclose(np.asarray(amp[:2]), [1.0, 0.2], rtol=1e-3)
+
+
+@pytest.mark.parametrize("kw, culprit", [({"observable": -1}, "observable"), ({"budget": 0.5}, "budget"),
+                                          ({"n_samples": 10}, "n_samples")])
+def test_bad_settings_get_a_one_line_error(kw, culprit):
+    with pytest.raises(EvidenceError, match=culprit) as exc:
+        EvidenceSpec(**kw)
+    assert "\n" not in str(exc.value)
+
+
+def test_unknown_observable_is_refused_before_any_run():
+    with pytest.raises(EvidenceError, match="unknown observable 'omega_q'.*omega_x"):
+        observable_index("omega_q", hj.STATE_NAMES)
+    with pytest.raises(EvidenceError, match="unknown observable 7"):
+        EvidenceSpec(observable=7).check_state(5)
