@@ -21,8 +21,8 @@ window*, recording one component (the observable, ω_x by default) every
   for two (a 2-torus), each within ``1/(2T)``: two frequencies closer than that
   beat over more than twice the window, so no window of length T tells them
   apart (the tolerance is the resolution, not a tuned number).
-* **amplitude trend**: the half peak-to-peak amplitude of the observable in the
-  window's three thirds, a1, a2, a3. An orbit that converges geometrically
+* **amplitude trend**: the amplitude of the strongest line (its Hann-windowed
+  projection) in the window's three thirds, a1, a2, a3. An orbit that converges geometrically
   (onto a cycle or an equilibrium) has q = (a3-a2)/(a2-a1) in (0, 1), and
   Aitken's extrapolation a_inf = a3 + (a3-a2) q/(1-q) says where it goes:
   to zero (decaying onto an equilibrium: a sink whose rate is inside the
@@ -99,7 +99,7 @@ MAX_ORDER_TWO = 6
 MAX_DIVISOR = 3
 #: The largest probability that the peaks fit a one- or two-base structure by
 #: chance (a false alarm) for the structure to count.
-FALSE_MATCH = 1e-3
+FALSE_MATCH = 1e-2
 
 
 class EvidenceSpec(eqx.Module):
@@ -347,12 +347,18 @@ def base_structure(freq: Float[Array, " p"], significant: Bool[Array, " p"], tol
     # The pair must be independent: f_b is not (nearly) a rational with small terms of f_a.
     ra = jnp.round(jnp.outer(jnp.arange(1, o + 1), fb / jnp.where(fa > 0, fa, 1.0)))  # (o, pairs)
     dep = jnp.any(jnp.abs(jnp.arange(1, o + 1)[:, None] * fb[None, :] - ra * fa[None, :]) <= tol, axis=0)
-    # Chance, as for one base: the combinations that fall in (0, f_max] cover
-    # a fraction (their count x 2 tol / f_max) of the band; the peaks beyond
-    # the two bases must not all land on them by chance.
+    # Chance, as for one base: a peak explained at order o could have landed on
+    # any of the combinations of order <= o in (0, f_max], which cover a
+    # fraction (their count x 2 tol / f_max) of the band; the product over the
+    # peaks beyond the two bases is the chance of the whole fit.
+    order = jnp.abs(n1) + jnp.abs(n2)
     fmax = jnp.max(fz)
-    ncomb = jnp.sum((combo > 0) & (combo <= fmax + tol), axis=1)
-    chance2 = jnp.minimum(ncomb * 2 * tol / jnp.where(fmax > 0, fmax, 1.0), 1.0) ** jnp.maximum(nsig - 2, 0)
+    need = jnp.min(jnp.where(hit, order[None, :, None], 10 * o), axis=1)  # (pairs, peaks)
+    inband = (combo > 0) & (combo <= fmax + tol)  # (pairs, combos)
+    count = jnp.sum(inband[:, :, None] & (order[None, :, None] <= need[:, None, :]), axis=1)  # (pairs, peaks)
+    own = (jnp.arange(p)[None, :] == ia[:, None]) | (jnp.arange(p)[None, :] == ib[:, None])
+    frac = jnp.minimum(count * 2 * tol / jnp.where(fmax > 0, fmax, 1.0), 1.0)
+    chance2 = jnp.prod(jnp.where(significant[None, :] & ~own, frac, 1.0), axis=1)
     good = explained & pair_ok & ~dep & ((nsig <= 2) | (chance2 <= FALSE_MATCH))
     two = ~one & jnp.any(good)
     bi = jnp.argmax(good)
@@ -363,21 +369,32 @@ def base_structure(freq: Float[Array, " p"], significant: Bool[Array, " p"], tol
 # --- amplitude trend -----------------------------------------------------------------
 
 
-def amplitude_trend(x: Float[Array, " m"], amp_rtol: float):
+def amplitude_trend(x: Float[Array, " m"], f1: Float[Array, ""], dt_s: float, amp_rtol: float):
     """Whether the oscillation's amplitude has settled, is converging, or decays to zero.
 
     Arguments:
         x: the series over the window.
+        f1: the strongest frequency (NaN: none; the half peak-to-peak is used then).
+        dt_s: the sampling step.
         amp_rtol: the relative change called settled.
 
-    Returns ``(converging, decaying, a3, a_inf)``: the last third's half
-    peak-to-peak amplitude and Aitken's extrapolation of the thirds
-    (see the module docstring). Jittable, vmappable.
+    The amplitude of each third is that of the line at f1 (a Hann-windowed
+    projection): constant on a torus, whose peak-to-peak wanders with the
+    beat between its frequencies. Returns ``(converging, decaying, a3,
+    a_inf)``: the last third's amplitude and Aitken's extrapolation of the
+    thirds (see the module docstring). Jittable, vmappable.
     """
     m = x.shape[-1]
     h = m // 3
     thirds = jnp.stack([x[:h], x[h:2 * h], x[2 * h:3 * h]])
-    a = 0.5 * (jnp.max(thirds, axis=1) - jnp.min(thirds, axis=1))
+    thirds = thirds - jnp.mean(thirds, axis=1, keepdims=True)
+    w = 0.5 - 0.5 * jnp.cos(2 * jnp.pi * jnp.arange(h) / h)
+    t = jnp.arange(h) * dt_s
+    fl = jnp.where(jnp.isfinite(f1), f1, 0.0)
+    z = jnp.sum(w * thirds * jnp.exp(-2j * jnp.pi * fl * t), axis=1)
+    line = 2 * jnp.abs(z) / jnp.sum(w)
+    p2p = 0.5 * (jnp.max(thirds, axis=1) - jnp.min(thirds, axis=1))
+    a = jnp.where(jnp.isfinite(f1), line, p2p)
     a1, a2, a3 = a[0], a[1], a[2]
     d1, d2 = a2 - a1, a3 - a2
     changed = jnp.abs(a3 - a1) > amp_rtol * jnp.maximum(a3, a1)
@@ -458,7 +475,7 @@ def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str,
     T = m * dt_s
     freq, amp, sig = frequencies(x, dt_s, spec.n_peaks, spec.rel_amplitude)
     one, two, bases = base_structure(freq, sig, 0.5 / T)
-    conv, dec, a3, a_inf = amplitude_trend(x, spec.amp_rtol)
+    conv, dec, a3, a_inf = amplitude_trend(x, freq[0], dt_s, spec.amp_rtol)
     f1 = jnp.where(sig[0], freq[0], 1.0 / T)
     stride = jnp.maximum(jnp.round(1.0 / (f1 * dt_s * spec.samples_per_period_01)), 1).astype(jnp.int32)
     k01 = zero_one_test(x, stride, jnp.asarray(c_values(spec.n_c), x.dtype))

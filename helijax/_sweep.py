@@ -43,6 +43,9 @@ from ._status import Exit, Status
 #: Outputs a sweep can store per point.
 OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor",
            "dt", "exit")
+#: Outputs of the evidence window (``helijax._evidence``): asking for any of them
+#: runs it, and ``regime`` is then decided with the evidence (``refine_regime``).
+EVIDENCE_OUTPUTS = ("frequency", "regime_evidence", "converging", "t_measure_used")
 #: Points per device in one tile: 256-1024 lanes per device keep the working set in L2.
 LANES_PER_DEVICE = 256
 _NUMERIC_PARAMS = tuple(n for n in PARAM_NAMES if n not in ("channel", "sensor"))
@@ -160,6 +163,21 @@ class SweepSpec:
     #: instead of refusing them; the spec then holds the rounded times, and
     #: ``time_note`` (stored in the file's config) says what was rounded.
     round_times: bool = False
+    #: The evidence window's observable (a state component's name) and budget
+    #: (windows of t_measure, >= 1); used where an EVIDENCE_OUTPUTS output is asked for.
+    evidence_observable: str = "omega_x"
+    evidence_budget: float = 4.0
+
+    @property
+    def uses_evidence(self) -> bool:
+        return any(o in EVIDENCE_OUTPUTS for o in self.outputs)
+
+    def evidence_spec(self):
+        """The :class:`~helijax._evidence.EvidenceSpec` of this sweep."""
+        from ._evidence import EvidenceSpec, observable_index
+
+        return EvidenceSpec(observable=observable_index(self.evidence_observable, STATE_NAMES),
+                            budget=self.evidence_budget)
 
     def __post_init__(self):
         object.__setattr__(self, "time_note", "")
@@ -193,9 +211,15 @@ class SweepSpec:
             a.validate()
             if a.name in self.params:
                 raise SweepError(f"axis {a.name!r} is also a fixed parameter; drop one")
-        bad = [o for o in self.outputs if o not in OUTPUTS]
+        every = OUTPUTS + EVIDENCE_OUTPUTS
+        bad = [o for o in self.outputs if o not in every]
         if bad:
-            raise SweepError(f"unknown output {bad[0]!r}{did_you_mean(bad[0], OUTPUTS)}; choose from {OUTPUTS}")
+            raise SweepError(f"unknown output {bad[0]!r}{did_you_mean(bad[0], every)}; choose from {every}")
+        if self.uses_evidence:
+            try:
+                self.evidence_spec()
+            except ValueError as exc:
+                raise SweepError(str(exc)) from None
         try:
             object.__setattr__(self, "y0", tuple(parse_state(self.y0).tolist()))
             if not (isinstance(self.refine, int) and 0 <= self.refine <= 4):
@@ -282,6 +306,8 @@ class SweepSpec:
             "early_exit": self.early_exit,
             # Only where asked for, so that files written before can still be resumed.
             **({"round_times": True, "time_note": self.time_note} if self.round_times else {}),
+            **({"evidence_observable": self.evidence_observable, "evidence_budget": self.evidence_budget}
+               if self.uses_evidence else {}),
         }
 
     def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -315,6 +341,7 @@ def point_outputs(spec: SweepSpec, r: LyapunovResult) -> dict[str, Array]:
         "final_state": r.final_state,
         "max_abs": r.max_abs,
         "exit": r.exit.astype(jnp.int8),
+        "blocks_used": r.blocks_used,
     }
 
 
@@ -353,7 +380,37 @@ class TileRunner:
             for k, v in res.items():
                 out[k][bad] = v
             out["dt"][bad] = self.spec.benettin(level).dt
+        if self.spec.uses_evidence:
+            self._evidence(flat, out)
         return out
+
+    def _evidence(self, flat: np.ndarray, out: dict[str, np.ndarray]) -> None:
+        """The evidence window of the points that need one; ``regime`` then uses it (``refine_regime``)."""
+        from ._evidence import evidence_batch
+        from ._regimes import NEEDS_EVIDENCE, refine_regime
+
+        spec, ev_spec = self.spec, self.spec.evidence_spec()
+        n, P = len(flat), ev_spec.n_peaks
+        res = {"frequency": np.full((n, P), np.nan), "flags": np.zeros(n, np.int16), "converging": np.zeros(n, bool),
+               "t_evidence": np.zeros(n)}
+        need = np.isin(out["regime"], [int(r) for r in NEEDS_EVIDENCE]) & (out["status"] == Status.OK)
+        y0, pvals = spec.point_inputs(flat)
+        params = HeliParams(**spec.params, **pvals)
+        for dt in np.unique(out["dt"][need]):
+            lanes = np.flatnonzero(need & (out["dt"] == dt))
+            ev = evidence_batch(vector_field, out["final_state"], params, np.full(n, spec.t_transient + spec.t_measure),
+                                float(dt), spec.t_measure, ev_spec, in_axes=batch_axes(params), lanes=lanes)
+            for k in res:
+                res[k][lanes] = ev[k][lanes]
+        out["regime"], out["regime_evidence"] = refine_regime(out["regime"], res["flags"])
+        out["frequency"] = res["frequency"]  # Hz: the model's time unit is the second
+        out["converging"] = res["converging"].astype(np.int8)
+        # Early exits: a run-away measured its blocks_used blocks; a lane that
+        # reached an equilibrium stopped there (exact exponents), NaN.
+        used = np.where(out["exit"] == Exit.FULL_RUN, spec.t_measure,
+                        np.where(out["exit"] == Exit.UNBOUNDED_EARLY, out["blocks_used"] * spec.benettin().t_block,
+                                 np.nan))
+        out["t_measure_used"] = used + res["t_evidence"]
 
 
 # --- the file layout -------------------------------------------------------------
@@ -393,6 +450,21 @@ def _variables(spec: SweepSpec):
             Variable("omega_growth_stderr", "float64", (), "rad/s^2", "standard error of omega_growth", {}, nanf),
         ],
     }
+    from ._evidence import EvidenceFlag
+
+    allv.update({
+        "frequency": [Variable("frequency", "float64", (("peak", spec.evidence_spec().n_peaks),), "Hz",
+                               f"strongest frequencies of {spec.evidence_observable} over the evidence window "
+                               "(refined NAFF-style; NaN: not significant or not examined)", {}, nanf)],
+        "regime_evidence": [Variable("regime_evidence", "int16", (), "1", "evidence behind the regime", {
+            **EvidenceFlag.flag_attrs(), "description": "see helijax._evidence and helijax._regimes.refine_regime"},
+            -1)],
+        "converging": [Variable("converging", "int8", (), "1",
+                                "amplitude still changing at the end of the evidence budget", {
+                                    "flag_values": [0, 1], "flag_meanings": "settled converging"}, -1)],
+        "t_measure_used": [Variable("t_measure_used", "float64", (), "s",
+                                    "time measured: the Lyapunov run's plus the evidence windows run", {}, nanf)],
+    })
     outs = [o for o in spec.outputs if o != "attractor" or spec.attractors]
     return [v for o in outs for v in allv[o]]
 
@@ -479,6 +551,8 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
         extra = {
             "exponent": (np.arange(1, spec.k + 1), "1", "exponent index (1 = largest)"),
             "state": (list(STATE_NAMES), "1", "state component of Eq. 12"),
+            **({"peak": (np.arange(1, spec.evidence_spec().n_peaks + 1), "1", "spectral peak (1 = strongest)")}
+               if spec.uses_evidence else {}),
         }
         attrs = {**provenance(executor_name, workers), "start_time": _now(), "sweep_name": spec.name,
                  "description": spec.description,
