@@ -69,6 +69,11 @@ def _add_point(sub) -> None:
     g.add_argument("--t-measure", type=float, default=Benettin.t_measure, help="s (default %(default)s)")
     g.add_argument("--t-renorm", type=float, default=Benettin.t_renorm, help="QR interval, s (default %(default)s)")
     g.add_argument("--n-blocks", type=int, default=Benettin.n_blocks, help="blocks for the standard error")
+    v = p.add_argument_group("regime evidence (an evidence window after the Lyapunov run; see helijax._evidence)")
+    v.add_argument("--observable", default="omega_x", help="state component whose spectrum is analysed "
+                   "(default %(default)s)")
+    v.add_argument("--budget", type=float, default=4.0, help="most evidence windows of t_measure while the orbit "
+                   "still converges, >= 1 (default %(default)s)")
     e = p.add_argument_group("equilibrium search")
     e.add_argument("--n-starts", type=int, default=4096, help="Newton starts (default %(default)s)")
     m = p.add_argument_group("model parameters (Table 1 names; default: Table 1, T_t = 4 N)")
@@ -125,6 +130,10 @@ def _cmd_point(args) -> int:
         spec = Benettin(args.dt, args.t_transient, args.t_measure, args.t_renorm, args.n_blocks)
         if not 1 <= args.n_exponents <= 5:
             raise ValueError(f"--n-exponents must be in 1..5, got {args.n_exponents}")
+        from ._evidence import EvidenceSpec, observable_index
+        from ._model import STATE_NAMES
+
+        ev_spec = EvidenceSpec(observable=observable_index(args.observable, STATE_NAMES), budget=args.budget)
     if want_eq and args.n_starts < 1:
         raise ValueError(f"--n-starts must be >= 1, got {args.n_starts}")
 
@@ -149,6 +158,7 @@ def _cmd_point(args) -> int:
         # this point inside a sweep with the same settings (no early exit here:
         # a single point runs its full time).
         r = lyapunov_batch(vector_field, y0[None], params, k=args.n_exponents, spec=spec)
+        evidence = _point_evidence(r, params, ev_spec, args) if args.n_exponents >= 2 else None
         r = jax.tree_util.tree_map(lambda x: x[0], r)
         lam = np.asarray(r.exponents)
         out["lyapunov"] = {
@@ -163,6 +173,7 @@ def _cmd_point(args) -> int:
                          "t_renorm": spec.t_renorm, "n_blocks": spec.n_blocks, "method": "Benettin QR, RK4",
                          "backend": resolve_backend("auto")},
             "wall_s": time.perf_counter() - t,
+            "evidence": evidence,
         }
         # An orbit that ends on an equilibrium has exact exponents: the real
         # parts of the Jacobian's eigenvalues there. Report them beside the
@@ -181,6 +192,29 @@ def _cmd_point(args) -> int:
     else:
         _print_point(out)
     return 0
+
+
+def _point_evidence(r, params, ev_spec, args) -> dict[str, Any]:
+    """The regime of one point with the evidence behind it (``helijax._evidence``), as JSON-ready values."""
+    from ._evidence import EvidenceFlag, regime_with_evidence
+    from ._model import vector_field
+    from ._regimes import Regime
+
+    e = regime_with_evidence(vector_field, r, params, spec=ev_spec)
+    freq = e["frequency"][0]
+    return {
+        "regime": Regime(int(e["regime"][0])).name.lower(),
+        "regime_from_exponents": Regime(int(e["regime_exponents"][0])).name.lower(),
+        "evidence": EvidenceFlag.describe(int(e["regime_evidence"][0])),
+        "observable": args.observable,
+        "frequencies_hz": [float(f) for f in freq[np.isfinite(freq)]],
+        "amplitudes": [float(a) for a in e["amplitude"][0][np.isfinite(freq)]],
+        "base_frequencies_hz": [float(f) for f in e["base_frequency"][0] if np.isfinite(f)],
+        "frequency_tolerance_hz": 0.5 / ev_spec.window(args.t_measure),
+        "k01": float(e["k01"][0]),
+        "converging": bool(e["converging"][0]),
+        "t_measure_used": float(e["t_measure_used"][0]),
+    }
 
 
 def _fmt_complex(re: float, im: float) -> str:
@@ -217,6 +251,18 @@ def _print_point(out: dict[str, Any]) -> None:
         if ly["divergence"] is not None and len(ly["exponents"]) == 5:
             print(f"  sum = {ly['sum']:+.8f}  (exact: divergence -2/tau = {ly['divergence']:+.8f})")
         print(f"  ± is one standard error from {s['n_blocks']} block means")
+        ev = ly.get("evidence")
+        if ev:
+            print(f"  regime: {ev['regime']}  (exponents alone: {ev['regime_from_exponents']}; "
+                  f"evidence: {ev['evidence']})")
+            if ev["frequencies_hz"]:
+                fs = ", ".join(f"{f:.5f} ({a:.2g})" for f, a in zip(ev["frequencies_hz"], ev["amplitudes"]))
+                print(f"  {ev['observable']} spectrum, Hz (amplitude): {fs}")
+                bs = ", ".join(f"{f:.5f}" for f in ev["base_frequencies_hz"]) or "none"
+                print(f"  base frequencies: {bs}  (peaks matched within {ev['frequency_tolerance_hz']:.2g} Hz)")
+                print(f"  0-1 test K = {ev['k01']:.2f} (chaos > 0.5); amplitude "
+                      f"{'still converging' if ev['converging'] else 'settled'}; "
+                      f"measured {ev['t_measure_used']:g} s in all")
         conv = ly.get("converged_to_equilibrium")
         if conv:
             exact = ", ".join(f"{v:+.4f}" for v in conv["exact_exponents"])

@@ -181,3 +181,41 @@ def test_unknown_observable_is_refused_before_any_run():
         observable_index("omega_q", hj.STATE_NAMES)
     with pytest.raises(EvidenceError, match="unknown observable 7"):
         EvidenceSpec(observable=7).check_state(5)
+
+
+def test_sweep_writes_the_evidence_outputs(tmp_path):
+    from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
+
+    spec = hj.SweepSpec("ev", (hj.Axis.of("I_y", [0.0896, 0.1244]),), params={"I_x": 0.29, "I_z": 0.2289},
+                        k=3, dt=2e-3, t_transient=100.0, t_measure=100.0, outputs=OUTPUTS + EVIDENCE_OUTPUTS,
+                        evidence_budget=2)
+    hj.run_sweep(spec, str(tmp_path / "ev.h5"), progress=False)
+    d = hj.load(str(tmp_path / "ev.h5"))
+    assert d["frequency"].dims == ("I_y", "peak") and d["frequency"].attrs["units"] == "Hz"
+    assert d["regime_evidence"].attrs["flag_meanings"].split()[:3] == ["examined", "one_base", "two_base"]
+    examined = (d["regime_evidence"].values & EvidenceFlag.EXAMINED) != 0
+    assert examined.any(), d["regime"].values
+    used = d["t_measure_used"].values
+    # An examined point measured its Lyapunov time plus 1..budget windows of ~t_measure each.
+    assert np.all(used[examined] > 190) and np.all(used[examined] < 100 + 2 * 110)
+    assert np.all(np.isfinite(d["frequency"].values[examined, 0]))
+    assert set(np.unique(d["converging"].values)) <= {0, 1}
+
+
+def test_sweep_refuses_bad_evidence_settings():
+    from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
+
+    ax = (hj.Axis.of("I_y", [0.1]),)
+    with pytest.raises(hj.SweepError, match="unknown observable 'omega_w'"):
+        hj.SweepSpec("ev", ax, outputs=OUTPUTS + EVIDENCE_OUTPUTS, evidence_observable="omega_w")
+    with pytest.raises(hj.SweepError, match="budget"):
+        hj.SweepSpec("ev", ax, outputs=OUTPUTS + ("frequency",), evidence_budget=0)
+
+
+def test_point_cli_prints_the_evidence_and_refuses_bad_input(capsys):
+    from helijax.cli import main
+
+    assert main(["point", "--lyapunov", "--observable", "omega_w"]) == 2
+    assert "unknown observable 'omega_w'" in capsys.readouterr().err
+    assert main(["point", "--lyapunov", "--budget", "0"]) == 2
+    assert "budget must be a number >= 1" in capsys.readouterr().err
