@@ -206,7 +206,7 @@ def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
     cycle, or a weakly damped spiral from either. Where the exponents say
     periodic or quasi-periodic (L1 in the band), the orbit decides:
 
-    * amplitude extrapolating to zero (``decaying``): ``sink``;
+    * amplitude extrapolating to zero (``decaying``) with a line spectrum: ``sink``;
     * amplitude still changing after the budget (``converging``): ``undetermined``;
     * one base frequency and its harmonics: ``periodic``;
     * two incommensurate base frequencies: ``quasi_periodic`` where L2 is in
@@ -236,10 +236,13 @@ def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
     two_ok = banded & has(E.TWO_BASE) & (reg == Regime.QUASI_PERIODIC)
     out = np.where(two_ok, Regime.QUASI_PERIODIC, out)
     bad = banded & ((has(E.TWO_BASE) & (reg == Regime.PERIODIC)) | has(E.BROADBAND))
-    conflict |= bad & ~has(E.DECAYING) & ~has(E.CONVERGING)
+    conflict |= bad & ~has(E.CONVERGING)
     out = np.where(bad, Regime.UNDETERMINED, out)
     out = np.where(banded & has(E.CONVERGING), Regime.UNDETERMINED, out)
-    out = np.where(banded & has(E.DECAYING), Regime.SINK, out)
+    # The line amplitude means something only for a line spectrum: a broadband
+    # orbit whose strongest peak fades is not a spiral onto an equilibrium.
+    regular = has(E.ONE_BASE) | has(E.TWO_BASE)
+    out = np.where(banded & has(E.DECAYING) & regular, Regime.SINK, out)
     chaos_bad = seen & (reg == Regime.CHAOTIC) & ~has(E.CHAOS_01) & (has(E.ONE_BASE) | has(E.TWO_BASE))
     out = np.where(chaos_bad, Regime.UNDETERMINED, out)
     conflict |= chaos_bad

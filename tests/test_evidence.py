@@ -137,12 +137,13 @@ def test_a_cycle_reached_late_is_run_on_and_the_budget_matters(runs):
 def test_refine_rules_on_flag_combinations():
     E, R = EvidenceFlag, Regime
     ex = int(E.EXAMINED)
-    reg = [R.QUASI_PERIODIC, R.PERIODIC, R.QUASI_PERIODIC, R.CHAOTIC, R.CHAOTIC, R.SINK]
-    ev = [ex | E.ONE_BASE, ex | E.TWO_BASE, ex | E.BROADBAND, ex | E.ONE_BASE, ex | E.BROADBAND, 0]
+    reg = [R.QUASI_PERIODIC, R.PERIODIC, R.QUASI_PERIODIC, R.CHAOTIC, R.CHAOTIC, R.SINK, R.PERIODIC, R.QUASI_PERIODIC]
+    ev = [ex | E.ONE_BASE, ex | E.TWO_BASE, ex | E.BROADBAND, ex | E.ONE_BASE, ex | E.BROADBAND, 0,
+          ex | E.ONE_BASE | E.DECAYING, ex | E.BROADBAND | E.DECAYING]
     out, flags = refine_regime(np.array(reg), np.array([int(e) for e in ev]))
     assert [R(int(c)) for c in out] == [R.PERIODIC, R.UNDETERMINED, R.UNDETERMINED, R.UNDETERMINED, R.CHAOTIC,
-                                        R.SINK]
-    assert [bool(f & E.CONFLICT) for f in flags] == [False, True, True, True, False, False]
+                                        R.SINK, R.SINK, R.UNDETERMINED]
+    assert [bool(f & E.CONFLICT) for f in flags] == [False, True, True, True, False, False, False, True]
 
 
 def test_base_structure_on_exact_spectra():
