@@ -38,6 +38,10 @@ from ._model import euler_rates as euler_rates  # noqa: E402
 from ._model import vector_field as vector_field  # noqa: E402
 from ._model import vector_field_euler as vector_field_euler  # noqa: E402
 from ._regimes import Regime as Regime  # noqa: E402
+from ._evidence import EvidenceFlag as EvidenceFlag  # noqa: E402
+from ._evidence import EvidenceSpec as EvidenceSpec  # noqa: E402
+from ._evidence import regime_with_evidence as regime_with_evidence  # noqa: E402
+from ._errors import EvidenceError as EvidenceError  # noqa: E402
 from ._regimes import classify as classify  # noqa: E402
 from ._regimes import regime_outputs as regime_outputs  # noqa: E402
 from ._runtime import runtime_info as runtime_info  # noqa: E402

@@ -23,3 +23,7 @@ class ClusterError(HelijaxError, OSError):
 
 class FieldError(HelijaxError, ValueError):
     """A vector field JAX cannot trace (e.g. a Python ``if`` on the state); the message says what to write instead."""
+
+
+class EvidenceError(HelijaxError, ValueError):
+    """Bad regime-evidence settings (observable, budget, ...); the message is one line and names the culprit."""

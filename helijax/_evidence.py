@@ -58,13 +58,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._errors import HelijaxError
+from ._errors import EvidenceError
 from ._lyapunov import rk4_step
 from ._status import Status
-
-
-class EvidenceError(HelijaxError, ValueError):
-    """Bad evidence settings; the message is one line and names the culprit."""
 
 
 class EvidenceFlag(enum.IntFlag):
