@@ -471,6 +471,11 @@ def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str,
     T = m * dt_s
     freq, amp, sig = frequencies(x, dt_s, spec.n_peaks, spec.rel_amplitude)
     one, two, bases = base_structure(freq, sig, 0.5 / T)
+    # Above a quarter of the sampling rate the second harmonic aliases to a
+    # line that looks independent (a false torus): no structure is claimed.
+    alias = ~(freq[0] < 0.25 / dt_s)
+    one, two = one & ~alias, two & ~alias
+    bases = jnp.where(alias, jnp.nan, bases)
     conv, dec, a3, a_inf = amplitude_trend(x, freq[0], dt_s, spec.amp_rtol)
     f1 = jnp.where(sig[0], freq[0], 1.0 / T)
     stride = jnp.maximum(jnp.round(1.0 / (f1 * dt_s * spec.samples_per_period_01)), 1).astype(jnp.int32)
