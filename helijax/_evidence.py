@@ -47,7 +47,6 @@ The rules that combine this evidence with the exponents are in
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Callable
 from typing import Any
@@ -60,30 +59,8 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._errors import EvidenceError
 from ._lyapunov import rk4_step
+from ._regimes import EvidenceFlag
 from ._status import Status
-
-
-class EvidenceFlag(enum.IntFlag):
-    """Bits of the ``regime_evidence`` output: what the evidence window saw (0: not examined)."""
-
-    EXAMINED = 1  # an evidence window was run (the exponent label was periodic, quasi-periodic or chaotic)
-    ONE_BASE = 2  # every significant peak is a harmonic of one base frequency
-    TWO_BASE = 4  # not one base, but every significant peak is an integer combination of two
-    BROADBAND = 8  # neither: no small set of base frequencies explains the spectrum
-    CONVERGING = 16  # the amplitude was still changing at the end of the budget
-    DECAYING = 32  # the amplitude extrapolates to zero: converging onto an equilibrium
-    CHAOS_01 = 64  # the 0-1 test says chaotic (K > K01_CHAOS)
-    CONFLICT = 128  # the evidence contradicts the exponents: the label is undetermined
-
-    @classmethod
-    def flag_attrs(cls) -> dict[str, object]:
-        """CF attributes of a bit-set variable (``flag_masks``, ``flag_meanings``)."""
-        return {"flag_masks": [int(m) for m in cls], "flag_meanings": " ".join(m.name.lower() for m in cls)}
-
-    @classmethod
-    def describe(cls, bits: int) -> str:
-        names = [m.name.lower() for m in cls if int(bits) & int(m)]
-        return "+".join(names) if names else "not examined"
 
 
 #: The 0-1 test's K above which an orbit is chaotic: K tends to 1 for chaos and

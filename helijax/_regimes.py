@@ -28,6 +28,7 @@ Every tolerance comes from the run itself, not from magic numbers:
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Mapping, Sequence
 
@@ -60,6 +61,29 @@ class Regime(FlagEnum):
     UNBOUNDED = 4
     DIVERGED = 5
     UNDETERMINED = 6
+
+
+class EvidenceFlag(enum.IntFlag):
+    """Bits of the ``regime_evidence`` output: what the evidence window saw (0: not examined)."""
+
+    EXAMINED = 1  # an evidence window was run (the exponent label was periodic, quasi-periodic or chaotic)
+    ONE_BASE = 2  # every significant peak is a harmonic of one base frequency
+    TWO_BASE = 4  # not one base, but every significant peak is an integer combination of two
+    BROADBAND = 8  # neither: no small set of base frequencies explains the spectrum
+    CONVERGING = 16  # the amplitude was still changing at the end of the budget
+    DECAYING = 32  # the amplitude extrapolates to zero: converging onto an equilibrium
+    CHAOS_01 = 64  # the 0-1 test says chaotic (K > K01_CHAOS)
+    CONFLICT = 128  # the evidence contradicts the exponents: the label is undetermined
+
+    @classmethod
+    def flag_attrs(cls) -> dict[str, object]:
+        """CF attributes of a bit-set variable (``flag_masks``, ``flag_meanings``)."""
+        return {"flag_masks": [int(m) for m in cls], "flag_meanings": " ".join(m.name.lower() for m in cls)}
+
+    @classmethod
+    def describe(cls, bits: int) -> str:
+        names = [m.name.lower() for m in cls if int(bits) & int(m)]
+        return "+".join(names) if names else "not examined"
 
 
 def zero_band(stderr: Float[Array, "*b k"], t_measure: float) -> Float[Array, "*b k"]:
@@ -219,12 +243,11 @@ def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
 
     Arguments:
         regime: the exponent-based :class:`Regime` codes (:func:`classify`).
-        evidence: the :class:`~helijax._evidence.EvidenceFlag` bits per point.
+        evidence: the :class:`EvidenceFlag` bits per point.
 
     Returns ``(regime int8, evidence int16)``. NumPy in, NumPy out.
     """
-    from ._evidence import EvidenceFlag as E
-
+    E = EvidenceFlag
     reg = np.asarray(regime).astype(np.int8)
     ev = np.asarray(evidence).astype(np.int16)
     has = lambda bit: (ev & int(bit)) != 0  # noqa: E731
