@@ -28,6 +28,7 @@ Every tolerance comes from the run itself, not from magic numbers:
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Mapping, Sequence
 
@@ -60,6 +61,29 @@ class Regime(FlagEnum):
     UNBOUNDED = 4
     DIVERGED = 5
     UNDETERMINED = 6
+
+
+class EvidenceFlag(enum.IntFlag):
+    """Bits of the ``regime_evidence`` output: what the evidence window saw (0: not examined)."""
+
+    EXAMINED = 1  # an evidence window was run (the exponent label was periodic, quasi-periodic or chaotic)
+    ONE_BASE = 2  # every significant peak is a harmonic of one base frequency
+    TWO_BASE = 4  # not one base, but every significant peak is an integer combination of two
+    BROADBAND = 8  # neither: no small set of base frequencies explains the spectrum
+    CONVERGING = 16  # the amplitude was still changing at the end of the budget
+    DECAYING = 32  # the amplitude extrapolates to zero: converging onto an equilibrium
+    CHAOS_01 = 64  # the 0-1 test says chaotic (K > K01_CHAOS)
+    CONFLICT = 128  # the evidence contradicts the exponents: the label is undetermined
+
+    @classmethod
+    def flag_attrs(cls) -> dict[str, object]:
+        """CF attributes of a bit-set variable (``flag_masks``, ``flag_meanings``)."""
+        return {"flag_masks": [int(m) for m in cls], "flag_meanings": " ".join(m.name.lower() for m in cls)}
+
+    @classmethod
+    def describe(cls, bits: int) -> str:
+        names = [m.name.lower() for m in cls if int(bits) & int(m)]
+        return "+".join(names) if names else "not examined"
 
 
 def zero_band(stderr: Float[Array, "*b k"], t_measure: float) -> Float[Array, "*b k"]:
@@ -197,3 +221,57 @@ def regime_outputs(result: LyapunovResult,
         hit = close & (regime == Regime.SINK)[..., None]
         attractor = jnp.where(jnp.any(hit, axis=-1), jnp.argmax(hit, axis=-1), -1).astype(jnp.int8)
     return {"regime": regime, "attractor": attractor, "omega_growth": slope, "omega_growth_stderr": slope_se}
+
+
+def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
+    """The regime after the evidence window (``helijax._evidence``), and the evidence flags with CONFLICT set.
+
+    The exponents' zero band cannot tell a torus from a slowly attracting
+    cycle, or a weakly damped spiral from either. Where the exponents say
+    periodic or quasi-periodic (L1 in the band), the orbit decides:
+
+    * amplitude extrapolating to zero (``decaying``) with a line spectrum: ``sink``;
+    * amplitude still changing after the budget (``converging``): ``undetermined``;
+    * one base frequency and its harmonics: ``periodic``;
+    * two incommensurate base frequencies: ``quasi_periodic`` where L2 is in
+      the band too, else (L2 < 0 says a cycle) ``undetermined``, a conflict;
+    * neither (broadband): ``undetermined``, a conflict.
+
+    A positive L1 stays ``chaotic`` unless the 0-1 test and the spectrum both
+    say regular (K <= 0.5 and a one- or two-base spectrum): then
+    ``undetermined``, a conflict. Points not examined keep their label.
+
+    Arguments:
+        regime: the exponent-based :class:`Regime` codes (:func:`classify`).
+        evidence: the :class:`EvidenceFlag` bits per point.
+
+    Returns ``(regime int8, evidence int16)``. NumPy in, NumPy out.
+    """
+    E = EvidenceFlag
+    reg = np.asarray(regime).astype(np.int8)
+    ev = np.asarray(evidence).astype(np.int16)
+    has = lambda bit: (ev & int(bit)) != 0  # noqa: E731
+    seen = has(E.EXAMINED) & (has(E.ONE_BASE) | has(E.TWO_BASE) | has(E.BROADBAND))
+    banded = seen & ((reg == Regime.PERIODIC) | (reg == Regime.QUASI_PERIODIC))
+    out = reg.copy()
+    conflict = np.zeros(reg.shape, bool)
+    out = np.where(banded & has(E.ONE_BASE), Regime.PERIODIC, out)
+    two_ok = banded & has(E.TWO_BASE) & (reg == Regime.QUASI_PERIODIC)
+    out = np.where(two_ok, Regime.QUASI_PERIODIC, out)
+    bad = banded & ((has(E.TWO_BASE) & (reg == Regime.PERIODIC)) | has(E.BROADBAND))
+    conflict |= bad & ~has(E.CONVERGING)
+    out = np.where(bad, Regime.UNDETERMINED, out)
+    out = np.where(banded & has(E.CONVERGING), Regime.UNDETERMINED, out)
+    # The line amplitude means something only for a line spectrum: a broadband
+    # orbit whose strongest peak fades is not a spiral onto an equilibrium.
+    regular = has(E.ONE_BASE) | has(E.TWO_BASE)
+    out = np.where(banded & has(E.DECAYING) & regular, Regime.SINK, out)
+    chaos_bad = seen & (reg == Regime.CHAOTIC) & ~has(E.CHAOS_01) & (has(E.ONE_BASE) | has(E.TWO_BASE))
+    out = np.where(chaos_bad, Regime.UNDETERMINED, out)
+    conflict |= chaos_bad
+    ev = np.where(conflict, ev | int(E.CONFLICT), ev).astype(np.int16)
+    return out.astype(np.int8), ev
+
+
+#: Exponent labels whose orbits get an evidence window (sinks, run-aways and failures do not).
+NEEDS_EVIDENCE = (Regime.PERIODIC, Regime.QUASI_PERIODIC, Regime.CHAOTIC)
