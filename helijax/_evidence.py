@@ -483,6 +483,10 @@ def _window_fn(f, spec: EvidenceSpec, dt: float, sample_steps: int, in_axes, arg
     return fn
 
 
+#: Lanes per evidence call: bounds the memory of the XLA window (see evidence_batch).
+CHUNK_LANES = 32
+
+
 def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Float[Array, " b"], dt: float,
                    t_measure: float, spec: EvidenceSpec, *, in_axes: Any = None, lanes: Int[Array, " l"] | None = None,
                    ) -> dict[str, np.ndarray]:
@@ -524,13 +528,20 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     y = y_end.copy()
     t = np.asarray(t_end, float) + np.zeros(b)
     for _ in range(spec.max_windows):
-        idx = todo[bucket(len(todo))]
-        ev, y_new, status = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
-        ev = {k: np.asarray(v)[:len(todo)] for k, v in ev.items()}
-        y[todo] = np.asarray(y_new)[:len(todo)]
+        # At most CHUNK_LANES lanes per call: XLA holds ~20 MB of window
+        # intermediates per lane, so a whole 512-point tile in one call would
+        # need ~10 GB (measured: 2.0 GB RSS at 64 lanes, 5.6 GB at 256).
+        parts = []
+        for lo in range(0, len(todo), CHUNK_LANES):
+            part = todo[lo:lo + CHUNK_LANES]
+            idx = part[bucket(len(part))]
+            got = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
+            parts.append(jax.tree_util.tree_map(lambda v, m=len(part): np.asarray(v)[:m], got))
+        ev, y_new, status = jax.tree_util.tree_map(lambda *v: np.concatenate(v), *parts)
+        y[todo] = y_new
         t[todo] += t_win
         out["t_evidence"][todo] += t_win
-        ok = (np.asarray(status)[:len(todo)] == Status.OK) & ev["finite"]
+        ok = (status == Status.OK) & ev["finite"]
         for k in ("frequency", "amplitude", "base_frequency", "k01"):
             out[k][todo] = ev[k]
         fl = np.full(len(todo), int(EvidenceFlag.EXAMINED), np.int16)
