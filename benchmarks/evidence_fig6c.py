@@ -1,34 +1,90 @@
-"""Re-measure Fig. 6c points labelled quasi_periodic in an old map with the regime evidence (issue 15).
+"""Re-measure the Fig. 6c points that a map labelled quasi_periodic, with the regime evidence (issue 15).
 
-    python benchmarks/evidence_fig6c.py N [MAP.h5]   # N random quasi-periodic points of MAP (default /work/data/fig6c_200.h5)
+    python benchmarks/evidence_fig6c.py [--map fig6c_map.h5] [--points N] [--seed 0] [--verbose] [--json out.json]
 
-For each point: today's exponents (native backend, the map's settings), the
-label from the exponents alone, the label with the evidence, its flags, the
-base frequencies, the 0-1 test's K, the time measured, and the peaks in Hz.
+The map is a Fig. 6c sweep file (``benchmarks/map_fig6c.py`` writes one).
+Each selected point (all of the map's quasi-periodic points by default, or N
+of them at random) is run again with the map's settings (native backend,
+dt = 2e-3, 500 s + 500 s, k = 3), then given the evidence of its orbit
+(frequencies, one or two base frequencies, amplitude trend, 0-1 test). The
+table says what the exponents alone call them and what they become with the
+evidence; ``--verbose`` prints one line per point.
 """
-import time, sys, numpy as np, helijax as hj
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections import Counter
+
+import numpy as np
+
+import helijax as hj
 from helijax._evidence import EvidenceFlag, regime_with_evidence
 from helijax._model import batch_axes
 from helijax._paper import FIG6_IX
-n = int(sys.argv[1])
-d = hj.load(sys.argv[2] if len(sys.argv) > 2 else '/work/data/fig6c_200.h5')
-r = d['regime'].values
-iy, iz = np.nonzero(r == hj.Regime.QUASI_PERIODIC)
-rng = np.random.default_rng(0); sel = rng.choice(len(iy), n, replace=False)
-Iy = d['I_y'].values[iy[sel]]; Iz = d['I_z'].values[iz[sel]]
-p = hj.HeliParams(I_x=FIG6_IX, I_y=Iy, I_z=Iz)
-spec = hj.Benettin(dt=2e-3, t_transient=500.0, t_measure=500.0, norm_dims=3)
-t = time.perf_counter()
-res = hj.lyapunov_batch(hj.vector_field, np.zeros((n, 5)), p, in_axes=batch_axes(p), k=3, spec=spec,
-                        early_exit=hj.EarlyExit())
-t_ly = time.perf_counter() - t
-t = time.perf_counter()
-ev = regime_with_evidence(hj.vector_field, res, p, in_axes=batch_axes(p))
-t_ev = time.perf_counter() - t
-print(f"lyapunov {t_ly:.1f} s (native, k=3), evidence {t_ev:.1f} s (XLA, incl. compile)")
-for i in range(n):
-    f = ev["frequency"][i]; f = f[np.isfinite(f)]
-    print(f"I_y={Iy[i]:.4f} I_z={Iz[i]:.4f} L={np.round(np.asarray(res.exponents[i]),4)} se={np.round(np.asarray(res.stderr[i]),4)} "
-          f"exp:{hj.Regime(int(ev['regime_exponents'][i])).name} -> {hj.Regime(int(ev['regime'][i])).name} "
-          f"[{EvidenceFlag.describe(ev['regime_evidence'][i])}] base={np.round(ev['base_frequency'][i],5)} "
-          f"K={ev['k01'][i]:.2f} T={ev['t_measure_used'][i]:.0f} f={np.round(f[:5],4)}")
+from _common import cpu_model, finish
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--map", default="fig6c_map.h5", help="a Fig. 6c sweep file (default: %(default)s)")
+    ap.add_argument("--points", type=int, default=None, help="N random quasi-periodic points (default: all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--verbose", action="store_true", help="one line per point")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    if not os.path.isfile(a.map):
+        raise SystemExit(f"no such map file: {a.map} (benchmarks/map_fig6c.py --out {a.map} writes one)")
+    d = hj.load(a.map)
+    iy, iz = np.nonzero(d["regime"].values == hj.Regime.QUASI_PERIODIC)
+    if a.points is not None and not 1 <= a.points <= len(iy):
+        raise SystemExit(f"--points must be in 1..{len(iy)} (the map's quasi-periodic points)")
+    sel = (np.arange(len(iy)) if a.points is None
+           else np.sort(np.random.default_rng(a.seed).choice(len(iy), a.points, replace=False)))
+    n = len(sel)
+    Iy, Iz = d["I_y"].values[iy[sel]], d["I_z"].values[iz[sel]]
+    p = hj.HeliParams(I_x=FIG6_IX, I_y=Iy, I_z=Iz)
+    spec = hj.Benettin(dt=2e-3, t_transient=500.0, t_measure=500.0, norm_dims=3)
+    t = time.perf_counter()
+    res = hj.lyapunov_batch(hj.vector_field, np.zeros((n, 5)), p, in_axes=batch_axes(p), k=3, spec=spec,
+                            early_exit=hj.EarlyExit())
+    t_ly = time.perf_counter() - t
+    t = time.perf_counter()
+    ev = regime_with_evidence(hj.vector_field, res, p, in_axes=batch_axes(p))
+    t_ev = time.perf_counter() - t
+
+    name = lambda code: hj.Regime(int(code)).name.lower()  # noqa: E731
+    before = [name(c) for c in ev["regime_exponents"]]
+    after = [name(c) for c in ev["regime"]]
+    flags = [EvidenceFlag.describe(f) for f in ev["regime_evidence"]]
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores; map {a.map}: {n} quasi-periodic points re-run")
+    print(f"  Lyapunov runs {t_ly:.1f} s (native, k = 3); evidence {t_ev:.1f} s (XLA, compile included)")
+    print(f"  {'exponents alone':>16} -> {'with the evidence':<18} {'points':>6}  flags (most common)")
+    table = []
+    for (b, e), cnt in sorted(Counter(zip(before, after)).items(), key=lambda kv: -kv[1]):
+        common = Counter(f for f, x, y in zip(flags, before, after) if (x, y) == (b, e)).most_common(1)[0][0]
+        print(f"  {b:>16} -> {e:<18} {cnt:>6}  {common}")
+        table.append({"exponents": b, "evidence": e, "points": cnt, "flags": common})
+    rows = []
+    for i in range(n):
+        f = ev["frequency"][i]
+        f = f[np.isfinite(f)]
+        rows.append({"I_y": float(Iy[i]), "I_z": float(Iz[i]), "L": np.asarray(res.exponents[i]).tolist(),
+                     "se": np.asarray(res.stderr[i]).tolist(), "exponents": before[i], "evidence": after[i],
+                     "flags": flags[i], "base_frequency": np.asarray(ev["base_frequency"][i]).tolist(),
+                     "k01": float(ev["k01"][i]), "t_measure_used": float(ev["t_measure_used"][i]),
+                     "frequency_hz": f[:5].tolist()})
+        if a.verbose:
+            r = rows[-1]
+            print(f"    I_y={r['I_y']:.4f} I_z={r['I_z']:.4f} L1={r['L'][0]:+.4f}±{r['se'][0]:.4f} "
+                  f"L2={r['L'][1]:+.4f}±{r['se'][1]:.4f} {r['exponents']} -> {r['evidence']} [{r['flags']}] "
+                  f"base={np.round(r['base_frequency'], 5)} K={r['k01']:.2f} T={r['t_measure_used']:.0f} "
+                  f"f={np.round(r['frequency_hz'], 4)}")
+    return finish({"map": a.map, "points": n, "lyapunov_s": t_ly, "evidence_s": t_ev, "table": table,
+                   "rows": rows}, a.json)
+
+
+if __name__ == "__main__":
+    main()
