@@ -61,6 +61,12 @@ class Regime(FlagEnum):
     UNBOUNDED = 4
     DIVERGED = 5
     UNDETERMINED = 6
+    #: The block statistics changed regime once during the measurement (e.g. chaotic, then
+    #: periodic): a long transient; the member carries its settle time (issue 10).
+    TRANSIENT = 7
+    #: The block statistics switched regime more than once (e.g. spin-ups that collapse and
+    #: spin up again): intermittency, not an average of the phases.
+    INTERMITTENT = 8
 
 
 class EvidenceFlag(enum.IntFlag):
