@@ -48,7 +48,7 @@ MIN_K = 2
 #: equilibrium E, on an orbit classified as a sink, has converged to E. Sinks
 #: contract at rate |L1| >= 3 se + 3/T, so after the run the distance is
 #: exp(-|L1| T) ~ 1e-10 and smaller for every sink the classifier accepts.
-ATTRACTOR_RTOL = 1e-6
+EQUILIBRIUM_RTOL = 1e-6
 
 
 class Regime(FlagEnum):
@@ -199,34 +199,34 @@ def classify(result: LyapunovResult, t_measure: float | None = None) -> Int[Arra
 
 
 def regime_outputs(result: LyapunovResult,
-                   attractors: Mapping[str, Sequence[float]] | Float[ArrayLike, "m n"] | None = None,
+                   equilibria: Mapping[str, Sequence[float]] | Float[ArrayLike, "m n"] | None = None,
                    ) -> dict[str, Array]:
-    """The regime, the known attractor reached and the norm's growth rate of each point of a result.
+    """The regime, the known equilibrium reached and the norm's growth rate of each point of a result.
 
     Arguments:
         result: a :class:`LyapunovResult` (k >= 2), alone or batched.
-        attractors: known equilibria, ``{label: state}`` or an (m, n) array;
-            ``attractor`` is the index of the one the orbit converged to: a
-            sink whose final state lies within ``ATTRACTOR_RTOL`` (relative to
+        equilibria: known equilibria, ``{label: state}`` or an (m, n) array;
+            ``equilibrium`` is the index of the one the orbit converged to: a
+            sink whose final state lies within ``EQUILIBRIUM_RTOL`` (relative to
             the equilibrium's norm, floor 1) of it; -1 for none.
 
-    Returns ``{"regime", "attractor", "omega_growth", "omega_growth_stderr"}``
+    Returns ``{"regime", "equilibrium", "omega_growth", "omega_growth_stderr"}``
     (int8, int8, and the least-squares slope of the block norms and its
     standard error, in norm units per time unit). Jittable and vmappable.
     """
     r = result
     slope, slope_se, _ = growth(r.block_norm, r.t_block)
     regime = classify(r)
-    attractor = jnp.full(regime.shape, -1, jnp.int8)
-    if isinstance(attractors, Mapping):
-        attractors = list(attractors.values())
-    if attractors is not None and len(attractors):
-        E = jnp.asarray(np.asarray(attractors, dtype=float))
+    equilibrium = jnp.full(regime.shape, -1, jnp.int8)
+    if isinstance(equilibria, Mapping):
+        equilibria = list(equilibria.values())
+    if equilibria is not None and len(equilibria):
+        E = jnp.asarray(np.asarray(equilibria, dtype=float))
         dist = jnp.linalg.norm(r.final_state[..., None, :] - E, axis=-1)
-        close = dist <= ATTRACTOR_RTOL * jnp.maximum(1.0, jnp.linalg.norm(E, axis=-1))
+        close = dist <= EQUILIBRIUM_RTOL * jnp.maximum(1.0, jnp.linalg.norm(E, axis=-1))
         hit = close & (regime == Regime.SINK)[..., None]
-        attractor = jnp.where(jnp.any(hit, axis=-1), jnp.argmax(hit, axis=-1), -1).astype(jnp.int8)
-    return {"regime": regime, "attractor": attractor, "omega_growth": slope, "omega_growth_stderr": slope_se}
+        equilibrium = jnp.where(jnp.any(hit, axis=-1), jnp.argmax(hit, axis=-1), -1).astype(jnp.int8)
+    return {"regime": regime, "equilibrium": equilibrium, "omega_growth": slope, "omega_growth_stderr": slope_se}
 
 
 def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):

@@ -512,7 +512,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
 
     # Fig. 4.
     bs = load(paths["fig4_basin"])
-    reg, att = bs.regime.values, bs.attractor.values
+    reg, att = bs.regime.values, bs.equilibrium.values
     frac = {"E1": np.mean(att == 0), "chaotic": np.mean(reg == R.CHAOTIC),
             "other attractor": np.mean((att < 0) & np.isin(reg, [R.SINK, R.PERIODIC, R.QUASI_PERIODIC])),
             "unbounded": np.mean(reg == R.UNBOUNDED),
@@ -659,12 +659,12 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                         f"{trajectory_settings(f7)}; {spectrum_settings(f7)}", "agrees" if ok else "differs",
                         "" if ok else "outcome differs for this switch-on time"))
     sw = load(paths["fig7_switch_on"])
-    labels = sw.attractor.attrs.get("flag_meanings", "").split()[1:]
-    states = json.loads(sw.attrs.get("attractor_states_json", "{}"))
+    labels = sw.equilibrium.attrs.get("flag_meanings", "").split()[1:]
+    states = json.loads(sw.attrs.get("equilibrium_states_json", "{}"))
     e3_label = min(states, key=lambda k: np.linalg.norm(np.asarray(states[k]) - E3)) if states else None
     for ki, kval in enumerate(sw.k.values):
         reg = sw.regime.values[ki]
-        att = sw.attractor.values[ki]
+        att = sw.equilibrium.values[ki]
         parts = [f"{R(c).name.lower()} {np.sum(reg == c)}" for c in np.unique(reg)]
         extra = ""
         if e3_label is not None:

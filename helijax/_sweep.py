@@ -35,13 +35,13 @@ from ._model import (
     parse_state,
     vector_field,
 )
-from ._regimes import ATTRACTOR_RTOL, MIN_K, Regime, regime_outputs
+from ._regimes import EQUILIBRIUM_RTOL, MIN_K, Regime, regime_outputs
 from ._errors import SweepError
 from ._provenance import _now, check_output_path, provenance
 from ._status import Exit, Status
 
 #: Outputs a sweep can store per point.
-OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "attractor",
+OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kaplan_yorke", "status", "equilibrium",
            "dt", "exit")
 #: Outputs of the evidence window (``helijax._evidence``): asking for any of them
 #: runs it, and ``regime`` is then decided with the evidence (``refine_regime``).
@@ -130,7 +130,7 @@ class SweepSpec:
         outputs: which outputs to store (``OUTPUTS``).
         tile_size: points per tile (default: balanced tiles of 256 lanes per device).
         description: stored in the file.
-        attractors, refine, backend, dtype, early_exit, round_times: see the fields below.
+        equilibria, refine, backend, dtype, early_exit, round_times: see the fields below.
     """
 
     name: str
@@ -146,9 +146,9 @@ class SweepSpec:
     outputs: tuple[str, ...] = OUTPUTS
     tile_size: int | None = None
     description: str = ""
-    #: Known equilibria, label -> state: the ``attractor`` output says which one
+    #: Known equilibria, label -> state: the ``equilibrium`` output says which one
     #: each orbit converged to (-1: none), e.g. ``{"E1": E1}`` for a basin map.
-    attractors: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
+    equilibria: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
     #: Diverged points (RK4 unstable at dt, e.g. at small inertias) are
     #: recomputed at dt/4, dt/16, ... up to ``refine`` times; ``dt`` records the step used.
     refine: int = 2
@@ -196,12 +196,12 @@ class SweepSpec:
         object.__setattr__(self, "outputs", tuple(self.outputs))
         object.__setattr__(self, "params", dict(self.params))
         try:
-            object.__setattr__(self, "attractors", {str(k): tuple(parse_state(v, f"attractor {k!r}").tolist())
-                                                    for k, v in dict(self.attractors).items()})
+            object.__setattr__(self, "equilibria", {str(k): tuple(parse_state(v, f"equilibrium {k!r}").tolist())
+                                                    for k, v in dict(self.equilibria).items()})
         except ValueError as exc:
             raise SweepError(str(exc)) from None
-        if len(self.attractors) > 100:
-            raise SweepError("at most 100 known attractors")
+        if len(self.equilibria) > 100:
+            raise SweepError("at most 100 known equilibria")
         if not 1 <= len(self.axes) <= 3:
             raise SweepError(f"a sweep has 1 to 3 axes, got {len(self.axes)}")
         names = [a.name for a in self.axes]
@@ -297,7 +297,7 @@ class SweepSpec:
             "n_blocks": self.n_blocks,
             "outputs": list(self.outputs),
             "tile_size": self.tile_size,
-            "attractors": {k: list(v) for k, v in self.attractors.items()},
+            "equilibria": {k: list(v) for k, v in self.equilibria.items()},
             "refine": self.refine,
             # The backend that runs it here ("auto" resolved): the two round
             # differently, so a file is never continued on the other one.
@@ -336,7 +336,7 @@ def point_outputs(spec: SweepSpec, r: LyapunovResult) -> dict[str, Array]:
         "lyapunov": r.exponents,
         "lyapunov_stderr": r.stderr,
         "kaplan_yorke": r.kaplan_yorke,
-        **regime_outputs(r, spec.attractors),
+        **regime_outputs(r, spec.equilibria),
         "status": r.status.astype(jnp.int8),
         "final_state": r.final_state,
         "max_abs": r.max_abs,
@@ -434,10 +434,10 @@ def _variables(spec: SweepSpec):
         "status": [Variable("status", "int8", (), "1", "integration outcome", Status.flag_attrs(), -1)],
         "final_state": [Variable("final_state", "float64", st, "rad/s or rad", "state at the end of the run", {}, nanf)],
         "max_abs": [Variable("max_abs", "float64", (), "rad/s or rad", "max |y|_inf over the measured run", {}, nanf)],
-        "attractor": [Variable("attractor", "int8", (), "1", "known equilibrium the orbit converged to", {
-            "flag_values": [-1] + list(range(len(spec.attractors))),
-            "flag_meanings": " ".join(["none", *spec.attractors]),
-            "description": f"final state within {ATTRACTOR_RTOL:g} relative of the equilibrium, on a sink"}, -1)],
+        "equilibrium": [Variable("equilibrium", "int8", (), "1", "known equilibrium the orbit converged to", {
+            "flag_values": [-1] + list(range(len(spec.equilibria))),
+            "flag_meanings": " ".join(["none", *spec.equilibria]),
+            "description": f"final state within {EQUILIBRIUM_RTOL:g} relative of the equilibrium, on a sink"}, -1)],
         "dt": [Variable("dt", "float64", (), "s", "RK4 step used (dt/4, dt/16 where the spec's step diverged)",
                         {}, nanf)],
         "exit": [Variable("exit", "int8", (), "1", "how the point's run ended", {
@@ -465,7 +465,7 @@ def _variables(spec: SweepSpec):
         "t_measure_used": [Variable("t_measure_used", "float64", (), "s",
                                     "time measured: the Lyapunov run's plus the evidence windows run", {}, nanf)],
     })
-    outs = [o for o in spec.outputs if o != "attractor" or spec.attractors]
+    outs = [o for o in spec.outputs if o != "equilibrium" or spec.equilibria]
     return [v for o in outs for v in allv[o]]
 
 
@@ -556,7 +556,7 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
         }
         attrs = {**provenance(executor_name, workers), "start_time": _now(), "sweep_name": spec.name,
                  "description": spec.description,
-                 "attractor_states_json": json.dumps({k: list(v) for k, v in spec.attractors.items()})}
+                 "equilibrium_states_json": json.dumps({k: list(v) for k, v in spec.equilibria.items()})}
         store = SweepStore.create(out, axes=axes, variables=_variables(spec), extra_coords=extra,
                                   tile_size=runner.tile_size, config=config,
                                   config_text=config_text or json.dumps(config, indent=2, sort_keys=True),

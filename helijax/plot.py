@@ -346,8 +346,8 @@ def lyapunov_map(ds, exponent: int = 1, ax=None) -> Figure:
     return fig
 
 
-def _attractor_states(ds) -> dict[str, np.ndarray]:
-    raw = ds.attrs.get("attractor_states_json")
+def _equilibrium_states(ds) -> dict[str, np.ndarray]:
+    raw = ds.attrs.get("equilibrium_states_json")
     if not raw:
         return {}
     try:
@@ -361,7 +361,7 @@ def _basin_categories(ds, axes: Sequence[str]):
     regime = ds["regime"].transpose(*axes)
     rflags = {m: c for c, m in _flags(regime, _DEFAULT_REGIMES).items()}
     rc = _codes(regime)
-    att = ds["attractor"].transpose(*axes)
+    att = ds["equilibrium"].transpose(*axes)
     aflags = _flags(att)
     ac = _codes(att)
     known = [(code, name) for code, name in aflags.items() if code >= 0 and name.lower() != "none"]
@@ -377,7 +377,7 @@ def _basin_categories(ds, axes: Sequence[str]):
     idx[is_("sink") | is_("periodic") | is_("quasi_periodic")] = cat["other attractor"]
     idx[is_("chaotic")] = cat["chaotic attractor"]
     idx[is_("unbounded")] = cat["unbounded"]
-    for i, (code, _) in enumerate(known):  # a known attractor overrides the regime's category
+    for i, (code, _) in enumerate(known):  # a known equilibrium overrides the regime's category
         idx[ac == code] = i
     idx[rc < 0] = cat[NOT_COMPUTED]
     return idx, labels, colours
@@ -386,15 +386,15 @@ def _basin_categories(ds, axes: Sequence[str]):
 def basin_map(ds, ax=None) -> Figure:
     """Basins over two state axes: each known attractor, the chaotic attractor, other outcomes.
 
-    Categories come from ``attractor`` (index of the known equilibrium the
-    orbit converged to) together with ``regime``; without an ``attractor``
+    Categories come from ``equilibrium`` (index of the known equilibrium the
+    orbit converged to) together with ``regime``; without an ``equilibrium``
     variable, the regime categories. Each known equilibrium inside the window
-    (``attractor_states_json``) is marked with a star.
+    (``equilibrium_states_json``) is marked with a star.
     """
     axes = _require_axes(ds, 2, "basin_map")
     if "regime" not in ds:
         raise ValueError("basin_map needs a 'regime' variable")
-    if "attractor" in ds:
+    if "equilibrium" in ds:
         idx, labels, colours = _basin_categories(ds, axes)
     else:
         idx, labels, colours = _regime_categories(ds, axes)
@@ -402,7 +402,7 @@ def basin_map(ds, ax=None) -> Figure:
     xe, ye = _edges(ds[axes[0]].values), _edges(ds[axes[1]].values)
     _categorical_mesh(ax, xe, ye, idx, colours)
     handles = _present_patches(idx, labels, colours)
-    states = _attractor_states(ds)
+    states = _equilibrium_states(ds)
     if states and all(a in _STATE_NAMES for a in axes):
         ix, iy = _STATE_NAMES.index(axes[0]), _STATE_NAMES.index(axes[1])
         shown = False
@@ -425,7 +425,7 @@ def basin_map(ds, ax=None) -> Figure:
     ax.set_xlabel(_coord_label(ds, axes[0]))
     ax.set_ylabel(_coord_label(ds, axes[1]))
     ax.set_title(_title(ds, "Basins of attraction") + _coverage_note(ds))
-    _legend(ax, handles, "outcome" if "attractor" in ds else "regime")
+    _legend(ax, handles, "outcome" if "equilibrium" in ds else "regime")
     return fig
 
 
@@ -725,7 +725,7 @@ def _jobs(ds) -> list[tuple[str, Any]]:
             jobs.append((f"lyapunov_map{suffix}", lambda: lyapunov_map(ds)))
         if "regime" in ds:
             jobs.append((f"regime_map{suffix}", lambda: regime_map(ds)))
-            if "attractor" in ds or all(a in _STATE_NAMES for a in axes):
+            if "equilibrium" in ds or all(a in _STATE_NAMES for a in axes):
                 jobs.append((f"basin_map{suffix}", lambda: basin_map(ds)))
     return jobs
 
@@ -769,7 +769,7 @@ def plot_file(path: str | os.PathLike, out_dir: str | os.PathLike | None = None,
 
     Sweep, 1-D: ``<stem>_spectrum.png``, ``<stem>_regime_map.png``; 2-D:
     ``<stem>_lyapunov_map.png``, ``<stem>_regime_map.png`` and, with an
-    ``attractor`` variable or two state axes, ``<stem>_basin_map.png``
+    ``equilibrium`` variable or two state axes, ``<stem>_basin_map.png``
     (3-D: those of the middle slice of the third axis, suffixed
     ``_<axis><index>``). Runs: ``<stem>_timeseries_<run>.png`` and
     ``<stem>_phase_portrait_<run>.png`` per run. ``out_dir`` defaults to the

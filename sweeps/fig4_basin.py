@@ -2,7 +2,7 @@
 
 omega_z, a and b are fixed at E1, computed here by the equilibrium search
 (not copied from the paper). Each initial condition is labelled by where it
-goes: E1 (attractor output), the chaotic attractor (regime chaotic), another
+goes: E1 (equilibrium output), the chaotic attractor (regime chaotic), another
 attractor (another sink or a cycle), or unbounded. The paper gives no window
 for Fig. 4; |omega_x|, |omega_y| <= 100 rad/s contains all three starts of
 Fig. 4b.
@@ -35,7 +35,7 @@ def build(resolution: int | None = None) -> hj.SweepSpec:
         description=__doc__,
         axes=(hj.Axis.linspace("omega_x", -WINDOW, WINDOW, n), hj.Axis.linspace("omega_y", -WINDOW, WINDOW, n)),
         y0=tuple(E1),
-        attractors={"E1": tuple(E1)},
+        equilibria={"E1": tuple(E1)},
         k=2,
         dt=2e-3,
         t_transient=200.0,

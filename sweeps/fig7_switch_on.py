@@ -29,7 +29,7 @@ def build(resolution: int | None = None) -> hj.SweepSpec:
     n = resolution or DEFAULT_RESOLUTION
     return hj.SweepSpec(name="fig7_switch_on", description=__doc__,
                         axes=(hj.Axis.of("k", CONTROL_GAINS), hj.Axis.linspace("t_on", CONTROL_T_ON, CONTROL_T_ON + 10.0, n)),
-                        params={**SEC34, "beta": CONTROL_BETA}, attractors=stable_equilibria(), k=3,
+                        params={**SEC34, "beta": CONTROL_BETA}, equilibria=stable_equilibria(), k=3,
                         t_transient=400.0, t_measure=200.0)
 
 

@@ -53,7 +53,7 @@ def local2():
 
 def test_spec_travels_as_plain_data():
     spec = hj.SweepSpec("x", **{**SPEC, "params": {"I_x": np.float64(0.29), "T_t": "trim"}},
-                        attractors={"E0": [0.0] * 5})
+                        equilibria={"E0": [0.0] * 5})
     text = spec_to_json(spec)
     assert json.loads(text)["axes"][0][0] == "I_y"
     assert spec_from_json(text) == spec

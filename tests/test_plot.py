@@ -24,9 +24,9 @@ E1 = [-0.9401, 1.1036, -29.5451, -0.0892, 0.0584]
 E2 = [63.0, -0.5, 1.0, 0.2, 6.4]
 
 
-def synthetic_sweep(path, axes, regime, lyapunov=None, attractor=None, attractor_names=("E1", "E2"),
+def synthetic_sweep(path, axes, regime, lyapunov=None, equilibrium=None, equilibrium_names=("E1", "E2"),
                     states=None, attrs=None):
-    """A sweep file written through SweepStore, with the given per-point regime (and attractor) codes."""
+    """A sweep file written through SweepStore, with the given per-point regime (and equilibrium) codes."""
     shape = tuple(len(v) for _, v, _ in axes)
     regime = np.asarray(regime, np.int8).reshape(shape)
     lam = (np.asarray(lyapunov, float) if lyapunov is not None
@@ -41,15 +41,15 @@ def synthetic_sweep(path, axes, regime, lyapunov=None, attractor=None, attractor
     ]
     lam = np.where(regime[..., None] < 0, np.nan, lam)  # as a sweep leaves unwritten points
     data = {"lyapunov": lam, "lyapunov_stderr": np.full(lam.shape, 0.05), "regime": regime}
-    if attractor is not None:
-        variables.append(Variable("attractor", "int8", (), "1", "known equilibrium the orbit converged to", {
-            "flag_values": [-1, *range(len(attractor_names))],
-            "flag_meanings": " ".join(["none", *attractor_names])}, -1))
-        data["attractor"] = np.asarray(attractor, np.int8).reshape(shape)
+    if equilibrium is not None:
+        variables.append(Variable("equilibrium", "int8", (), "1", "known equilibrium the orbit converged to", {
+            "flag_values": [-1, *range(len(equilibrium_names))],
+            "flag_meanings": " ".join(["none", *equilibrium_names])}, -1))
+        data["equilibrium"] = np.asarray(equilibrium, np.int8).reshape(shape)
     n = int(np.prod(shape))
     all_attrs = {"sweep_name": "synthetic", "description": "test"}
     if states is not None:
-        all_attrs["attractor_states_json"] = json.dumps(states)
+        all_attrs["equilibrium_states_json"] = json.dumps(states)
     all_attrs.update(attrs or {})
     with SweepStore.create(path, axes=store_axes, variables=variables,
                            extra_coords={"exponent": (np.arange(1, 3), "1", "exponent index")},
@@ -64,16 +64,16 @@ def basin_file(path):
     X, Y = np.meshgrid(ox, oy, indexing="ij")
     r = np.hypot(X, Y)
     regime = np.full(X.shape, 0)
-    attractor = np.full(X.shape, -1)
-    attractor[r < 30] = 0                                  # basin of E1 (a sink)
+    equilibrium = np.full(X.shape, -1)
+    equilibrium[r < 30] = 0                                  # basin of E1 (a sink)
     regime[(r >= 30) & (X > 0)] = 3                        # chaotic
     sel = (r >= 30) & (X <= 0)
     regime[sel] = 1 + (np.arange(sel.sum()) % 6)           # every other regime
-    attractor[(X > 45) & (Y < -30)] = 1                    # a corner converging to E2
+    equilibrium[(X > 45) & (Y < -30)] = 1                    # a corner converging to E2
     regime[(X > 45) & (Y < -30)] = 0
     regime[:2, :2] = -1                                    # not computed
     return synthetic_sweep(path, [("omega_x", ox, "rad/s"), ("omega_y", oy, "rad/s")], regime,
-                           attractor=attractor, states={"E1": E1, "E2": E2})
+                           equilibrium=equilibrium, states={"E1": E1, "E2": E2})
 
 
 def runs_file(path):
@@ -220,8 +220,8 @@ def test_basin_categories_and_stars(tmp_path):
     np.testing.assert_allclose(stars[0].get_xydata(), [[E1[0], E1[1]]])
     assert "rad/s" in fig.axes[0].get_xlabel() and "omega" in fig.axes[0].get_ylabel()
     plt.close(fig)
-    # Without an attractor variable: the regime categories.
-    plain = ds.drop_vars("attractor")
+    # Without an equilibrium variable: the regime categories.
+    plain = ds.drop_vars("equilibrium")
     fig = plot.basin_map(plain)
     assert "chaotic" in legend_texts(fig) and "basin of E1" not in legend_texts(fig)
     plt.close(fig)

@@ -86,31 +86,31 @@ def test_classify_marks_failed_lanes_and_needs_two_exponents():
         hj.classify(one)
 
 
-def test_regime_outputs_name_the_attractor_reached():
+def test_regime_outputs_name_the_equilibrium_reached():
     E = np.array([[1.0, 2.0, 3.0, 0.1, 0.2], [-1.0, 0.0, 0.0, 0.0, 0.0]])
     logs = np.tile([-0.5 * 25.0, -1.0 * 25.0], (20, 1))
     at_second = _result(logs, np.ones(20), 25.0, final=E[1] + 1e-9)
-    out = hj.regime_outputs(at_second, attractors={"A": E[0], "B": E[1]})
-    assert int(out["regime"][0]) == R.SINK and int(out["attractor"][0]) == 1
+    out = hj.regime_outputs(at_second, equilibria={"A": E[0], "B": E[1]})
+    assert int(out["regime"][0]) == R.SINK and int(out["equilibrium"][0]) == 1
     assert float(out["omega_growth"][0]) == pytest.approx(0.0, abs=1e-12)
     # Near an equilibrium but not a sink (L1 = 0): not "reached".
     cycle = _result(np.tile([0.0, -25.0], (20, 1)), np.ones(20), 25.0, final=E[1])
-    assert int(hj.regime_outputs(cycle, attractors=E)["attractor"][0]) == -1
-    assert int(hj.regime_outputs(at_second)["attractor"][0]) == -1
+    assert int(hj.regime_outputs(cycle, equilibria=E)["equilibrium"][0]) == -1
+    assert int(hj.regime_outputs(at_second)["equilibrium"][0]) == -1
 
 
 def test_sweep_outputs_are_the_per_point_kernel(tmp_path):
-    """A sweep's stored regime/attractor/growth are hj.regime_outputs of the core engine's result."""
+    """A sweep's stored regime/equilibrium/growth are hj.regime_outputs of the core engine's result."""
     spec = hj.SweepSpec("s", axes=(hj.Axis.of("omega_x", [0.0, 35.0]),), k=2, dt=2e-3, t_transient=20.0,
-                        t_measure=20.0, attractors={"origin": (0.0,) * 5}, early_exit=False)
+                        t_measure=20.0, equilibria={"origin": (0.0,) * 5}, early_exit=False)
     out = str(tmp_path / "s.h5")
     hj.run_sweep(spec, out, progress=False)
     ds = hj.load(out)
     y0, _ = spec.point_inputs(np.arange(2))
     r = hj.lyapunov_batch(hj.vector_field, y0, hj.HeliParams(), k=2, spec=spec.benettin())
-    ref = hj.regime_outputs(r, spec.attractors)
+    ref = hj.regime_outputs(r, spec.equilibria)
     np.testing.assert_array_equal(ds.regime.values, np.asarray(ref["regime"]))
-    np.testing.assert_array_equal(ds.attractor.values, np.asarray(ref["attractor"]))
+    np.testing.assert_array_equal(ds.equilibrium.values, np.asarray(ref["equilibrium"]))
     np.testing.assert_array_equal(ds.omega_growth.values, np.asarray(ref["omega_growth"]))
     assert ds.exit.attrs["flag_meanings"] == hj.Exit.flag_meanings()
 
