@@ -47,6 +47,7 @@ from ._regimes import regime_outputs as regime_outputs  # noqa: E402
 from ._runtime import runtime_info as runtime_info  # noqa: E402
 from ._store import load as load  # noqa: E402
 from ._sweep import Axis as Axis  # noqa: E402
+from ._ensemble import Ensemble as Ensemble  # noqa: E402
 from ._errors import SweepError as SweepError  # noqa: E402
 from ._sweep import SweepSpec as SweepSpec  # noqa: E402
 from ._runs import Run as Run  # noqa: E402

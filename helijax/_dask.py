@@ -73,6 +73,8 @@ def spec_to_json(spec: SweepSpec) -> str:
         value = getattr(spec, f.name)
         if f.name == "axes":
             value = [[a.name, list(a.values)] for a in value]
+        elif f.name == "ensemble" and value is not None:
+            value = value.to_dict()  # SweepSpec rebuilds the Ensemble from the dict
         try:
             json.dumps(value, default=_plain_default, allow_nan=True)
         except (TypeError, ValueError) as exc:

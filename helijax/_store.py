@@ -45,7 +45,8 @@ import numpy as np
 from ._errors import HelijaxError
 
 FORMAT = "helijax-sweep-1"
-_RESERVED = ("config_json", "config_hash", "config_text", "tile_size", "n_tiles", "helijax_format", "helijax_layout")
+_RESERVED = ("config_json", "config_hash", "config_text", "tile_size", "n_tiles", "helijax_format", "helijax_layout",
+             "helijax_derived")
 _CHUNK_EDGE = 64
 _CHUNK_MAX_BYTES = 1 << 20
 # Cast to the variable's dtype: CF requires these attributes to match it.
@@ -62,7 +63,9 @@ class Axis:
     long_name: str
 
     def __post_init__(self) -> None:
-        v = np.array(self.values, dtype=np.float64)
+        raw = np.asarray(self.values)
+        # Integer coordinates (e.g. ``member`` 0..M-1) stay integers; anything else is float64.
+        v = np.array(raw, dtype=np.int64 if raw.dtype.kind in "iu" else np.float64)
         if v.ndim != 1 or v.size == 0 or not np.all(np.isfinite(v)):
             raise StoreError(f"axis {self.name!r}: values must be a non-empty finite 1-D array")
         d = np.diff(v)
@@ -283,6 +286,9 @@ APPLY_INTERVAL = float(os.environ.get("HELIJAX_APPLY_INTERVAL", "2.0"))
 _REC_MAGIC = b"HJTILE1\n"
 _SKELETON = "skeleton.h5"
 _DIRTY = "dirty"
+#: The journal record of the datasets computed from the whole sweep at its end (fractions, attractors).
+_DERIVED = "derived.rec"
+_DERIVED_MAGIC = b"HJDERIV1\n"
 
 
 def journal_path(path: str | os.PathLike) -> str:
@@ -395,6 +401,110 @@ def _decode_tile(raw: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
 def _read_record(p: str) -> tuple[int, dict[str, np.ndarray]] | None:
     with open(p, "rb") as f:
         return _decode_tile(f.read())
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+@dataclasses.dataclass
+class Derived:
+    """Datasets computed from the whole sweep once its tiles are done: name -> (dims, array, attrs),
+    plus the new dimensions they use, dim -> (values, units, long_name)."""
+
+    datasets: dict[str, tuple[tuple[str, ...], np.ndarray, dict]]
+    coords: dict[str, tuple[Any, str, str]]
+
+    def encode(self) -> list[bytes | memoryview]:
+        arrays = {n: np.ascontiguousarray(a) for n, (_, a, _) in self.datasets.items()}
+        header = json.dumps({
+            "datasets": [[n, list(d), arrays[n].dtype.str, list(arrays[n].shape), _jsonable(at)]
+                         for n, (d, _, at) in self.datasets.items()],
+            "coords": {k: [_jsonable(list(v) if not isinstance(v, np.ndarray) else v), u, ln]
+                       for k, (v, u, ln) in self.coords.items()}}).encode()
+        parts: list[bytes | memoryview] = [_DERIVED_MAGIC, struct.pack("<Q", len(header)), header]
+        parts += [memoryview(a).cast("B") if a.size else b"" for a in arrays.values()]
+        h = hashlib.sha256()
+        for p in parts:
+            h.update(p)
+        return [*parts, h.digest()]
+
+    @classmethod
+    def read(cls, path: str) -> tuple[Derived, str] | None:
+        """The record and its checksum (hex), or None where it is missing or damaged."""
+        try:
+            with open(path, "rb") as f:
+                raw = f.read()
+        except FileNotFoundError:
+            return None
+        if not raw.startswith(_DERIVED_MAGIC) or len(raw) < len(_DERIVED_MAGIC) + 40:
+            return None
+        if hashlib.sha256(memoryview(raw)[:-32]).digest() != raw[-32:]:
+            return None
+        (n,) = struct.unpack_from("<Q", raw, len(_DERIVED_MAGIC))
+        pos = len(_DERIVED_MAGIC) + 8
+        try:
+            header = json.loads(raw[pos:pos + n])
+            pos += n
+            datasets = {}
+            for name, dims, dt, shape, attrs in header["datasets"]:
+                dtype = np.dtype(dt)
+                count = math.prod(shape)
+                datasets[name] = (tuple(dims), np.frombuffer(raw, dtype, count, pos).reshape(shape).copy(), attrs)
+                pos += count * dtype.itemsize
+            coords = {k: (v, u, ln) for k, (v, u, ln) in header["coords"].items()}
+        except (ValueError, KeyError, TypeError):
+            return None
+        return cls(datasets, coords), raw[-32:].hex()
+
+
+def _write_derived(f: h5py.File, derived: Derived, digest: str) -> None:
+    """Replace the file's derived datasets (and the dimensions only they use) by ``derived``."""
+    old = json.loads(f.attrs.get("helijax_derived", "{}") or "{}")
+    for name in old.get("variables", []):
+        if name in f:
+            ds = f[name]
+            for i, dim in enumerate(old.get("dims", {}).get(name, [])):
+                if dim in f:
+                    with contextlib.suppress(Exception):
+                        ds.dims[i].detach_scale(f[dim])
+            del f[name]
+    for name in old.get("coords", []):
+        if name in f:
+            del f[name]
+    made = []
+    for dim, (values, units, long_name) in derived.coords.items():
+        if dim not in f:
+            _coord(f, dim, values, units, long_name)
+            made.append(dim)
+    for name, (dims, arr, attrs) in derived.datasets.items():
+        if name in f:
+            raise StoreError(f"derived dataset {name!r} would replace a dataset of the sweep")
+        kw: dict[str, Any] = {}
+        fill = np.nan if arr.dtype.kind == "f" else -1 if arr.dtype.kind == "i" else None
+        if arr.ndim:
+            kw = dict(chunks=_chunks(arr.shape, arr.ndim, arr.dtype.itemsize), compression="gzip",
+                      compression_opts=4, shuffle=True)
+        if fill is not None:
+            kw["fillvalue"] = fill
+        ds = f.create_dataset(name, data=arr, **kw)
+        if fill is not None:
+            ds.attrs["_FillValue"] = np.array(fill, dtype=arr.dtype)
+        for k, val in attrs.items():
+            ds.attrs[k] = _attr(val, arr.dtype if k in _TYPED_ATTRS else None)
+        for i, dim in enumerate(dims):
+            if dim not in f:
+                raise StoreError(f"derived dataset {name!r}: dimension {dim!r} has no coordinate")
+            ds.dims[i].attach_scale(f[dim])
+    f.attrs["helijax_derived"] = json.dumps({"variables": list(derived.datasets), "coords": made,
+                                             "dims": {n: list(d) for n, (d, _, _) in derived.datasets.items()},
+                                             "sha256": digest})
 
 
 def _h5open(path: str, mode: str) -> h5py.File:
@@ -533,6 +643,48 @@ class _Journal:
         os.unlink(marker)  # not synced: a marker that reappears after a power cut only costs a rebuild
         return True
 
+    def derived(self) -> tuple[Derived, str] | None:
+        return Derived.read(os.path.join(self.dir, _DERIVED))
+
+    def apply_derived(self) -> bool:
+        """Write the journal's derived datasets into the file in place, under the ``dirty`` marker
+        (a crash in between: the next open rebuilds the file); False if a reader holds it."""
+        got = self.derived()
+        if got is None:
+            return True
+        marker = os.path.join(self.dir, _DIRTY)
+        fd = os.open(marker, os.O_CREAT | os.O_WRONLY, 0o644)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        _fsync_dir(self.dir)
+        try:
+            f = _h5open(self.path, "r+")
+        except OSError as e:
+            if _is_lock_error(e):
+                os.unlink(marker)
+                return False
+            raise
+        try:
+            _write_derived(f, *got)
+        finally:
+            f.close()
+        _fsync_file(self.path)
+        os.unlink(marker)
+        return True
+
+    def derived_applied(self) -> bool:
+        """Whether the file holds the journal's derived record (or there is none)."""
+        got = self.derived()
+        if got is None:
+            return True
+        try:
+            with h5py.File(self.path, "r") as f:
+                return json.loads(f.attrs.get("helijax_derived", "{}") or "{}").get("sha256") == got[1]
+        except (OSError, ValueError):
+            return False
+
     def rebuild(self) -> None:
         """Build the HDF5 file afresh from the skeleton and every record: ``.tmp``, fsync, rename."""
         tmp = self.path + ".tmp"
@@ -546,6 +698,9 @@ class _Journal:
                 f["tile_done"][...] = mask
                 for k, v in self.run_attrs.items():
                     f.attrs[k] = _attr(v)
+                got = self.derived()
+                if got is not None:
+                    _write_derived(f, *got)
             finally:
                 f.close()
             _fsync_file(tmp)
@@ -633,6 +788,8 @@ def _recover(path: str) -> _Journal:
                 raise StoreLocked(f"{path} is open in a reader; close it and retry")
         if todo.size or lost:
             _notice(f"recovered {path}: merged {todo.size} finished tiles from its journal{lost}")
+        if not jr.derived_applied() and not jr.apply_derived():
+            raise StoreLocked(f"{path} is open in a reader; close it and retry")
     return jr
 
 
@@ -666,6 +823,8 @@ class SweepStore:
         self._last_apply = time.monotonic()
         self._failed = False  # a write failed: the file waits for the next resume
         self._closed = False
+        self._derived_pending = False
+        self._derived_required = False
 
     @classmethod
     def create(cls, path: str | os.PathLike, *, axes: Sequence[Axis], variables: Sequence[Variable],
@@ -817,6 +976,75 @@ class SweepStore:
             self._unapplied, self._attrs_pending = {}, {}
         return ok
 
+    def read(self, names: Sequence[str]) -> dict[str, np.ndarray]:
+        """Whole variables as they stand (fill where a tile is pending): the skeleton plus every
+        finished tile, from the journal (never from the file being updated)."""
+        names = list(names)
+        unknown = [n for n in names if n not in self._j.variables]
+        if unknown:
+            raise StoreError(f"no variable {unknown[0]!r} in {self.path}")
+        with h5py.File(os.path.join(self._j.dir, _SKELETON), "r") as f:
+            out = {n: f[n][...] for n in names}
+        for tile, rec in self._j.records.items():
+            arrays = self._unapplied.get(tile)
+            if arrays is None:
+                got = _read_record(rec)
+                if got is None:
+                    raise StoreError(f"journal record {rec} was damaged after it was checked")
+                arrays = got[1]
+            start, stop = self.tile_range(tile)
+            for n in names:
+                out[n].reshape(-1, *self._extra[n])[start:stop] = arrays[n]
+        return out
+
+    def require_derived(self) -> None:
+        """Keep the journal at close until :meth:`write_derived` has run (the sweep is not done before)."""
+        self._derived_required = True
+
+    def write_derived(self, datasets: Mapping[str, tuple[Sequence[str], np.ndarray, dict]],
+                      coords: Mapping[str, tuple[Any, str, str]] | None = None) -> None:
+        """Store datasets computed from the whole sweep (at its end), replacing earlier ones.
+
+        They go to the journal first (one checksummed record, written whole or
+        not at all) and then into the file; a crash at any point keeps every
+        finished tile, and a rerun (``--resume``) computes and writes them again.
+
+        Arguments:
+            datasets: name -> (dims, array, attrs); dims name the axes, extra
+                dimensions of the sweep, or ``coords``.
+            coords: the new dimensions, dim -> (values, units, long_name).
+        """
+        with h5py.File(os.path.join(self._j.dir, _SKELETON), "r") as f:
+            known = {n: f[n].shape[0] for n in f if isinstance(f[n], h5py.Dataset) and f[n].is_scale}
+        coords = dict(coords or {})
+        for n, (dims, arr, _) in datasets.items():
+            arr = np.asarray(arr)
+            if n in self._j.variables or n in self._j.axes:
+                raise StoreError(f"derived dataset {n!r} is already a variable or axis of the sweep")
+            if arr.dtype.kind not in "iuf" or arr.ndim != len(dims):
+                raise StoreError(f"derived dataset {n!r}: need a numeric array with one dim name per axis, "
+                                 f"got dtype {arr.dtype}, shape {arr.shape}, dims {tuple(dims)}")
+            for d, k in zip(dims, arr.shape):
+                want = len(coords[d][0]) if d in coords and d not in known else known.get(d)
+                if want != k:
+                    raise StoreError(f"derived dataset {n!r}: dim {d!r} has length {k}, expected {want}")
+        derived = Derived({n: (tuple(d), np.asarray(a), dict(at)) for n, (d, a, at) in datasets.items()}, coords)
+        try:
+            _write_atomic(os.path.join(self._j.dir, _DERIVED), derived.encode())
+        except OSError as e:
+            self._failed = True
+            raise _disk_error(self.path, "writing the derived datasets", e) from None
+        self._derived_pending = True
+        if self._apply():
+            try:
+                ok = self._j.apply_derived()
+            except BaseException as e:
+                self._failed = True
+                if isinstance(e, OSError):
+                    raise _disk_error(self.path, "writing the derived datasets into the file", e) from None
+                raise
+            self._derived_pending = not ok
+
     def set_attrs(self, **attrs: Any) -> None:
         """Record provenance that changes during the run (end time, wall time)."""
         for k, v in attrs.items():
@@ -852,10 +1080,16 @@ class SweepStore:
                     break
                 time.sleep(0.1)
                 ok = self._apply()
-            if not ok:
+            if ok and self._derived_pending:
+                for _ in range(20):
+                    if self._j.apply_derived():
+                        self._derived_pending = False
+                        break
+                    time.sleep(0.1)
+            if not ok or self._derived_pending:
                 _notice(f"{self.path} is open in a reader: {len(self._unapplied)} finished tiles stay in "
                         f"{self._j.dir} and are merged on the next resume or load")
-            elif self._done.all():
+            elif self._done.all() and not (self._derived_required and self._j.derived() is None):
                 self._j.drop()
         except StoreError as e:
             _notice(str(e))
@@ -944,7 +1178,9 @@ def _open_xr(path: str, xr: Any, label: str) -> Any:
     with h5py.File(path, "r") as f:
         if f.attrs.get("helijax_format") not in (FORMAT, RUNS_FORMAT):
             raise StoreError(f"{label} is not a helijax sweep file ({FORMAT}) or runs file ({RUNS_FORMAT})")
-        ints = [v for v in json.loads(f.attrs["helijax_layout"])["variables"] if f[v].dtype.kind in "iu"]
+        names = json.loads(f.attrs["helijax_layout"])["variables"]
+        names += json.loads(f.attrs.get("helijax_derived", "{}") or "{}").get("variables", [])
+        ints = [v for v in names if v in f and f[v].dtype.kind in "iu"]
     with xr.open_dataset(path, engine="h5netcdf", mask_and_scale={v: False for v in ints},
                          decode_times=False, decode_timedelta=False) as ds:
         ds.load()

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from ._ensemble import Ensemble
 from ._engine import BACKENDS, DTYPES, EarlyExit, bucket, lyapunov_batch, resolve_backend
 from ._lyapunov import Benettin, LyapunovResult, check_k
 from ._model import (
@@ -130,7 +131,7 @@ class SweepSpec:
         outputs: which outputs to store (``OUTPUTS``).
         tile_size: points per tile (default: balanced tiles of 256 lanes per device).
         description: stored in the file.
-        equilibria, refine, backend, dtype, early_exit, round_times: see the fields below.
+        equilibria, refine, backend, dtype, early_exit, round_times, ensemble: see the fields below.
     """
 
     name: str
@@ -167,6 +168,10 @@ class SweepSpec:
     #: (windows of t_measure, >= 1); used where an EVIDENCE_OUTPUTS output is asked for.
     evidence_observable: str = "omega_x"
     evidence_budget: float = 4.0
+    #: M initial states per grid point (:class:`~helijax.Ensemble`): every
+    #: per-point output gains a ``member`` dimension after the grid axes, and the
+    #: file gets per-point regime fractions with Wilson bounds. None: one orbit per point.
+    ensemble: Ensemble | None = None
 
     @property
     def uses_evidence(self) -> bool:
@@ -181,6 +186,10 @@ class SweepSpec:
 
     def __post_init__(self):
         object.__setattr__(self, "time_note", "")
+        if isinstance(self.ensemble, Mapping):  # from plain data (Dask workers)
+            object.__setattr__(self, "ensemble", Ensemble.from_dict(dict(self.ensemble)))
+        if self.ensemble is not None and not isinstance(self.ensemble, Ensemble):
+            raise SweepError(f"ensemble must be a helijax.Ensemble or None, got {type(self.ensemble).__name__}")
         if self.round_times is True:
             try:
                 b = Benettin.from_times(self.dt, self.t_transient, self.t_measure, self.t_renorm, self.n_blocks,
@@ -211,6 +220,10 @@ class SweepSpec:
             a.validate()
             if a.name in self.params:
                 raise SweepError(f"axis {a.name!r} is also a fixed parameter; drop one")
+        if "member" in names:
+            raise SweepError("'member' is the ensemble's dimension, not an axis name")
+        if self.ensemble is not None:
+            self.ensemble.resolved_components(names)  # an ensemble on a swept component: refused here
         every = OUTPUTS + EVIDENCE_OUTPUTS
         bad = [o for o in self.outputs if o not in every]
         if bad:
@@ -258,7 +271,28 @@ class SweepSpec:
 
     @property
     def n_points(self) -> int:
+        """Grid points (each runs ``n_members`` orbits)."""
         return int(np.prod(self.shape))
+
+    @property
+    def n_members(self) -> int:
+        return self.ensemble.n if self.ensemble is not None else 1
+
+    @property
+    def lane_shape(self) -> tuple[int, ...]:
+        """The stored layout: the grid axes, then ``member`` with an ensemble."""
+        return self.shape + ((self.ensemble.n,) if self.ensemble is not None else ())
+
+    @property
+    def n_lanes(self) -> int:
+        """Orbits: grid points x members; tiles and flat indices count these."""
+        return self.n_points * self.n_members
+
+    def member_states(self) -> np.ndarray | None:
+        """(M, 5) the members' initial states before the swept state components are set (None: no ensemble)."""
+        if self.ensemble is None:
+            return None
+        return self.ensemble.states(np.asarray(self.y0, float), [a.name for a in self.axes])
 
     def resolved_tile_size(self, n_devices: int | None = None) -> int:
         """Points per tile: the spec's, or balanced tiles of at most 256 lanes per device.
@@ -266,12 +300,13 @@ class SweepSpec:
         Balanced, because the last tile is padded to full width: 576 points in
         tiles of 512 would compute 1024 lanes, in two tiles of 288 only 576.
         """
+        n = self.n_lanes
         if self.tile_size:
-            return int(min(self.tile_size, self.n_points))
+            return int(min(self.tile_size, n))
         n_dev = n_devices or jax.local_device_count()
-        n_tiles = math.ceil(self.n_points / (LANES_PER_DEVICE * n_dev))
-        ts = math.ceil(math.ceil(self.n_points / n_tiles) / n_dev) * n_dev
-        return int(min(ts, self.n_points))
+        n_tiles = math.ceil(n / (LANES_PER_DEVICE * n_dev))
+        ts = math.ceil(math.ceil(n / n_tiles) / n_dev) * n_dev
+        return int(min(ts, n))
 
     def benettin(self, level: int = 0) -> Benettin:
         """The Lyapunov settings, at refinement ``level`` (step dt / 4**level)."""
@@ -308,12 +343,19 @@ class SweepSpec:
             **({"round_times": True, "time_note": self.time_note} if self.round_times else {}),
             **({"evidence_observable": self.evidence_observable, "evidence_budget": self.evidence_budget}
                if self.uses_evidence else {}),
+            **({"ensemble": self.ensemble.to_dict()} if self.ensemble is not None else {}),
         }
 
     def point_inputs(self, flat: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Initial states (n, 5) and swept parameter arrays {name: (n,)} for flat indices."""
-        idx = np.unravel_index(np.asarray(flat), self.shape)
-        y0 = np.tile(np.asarray(self.y0, float), (len(flat), 1))
+        """Initial states (n, 5) and swept parameter arrays {name: (n,)} for flat lane indices
+        (C order over :attr:`lane_shape`: with an ensemble, lane = point * M + member)."""
+        flat = np.asarray(flat)
+        if self.ensemble is not None:
+            flat, member = np.divmod(flat, self.ensemble.n)
+            y0 = self.member_states()[member]
+        else:
+            y0 = np.tile(np.asarray(self.y0, float), (len(flat), 1))
+        idx = np.unravel_index(flat, self.shape)
         pvals: dict[str, np.ndarray] = {}
         for a, i in zip(self.axes, idx):
             vals = np.asarray(a.values, float)[i]
@@ -324,8 +366,9 @@ class SweepSpec:
         return y0, pvals
 
     def point(self, index: Sequence[int]) -> tuple[HeliParams, np.ndarray]:
-        """(params, y0) of one grid point, for checking it with the core engine."""
-        flat = np.ravel_multi_index(tuple(int(i) for i in index), self.shape)
+        """(params, y0) of one stored point (grid indices, then the member with an ensemble),
+        for checking it with the core engine."""
+        flat = np.ravel_multi_index(tuple(int(i) for i in index), self.lane_shape)
         y0, pv = self.point_inputs(np.array([flat]))
         return HeliParams(**self.params, **{k: float(v[0]) for k, v in pv.items()}), y0[0]
 
@@ -382,6 +425,8 @@ class TileRunner:
             out["dt"][bad] = self.spec.benettin(level).dt
         if self.spec.uses_evidence:
             self._evidence(flat, out)
+        if self.spec.ensemble is not None:
+            out["initial_state"] = self.spec.point_inputs(flat)[0]
         return out
 
     def _evidence(self, flat: np.ndarray, out: dict[str, np.ndarray]) -> None:
@@ -466,7 +511,12 @@ def _variables(spec: SweepSpec):
                                     "time measured: the Lyapunov run's plus the evidence windows run", {}, nanf)],
     })
     outs = [o for o in spec.outputs if o != "equilibrium" or spec.equilibria]
-    return [v for o in outs for v in allv[o]]
+    ens = []
+    if spec.ensemble is not None:
+        ens = [Variable("initial_state", "float64", st, "rad/s or rad", "the member's initial state", {
+            "description": spec.ensemble.describe(), "component_units": ";".join(STATE_UNITS[c] for c in STATE_NAMES)},
+            nanf)]
+    return [v for o in outs for v in allv[o]] + ens
 
 
 class _StopFlag:
@@ -548,6 +598,9 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
     else:
         axes = [StoreAxis(a.name, np.asarray(a.values), PARAM_UNITS.get(a.name) or STATE_UNITS[a.name],
                           _LONG_NAMES.get(a.name, a.name)) for a in spec.axes]
+        if spec.ensemble is not None:
+            axes.append(StoreAxis("member", np.arange(spec.ensemble.n), "1",
+                                  "ensemble member (initial state: initial_state)"))
         extra = {
             "exponent": (np.arange(1, spec.k + 1), "1", "exponent index (1 = largest)"),
             "state": (list(STATE_NAMES), "1", "state component of Eq. 12"),
@@ -556,7 +609,8 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
         }
         attrs = {**provenance(executor_name, workers), "start_time": _now(), "sweep_name": spec.name,
                  "description": spec.description,
-                 "equilibrium_states_json": json.dumps({k: list(v) for k, v in spec.equilibria.items()})}
+                 "equilibrium_states_json": json.dumps({k: list(v) for k, v in spec.equilibria.items()}),
+                 **({"ensemble": spec.ensemble.describe()} if spec.ensemble is not None else {})}
         store = SweepStore.create(out, axes=axes, variables=_variables(spec), extra_coords=extra,
                                   tile_size=runner.tile_size, config=config,
                                   config_text=config_text or json.dumps(config, indent=2, sort_keys=True),
@@ -567,6 +621,8 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
     interrupted = False
     with store, _StopFlag() as flag:
         store.begin_run(executor_name, workers)
+        if spec.ensemble is not None:
+            store.require_derived()
         pending = store.pending()
         todo = [(t, np.arange(*store.tile_range(t))) for t in pending]
         total = sum(len(f) for _, f in todo)
@@ -591,9 +647,43 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
             wall = time.perf_counter() - t0
             prev = float(store.attr("wall_time_s", 0.0))
             left = len(store.pending())
-            store.set_attrs(wall_time_s=prev + wall, end_time=_now(), complete=int(left == 0))
+            # Not complete until the whole-sweep datasets are stored (below).
+            store.set_attrs(wall_time_s=prev + wall, end_time=_now(),
+                            complete=int(left == 0 and spec.ensemble is None))
+        if left == 0 and spec.ensemble is not None:
+            store.write_derived(*ensemble_outputs(spec, store))
+            store.set_attrs(complete=1)
     return {"path": out, "points": done_points, "wall_s": wall, "complete": left == 0,
             "interrupted": interrupted, "tiles_left": left, "executor": executor_name, "workers": workers}
+
+
+def ensemble_outputs(spec: SweepSpec, store) -> tuple[dict[str, tuple], dict[str, tuple]]:
+    """The whole-sweep datasets of an ensemble sweep: per-point regime fractions with Wilson bounds.
+
+    Returns ``(datasets, coords)`` for :meth:`SweepStore.write_derived`. The
+    ``regime_class`` dimension holds the :class:`Regime` names (``regime`` itself
+    is the per-member variable, so it cannot also be a dimension).
+    """
+    from ._stats import fractions
+
+    reg = store.read(["regime"])["regime"]
+    grid = tuple(a.name for a in spec.axes)
+    names = [r.name.lower() for r in Regime]
+    frac, low, high, n = fractions(reg, len(names), axis=-1, valid=reg >= 0)
+    how = (f"share of the {spec.n_members} ensemble members in each regime ({spec.ensemble.describe()}); "
+           "members not computed do not count")
+    dims = (*grid, "regime_class")
+    datasets = {
+        "regime_fraction": (dims, frac, {"units": "1", "long_name": "fraction of members in each regime",
+                                         "description": how}),
+        "regime_fraction_low": (dims, low, {"units": "1", "long_name": "lower 95 % Wilson bound of regime_fraction"}),
+        "regime_fraction_high": (dims, high, {"units": "1",
+                                              "long_name": "upper 95 % Wilson bound of regime_fraction"}),
+        "regime_members": (grid, n.astype(np.int32), {"units": "1",
+                                                      "long_name": "members counted in regime_fraction"}),
+    }
+    coords = {"regime_class": (names, "1", "dynamical regime (Regime names; codes = index)")}
+    return datasets, coords
 
 
 def _in_process(runner: TileRunner, todo):

@@ -107,6 +107,20 @@ class KillWorkerAfterFirstTile(Wrapped):
                 os.kill(self.victim, signal.SIGKILL)
 
 
+def test_ensemble_on_dask_equals_in_process_to_the_last_bit(local2, tmp_path):
+    """Members are the same states, and give the same bits, on the workers; the fractions are
+    computed by the driver at the end, as in-process."""
+    spec = hj.SweepSpec("e", (hj.Axis.of("I_z", [0.2410, 0.2416]),), k=2, t_transient=10.0, t_measure=10.0,
+                        n_blocks=4, tile_size=3, ensemble=hj.Ensemble.box([-100.0, -100.0], [100.0, 100.0], 6, seed=5,
+                                                                         components=["omega_x", "omega_y"]))
+    assert spec_from_json(spec_to_json(spec)) == spec
+    a, b = str(tmp_path / "a.h5"), str(tmp_path / "b.h5")
+    hj.run_sweep(spec, a, progress=False)
+    assert hj.run_sweep(spec, b, progress=False, executor=local2)["complete"]
+    assert_bitwise_equal(a, b)
+    assert "regime_fraction" in hj.load(b)
+
+
 def test_killed_worker_loses_nothing(local2, reference, tmp_path):
     out = str(tmp_path / "killed.h5")
     killer = KillWorkerAfterFirstTile(local2)
