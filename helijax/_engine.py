@@ -185,7 +185,7 @@ def _run_native(f, y0, args, in_axes, k, spec, t0, dtype, early, threads) -> Lya
     ext = raw["exit"]
     used = np.where(ext == Exit.EQUILIBRIUM, 0, np.where(ext == Exit.UNBOUNDED_EARLY, raw["nblocks"], spec.n_blocks))
     r = summarise(raw["blogs"], raw["bnorm"], raw["status"], raw["y"], raw["vmax"], spec,
-                  blocks_used=used, exit=ext)
+                  blocks_used=used, exit=ext, block_state_mean=raw["bmean"], block_abs_mean=raw["babs"])
     sink = np.flatnonzero(ext == Exit.EQUILIBRIUM)
     if sink.size:
         r = _fill_sinks(f, r, raw["t_end"], sink, args, in_axes, k, spec, t0, dtype, ee, threads, y0)
@@ -225,6 +225,9 @@ def _fill_sinks(f, r, t_end, lanes, args, in_axes, k, spec, t0, dtype, ee, threa
         fields["kaplan_yorke"][acc] = kaplan_yorke(re[ok])
         fields["block_exponents"][acc] = np.nan
         fields["block_norm"][acc] = np.linalg.norm(r.final_state[acc, :nd], axis=-1)[:, None]
+        # At rest on the equilibrium: every block's time average is the equilibrium itself.
+        fields["block_state_mean"][acc] = r.final_state[acc][:, None, :]
+        fields["block_abs_mean"][acc] = np.abs(r.final_state[acc])[:, None, :]
     if again.size:
         full = _run_native(f, y0[again], _take(args, in_axes, again), in_axes, k, spec, t0, dtype,
                            EarlyExit(sinks=False, unbounded=ee.unbounded), threads)

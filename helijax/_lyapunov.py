@@ -189,6 +189,10 @@ class LyapunovResult(eqx.Module):
     max_abs: Float[Array, "*batch"]  # max |y|_inf over the measured run
     block_exponents: Float[Array, "*batch blocks k"]
     block_norm: Float[Array, "*batch blocks"]  # per-block mean of |y[:norm_dims]| at the QR times
+    #: Per-block means of y and of |y| (componentwise) at the QR times, the
+    #: features that tell attractors apart (issue 10); NaN where block_norm is.
+    block_state_mean: Float[Array, "*batch blocks n"]
+    block_abs_mean: Float[Array, "*batch blocks n"]
     #: How the lane ended: 0 ran to t_measure; 1 converged to an equilibrium
     #: (exponents are the Jacobian's eigenvalues there); 2 unbounded growth
     #: detected after ``blocks_used`` blocks. Only the batch engine exits early.
@@ -386,21 +390,23 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         vmax = jnp.where(keep, jnp.maximum(vmax, vabs), vmax)
         logs = jnp.where(keep, logs, 0.0)
         vnorm = jnp.where(keep, vnorm, jnp.nan)
-        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), (logs, vnorm)
+        ysamp = jnp.where(keep, y_new, jnp.nan)
+        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), (logs, vnorm, ysamp)
 
     def block(carry, _):
-        carry, (logs, vnorm) = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
-        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm))
+        carry, (logs, vnorm, ys) = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
+        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm), jnp.mean(ys, axis=0), jnp.mean(jnp.abs(ys), axis=0))
 
     Q0 = jnp.asarray(initial_tangents(y0.shape[0], k, dtype))
     status0 = jnp.where(
         jnp.all(jnp.isfinite(y)), Status.OK, Status.NONFINITE
     ).astype(jnp.int32)
     carry0 = (y, Q0, jnp.asarray(i0), status0, jnp.max(jnp.abs(jnp.where(jnp.isfinite(y), y, 0.0))))
-    (y_end, _, _, status, vmax), (block_logs, block_norm) = jax.lax.scan(
+    (y_end, _, _, status, vmax), (block_logs, block_norm, block_mean, block_abs) = jax.lax.scan(
         block, carry0, None, length=spec.n_blocks
     )
-    return summarise(block_logs, block_norm, status, y_end, vmax, spec)
+    return summarise(block_logs, block_norm, status, y_end, vmax, spec, block_state_mean=block_mean,
+                     block_abs_mean=block_abs)
 
 
 def _block_sum(xp, x):
@@ -415,15 +421,28 @@ def _block_sum(xp, x):
     return acc
 
 
+def _block_field(xp, x, mask, block_norm, final_state, nan):
+    """A per-block (*batch, blocks, n) mean, NaN wherever ``block_norm`` is NaN or the block was not run."""
+    shape = mask.shape + (xp.asarray(final_state).shape[-1],)
+    if x is None:
+        return xp.full(shape, nan, dtype=nan.dtype)
+    ok = mask & ~xp.isnan(xp.asarray(block_norm))
+    return xp.where(ok[..., None], xp.asarray(x), nan)
+
+
 def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float[ArrayLike, "*batch blocks"],
               status: Int[ArrayLike, "*batch"], final_state: Float[ArrayLike, "*batch n"],
               max_abs: Float[ArrayLike, "*batch"], spec: Benettin,
               blocks_used: Int[ArrayLike, "*batch"] | None = None,
-              exit: Int[ArrayLike, "*batch"] | None = None) -> LyapunovResult:
+              exit: Int[ArrayLike, "*batch"] | None = None,
+              block_state_mean: Float[ArrayLike, "*batch blocks n"] | None = None,
+              block_abs_mean: Float[ArrayLike, "*batch blocks n"] | None = None) -> LyapunovResult:
     """Exponents and standard errors from per-block sums of ``log|R_jj|``; shared by both backends.
 
     ``blocks_used`` (default: all) counts the leading blocks a lane ran
     before an early exit; the mean and the standard error are over those.
+    ``block_state_mean`` / ``block_abs_mean`` (default: NaN) are the per-block
+    means of y and |y| at the QR times, masked like ``block_norm``.
     """
     xp = np if isinstance(block_logs, np.ndarray) else jnp
     dtype = block_logs.dtype
@@ -454,6 +473,8 @@ def summarise(block_logs: Float[ArrayLike, "*batch blocks k"], block_norm: Float
         max_abs=xp.asarray(max_abs),
         block_exponents=blocks,
         block_norm=xp.where(mask, xp.asarray(block_norm), nan),
+        block_state_mean=_block_field(xp, block_state_mean, mask, block_norm, final_state, nan),
+        block_abs_mean=_block_field(xp, block_abs_mean, mask, block_norm, final_state, nan),
         exit=xp.zeros(status.shape, xp.int8) if exit is None else xp.asarray(exit).astype(xp.int8),
         blocks_used=used.astype(xp.int32),
         benettin=spec,

@@ -51,6 +51,47 @@ def test_native_matches_reference_kernel(f, y0, args, k, spec):
     assert int(nat.status[0]) == int(ref.status) == hj.Status.OK
 
 
+def oscillator(t, y, w):
+    return jnp.stack([y[1], -w * w * y[0]])
+
+
+@pytest.mark.parametrize("backend", ["native", "xla"])
+def test_block_means_of_a_linear_oscillator_are_the_exact_solution_sampled(backend):
+    """x = A cos(w t), v = -A w sin(w t): the block means of y and |y| are the exact solution's
+    means over the QR times of the block (RK4 at w dt = 2 pi 1e-3 is exact to ~1e-11 here)."""
+    w, A = 2.0 * np.pi, 1.5
+    spec = hj.Benettin(dt=1e-3, t_transient=0.25, t_measure=3.2, t_renorm=0.1, n_blocks=4)
+    r = hj.lyapunov_batch(oscillator, np.array([[A, 0.0]]), w, k=2, spec=spec, backend=backend)
+    rpb = spec.renorms_per_block
+    t = spec.t_transient + spec.t_renorm * np.arange(1, spec.n_blocks * rpb + 1).reshape(spec.n_blocks, rpb)
+    exact = np.stack([A * np.cos(w * t), -A * w * np.sin(w * t)], -1)  # (blocks, rpb, 2)
+    assert r.block_state_mean.shape == r.block_abs_mean.shape == (1, spec.n_blocks, 2)
+    np.testing.assert_allclose(r.block_state_mean[0], exact.mean(axis=1), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(r.block_abs_mean[0], np.abs(exact).mean(axis=1), rtol=0, atol=1e-8)
+    # 8 samples per 0.8 s block are not a whole period: the means are not zero, the test can tell.
+    assert np.abs(r.block_state_mean[0]).max() > 0.05
+
+
+def test_block_means_native_equal_xla_and_are_masked_after_an_early_exit():
+    A = np.array([[-1.0, 2.0, 0.0], [-2.0, -1.0, 0.0], [0.0, 0.0, -0.3]])
+    y0 = np.array([[1.0, 0.5, -0.2]])
+    nat = hj.lyapunov_batch(linear, y0, A, k=3, spec=SHORT, backend="native")
+    xla = hj.lyapunov_batch(linear, y0, A, k=3, spec=SHORT, backend="xla")
+    for name in ("block_state_mean", "block_abs_mean"):
+        np.testing.assert_allclose(getattr(nat, name), getattr(xla, name), rtol=1e-12, atol=1e-15, err_msg=name)
+    assert np.all(nat.block_abs_mean >= np.abs(nat.block_state_mean))
+    # An orbit that escapes (|y| > 1e8 in block 19): its means are NaN from that block on, like block_norm.
+    spec = hj.Benettin(dt=0.01, t_transient=0.0, t_measure=40.0, t_renorm=0.5, n_blocks=20)
+    for backend in ("native", "xla"):
+        grow = hj.lyapunov_batch(linear, y0, np.diag([0.5, 0.4, 0.3]), k=3, backend=backend, spec=spec)
+        assert int(grow.status[0]) == hj.Status.ESCAPED
+        bad = np.isnan(grow.block_norm[0])
+        assert bad.sum() == 2 and bad[-1]
+        for name in ("block_state_mean", "block_abs_mean"):
+            m = getattr(grow, name)[0]
+            assert np.isnan(m[bad]).all() and np.isfinite(m[~bad]).all(), (backend, name)
+
+
 def test_linear_system_exponents_are_eigenvalue_real_parts():
     A = np.array([[-1.0, 2.0, 0.0], [-2.0, -1.0, 0.0], [0.0, 0.0, 0.3]])
     r = hj.lyapunov_batch(linear, np.array([[1.0, 0.0, 0.0]]), A, k=3, backend="native",
