@@ -49,6 +49,8 @@ MIN_K = 2
 #: contract at rate |L1| >= 3 se + 3/T, so after the run the distance is
 #: exp(-|L1| T) ~ 1e-10 and smaller for every sink the classifier accepts.
 EQUILIBRIUM_RTOL = 1e-6
+#: The same tolerance under its earlier name (the attractor library groups equilibria by it).
+ATTRACTOR_RTOL = EQUILIBRIUM_RTOL
 
 
 class Regime(FlagEnum):
