@@ -1,0 +1,107 @@
+"""settle(): a change of regime during the measurement (TRANSIENT / INTERMITTENT) and its settle time."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax._lyapunov import Benettin, summarise
+from helijax._regimes import Regime
+from helijax._status import Exit
+from helijax._transients import ALPHA, settle
+
+SPEC = Benettin(dt=0.1, t_transient=100.0, t_measure=1000.0, t_renorm=1.0, n_blocks=40)  # 40 blocks of 25 s
+
+
+def _result(l1, l2, norm, blocks_used=None, exit=None):
+    """A result from synthetic per-block exponents (lanes, blocks) and block norms."""
+    l1, l2, norm = (np.atleast_2d(np.asarray(a, float)) for a in (l1, l2, norm))
+    L = l1.shape[0]
+    logs = np.stack([l1, l2], -1) * SPEC.t_block
+    return summarise(logs, norm, np.zeros(L, int), np.zeros((L, 5)), np.ones(L), SPEC,
+                     blocks_used=blocks_used, exit=exit)
+
+
+def test_alpha_is_three_sigma():
+    assert ALPHA == pytest.approx(0.0026998, rel=1e-4)
+
+
+def test_stationary_chaos_is_not_a_transient():
+    # 300 stationary chaotic members: at a 0.27 % family-wise level, at most a few may be flagged.
+    rng = np.random.default_rng(0)
+    L, B = 300, 40
+    r = _result(rng.normal(0.1, 0.02, (L, B)), rng.normal(0, 0.01, (L, B)), rng.normal(2, 0.1, (L, B)))
+    s = settle(r)
+    assert np.sum(s["regime"] != Regime.CHAOTIC) <= 3
+    assert np.all(s["settle_block"][s["regime"] == Regime.CHAOTIC] == 0)
+    assert np.all(np.isnan(s["settle_time"][s["regime"] == Regime.CHAOTIC]))
+
+
+def test_chaotic_then_periodic_is_transient_with_its_settle_time():
+    rng = np.random.default_rng(1)
+    l1 = np.r_[rng.normal(0.1, 0.02, 15), rng.normal(0, 0.001, 25)]
+    l2 = np.r_[rng.normal(0, 0.01, 15), rng.normal(-0.3, 0.01, 25)]
+    nm = np.r_[rng.normal(2, 0.1, 15), rng.normal(1.5, 0.01, 25)]
+    s = settle(_result(l1, l2, nm))
+    assert s["regime"][0] == Regime.TRANSIENT and s["settled_regime"][0] == Regime.PERIODIC
+    assert s["changes"][0] == 1
+    assert abs(int(s["settle_block"][0]) - 15) <= 1
+    assert s["settle_time"][0] == SPEC.t_transient + s["settle_block"][0] * SPEC.t_block
+
+
+def test_spin_up_collapse_spin_up_is_intermittent():
+    # |omega| grows, collapses to a bounded orbit, grows again; the exponents stay periodic-like.
+    rng = np.random.default_rng(2)
+    t = np.arange(40) * 25.0
+    nm = np.where(t < 350, 1 + 0.01 * t, np.where(t < 700, 1.0, 1 + 0.01 * (t - 700)))
+    nm = nm + rng.normal(0, 0.02, 40)
+    l1, l2 = rng.normal(0, 0.001, 40), rng.normal(-0.3, 0.01, 40)
+    s = settle(_result(l1, l2, nm))
+    assert s["regime"][0] == Regime.INTERMITTENT and s["settled_regime"][0] == Regime.INTERMITTENT
+    assert s["changes"][0] >= 2 and np.isnan(s["settle_time"][0])
+
+
+def test_spin_up_that_stops_is_transient_and_accelerating_one_is_not():
+    rng = np.random.default_rng(3)
+    t = np.arange(40) * 25.0
+    stop = np.where(t < 500, 1 + 0.01 * t, 6.0) + rng.normal(0, 0.02, 40)
+    accel = 1 + 1e-5 * t**2 + rng.normal(0, 0.02, 40)
+    l1, l2 = rng.normal(0, 0.001, (2, 40)), rng.normal(-0.3, 0.01, (2, 40))
+    s = settle(_result(l1, l2, np.stack([stop, accel])))
+    assert s["regime"][0] == Regime.TRANSIENT and s["settled_regime"][0] == Regime.PERIODIC
+    assert abs(int(s["settle_block"][0]) - 20) <= 1
+    assert s["regime"][1] == Regime.UNBOUNDED and s["changes"][1] == 0
+
+
+def test_batched_shape_and_early_exit_sinks_untouched():
+    rng = np.random.default_rng(4)
+    l1 = rng.normal(-0.2, 0.01, (6, 40))
+    r = _result(l1, l1 - 0.1, np.ones((6, 40)), blocks_used=np.array([0, 40, 40, 40, 0, 40]),
+                exit=np.array([Exit.EQUILIBRIUM, 0, 0, 0, Exit.EQUILIBRIUM, 0]))
+    r = hj.LyapunovResult(**{f: (getattr(r, f).reshape((2, 3) + getattr(r, f).shape[1:]))
+                             for f in ("exponents", "stderr", "kaplan_yorke", "status", "final_state", "max_abs",
+                                       "block_exponents", "block_norm", "exit", "blocks_used")},
+                          benettin=r.benettin)
+    s = settle(r)
+    assert s["regime"].shape == (2, 3) and s["settle_time"].shape == (2, 3)
+    assert np.all(s["regime"] == np.asarray(hj.classify(r)))
+
+
+def _lorenz(t, y, args):
+    # Lorenz with r switched: 28 (chaotic) outside [t1, t2), 350 (a stable periodic orbit) inside.
+    t1, t2 = args
+    r = jnp.where((t >= t1) & (t < t2), 350.0, 28.0)
+    return jnp.stack([10.0 * (y[1] - y[0]), y[0] * (r - y[2]) - y[1], y[0] * y[1] - 8.0 / 3.0 * y[2]])
+
+
+def test_switched_lorenz_transient_and_intermittent():
+    """A real orbit whose regime changes at a known time: chaotic, then periodic at t = 70 (block 12);
+    and chaotic -> periodic -> chaotic (two changes)."""
+    spec = hj.Benettin(dt=0.002, t_transient=10.0, t_measure=150.0, t_renorm=0.1, n_blocks=30)  # blocks of 5
+    y0 = np.array([[1.0, 1.0, 20.0]] * 3)
+    args = (np.array([1e9, 70.0, 60.0]), np.array([2e9, 1e9, 110.0]))
+    r = hj.lyapunov_batch(_lorenz, y0, args, in_axes=(0, 0), k=3, spec=spec, backend="xla")
+    s = settle(r)
+    assert s["regime"].tolist() == [Regime.CHAOTIC, Regime.TRANSIENT, Regime.INTERMITTENT]
+    assert s["settled_regime"][1] == Regime.PERIODIC
+    assert abs(s["settle_time"][1] - 70.0) <= spec.t_block
