@@ -488,7 +488,7 @@ def _write_derived(f: h5py.File, derived: Derived, digest: str) -> None:
             raise StoreError(f"derived dataset {name!r} would replace a dataset of the sweep")
         kw: dict[str, Any] = {}
         fill = np.nan if arr.dtype.kind == "f" else -1 if arr.dtype.kind == "i" else None
-        if arr.ndim:
+        if arr.ndim and arr.size:
             kw = dict(chunks=_chunks(arr.shape, arr.ndim, arr.dtype.itemsize), compression="gzip",
                       compression_opts=4, shuffle=True)
         if fill is not None:

@@ -388,6 +388,23 @@ def point_outputs(spec: SweepSpec, r: LyapunovResult) -> dict[str, Array]:
     }
 
 
+def member_features(r: LyapunovResult) -> dict[str, np.ndarray]:
+    """Per-lane outputs of an ensemble sweep: ``regime`` with TRANSIENT / INTERMITTENT
+    (:func:`helijax._transients.settle`), the settled regime and time, and the features the
+    attractors are told apart by, averaged over the settled blocks (:func:`helijax._attractors.features`)."""
+    from ._attractors import features
+    from ._transients import settle
+
+    s = settle(r)
+    ft = features(r, s)
+    return {"regime": s["regime"].astype(np.int8), "settled_regime": s["settled_regime"].astype(np.int8),
+            "settle_time": np.asarray(s["settle_time"], float),
+            "state_mean": ft.state_mean, "state_mean_se": ft.state_mean_se,
+            "abs_mean": ft.abs_mean, "abs_mean_se": ft.abs_mean_se,
+            "lyapunov_settled": ft.exponents, "lyapunov_settled_stderr": ft.stderr,
+            "t_settled": np.asarray(ft.t_measured, float)}
+
+
 class TileRunner:
     """Computes tiles of one spec: the batch engine on the tile's lanes, then the per-point outputs."""
 
@@ -409,7 +426,10 @@ class TileRunner:
         out = self._post(jax.tree_util.tree_map(
             lambda x: np.asarray(x, np.float64)[idx] if np.issubdtype(np.asarray(x).dtype, np.floating)
             else np.asarray(x)[idx], r))
-        return {k: np.asarray(v)[:len(flat)].copy() for k, v in out.items()}
+        out = {k: np.asarray(v)[:len(flat)].copy() for k, v in out.items()}
+        if self.spec.ensemble is not None:
+            out.update(member_features(jax.tree_util.tree_map(np.asarray, r)))
+        return out
 
     def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
         flat = np.asarray(flat)
@@ -513,9 +533,27 @@ def _variables(spec: SweepSpec):
     outs = [o for o in spec.outputs if o != "equilibrium" or spec.equilibria]
     ens = []
     if spec.ensemble is not None:
-        ens = [Variable("initial_state", "float64", st, "rad/s or rad", "the member's initial state", {
-            "description": spec.ensemble.describe(), "component_units": ";".join(STATE_UNITS[c] for c in STATE_NAMES)},
-            nanf)]
+        from ._transients import settle_time_attrs
+
+        cu = {"component_units": ";".join(STATE_UNITS[c] for c in STATE_NAMES)}
+        over = "over the settled blocks at the QR times (helijax._attractors.features)"
+        ens = [
+            Variable("initial_state", "float64", st, "rad/s or rad", "the member's initial state", {
+                "description": spec.ensemble.describe(), **cu}, nanf),
+            Variable("settled_regime", "int8", (), "1", "regime of the blocks after the settle time", {
+                **Regime.flag_attrs(), "description": "helijax._transients.settle; intermittent: never settled"}, -1),
+            Variable("settle_time", "float64", (), "s", settle_time_attrs()["long_name"], {}, nanf),
+            Variable("state_mean", "float64", st, "rad/s or rad", f"time average of the state {over}", cu, nanf),
+            Variable("state_mean_se", "float64", st, "rad/s or rad", "standard error of state_mean (block scatter)",
+                     cu, nanf),
+            Variable("abs_mean", "float64", st, "rad/s or rad", f"time average of |state| {over}", cu, nanf),
+            Variable("abs_mean_se", "float64", st, "rad/s or rad", "standard error of abs_mean (block scatter)",
+                     cu, nanf),
+            Variable("lyapunov_settled", "float64", ex, "1/s", "Lyapunov exponents over the settled blocks", {},
+                     nanf),
+            Variable("lyapunov_settled_stderr", "float64", ex, "1/s", "standard error of lyapunov_settled", {}, nanf),
+            Variable("t_settled", "float64", (), "s", "length of the settled segment the averages are over", {}, nanf),
+        ]
     return [v for o in outs for v in allv[o]] + ens
 
 
@@ -651,29 +689,40 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
             store.set_attrs(wall_time_s=prev + wall, end_time=_now(),
                             complete=int(left == 0 and spec.ensemble is None))
         if left == 0 and spec.ensemble is not None:
-            store.write_derived(*ensemble_outputs(spec, store))
+            store.write_derived(*ensemble_outputs(config, store))
             store.set_attrs(complete=1)
     return {"path": out, "points": done_points, "wall_s": wall, "complete": left == 0,
             "interrupted": interrupted, "tiles_left": left, "executor": executor_name, "workers": workers}
 
 
-def ensemble_outputs(spec: SweepSpec, store) -> tuple[dict[str, tuple], dict[str, tuple]]:
-    """The whole-sweep datasets of an ensemble sweep: per-point regime fractions with Wilson bounds.
+def ensemble_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple], dict[str, tuple]]:
+    """The whole-sweep datasets of a finished ensemble sweep, from its file alone (its config and variables).
 
-    Returns ``(datasets, coords)`` for :meth:`SweepStore.write_derived`. The
-    ``regime_class`` dimension holds the :class:`Regime` names (``regime`` itself
-    is the per-member variable, so it cannot also be a dimension).
+    * ``regime_fraction`` (+ ``_low``, ``_high``: 95 % Wilson bounds) over the members of each
+      grid point, dims (axes..., ``regime_class``), whose coordinate holds the :class:`Regime`
+      names (``regime`` itself is the per-member variable, so it cannot also be a dimension);
+      ``regime_members`` counts the members that entered;
+    * the attractors: :func:`helijax._attractors.attractor_outputs` of the members' features,
+      with the model's sign symmetries (:func:`~helijax._attractors.find_symmetries` of Eq. 12 at
+      the first grid point's parameters, at the end of the run).
+
+    Returns ``(datasets, coords)`` for :meth:`SweepStore.write_derived`.
     """
+    from ._attractors import Features, attractor_outputs, find_symmetries
     from ._stats import fractions
 
-    reg = store.read(["regime"])["regime"]
-    grid = tuple(a.name for a in spec.axes)
+    order = list(config["axis_order"])
+    axes = [(n, "state" if n in STATE_NAMES else "param", np.asarray(config["axes"][n], float)) for n in order]
+    ens = config["ensemble"]
+    v = store.read(["regime", "settled_regime", "status", "lyapunov_settled", "lyapunov_settled_stderr",
+                    "state_mean", "state_mean_se", "abs_mean", "abs_mean_se", "final_state", "t_settled"])
+    reg = v["regime"]
     names = [r.name.lower() for r in Regime]
     frac, low, high, n = fractions(reg, len(names), axis=-1, valid=reg >= 0)
-    how = (f"share of the {spec.n_members} ensemble members in each regime ({spec.ensemble.describe()}); "
-           "members not computed do not count")
+    how = f"share of the {ens['n']} ensemble members in each regime; members not computed do not count"
+    grid = tuple(order)
     dims = (*grid, "regime_class")
-    datasets = {
+    datasets: dict[str, tuple] = {
         "regime_fraction": (dims, frac, {"units": "1", "long_name": "fraction of members in each regime",
                                          "description": how}),
         "regime_fraction_low": (dims, low, {"units": "1", "long_name": "lower 95 % Wilson bound of regime_fraction"}),
@@ -682,8 +731,45 @@ def ensemble_outputs(spec: SweepSpec, store) -> tuple[dict[str, tuple], dict[str
         "regime_members": (grid, n.astype(np.int32), {"units": "1",
                                                       "long_name": "members counted in regime_fraction"}),
     }
-    coords = {"regime_class": (names, "1", "dynamical regime (Regime names; codes = index)")}
+    valid = (reg >= 0) & (v["status"] == Status.OK)
+    feats = Features(regime=reg, settled_regime=v["settled_regime"], exponents=v["lyapunov_settled"],
+                     stderr=v["lyapunov_settled_stderr"], state_mean=v["state_mean"],
+                     state_mean_se=v["state_mean_se"], abs_mean=v["abs_mean"], abs_mean_se=v["abs_mean_se"],
+                     final_state=v["final_state"], valid=valid, t_measured=v["t_settled"])
+    first = {n: float(vals[0]) for n, kind, vals in axes if kind == "param"}
+    params = HeliParams(**{**config["params"], **first})
+    sym = find_symmetries(vector_field, params, len(STATE_NAMES), t=float(config["t_transient"] + config["t_measure"]))
+    att = attractor_outputs(feats, axes, sym)
+    datasets.update({k: (tuple(d), np.asarray(a), dict(at)) for k, (d, a, at) in att.items()})
+    n_ids = att["attractor_regime"][1].shape[0]
+    coords = {"regime_class": (names, "1", "dynamical regime (Regime names; codes = index)"),
+              "attractor_id": (np.arange(n_ids, dtype=np.int64), "1",
+                               "global attractor id (matched across the parameter axes)")}
     return datasets, coords
+
+
+def recompute_attractors(path: str) -> dict[str, Any]:
+    """Recompute the whole-sweep datasets (fractions, attractors) of a finished ensemble sweep file in place.
+
+    Crash-safe as a sweep's last step: the file is reopened for writing through its journal,
+    and a kill at any point leaves every tile; rerunning this (or ``--resume``) redoes it.
+    """
+    from ._store import SweepStore, StoreError, stored_config
+
+    config = stored_config(path)
+    if config is None:
+        raise SweepError(f"{path} is not a finished helijax sweep file")
+    if "ensemble" not in config:
+        raise SweepError(f"{path} is not an ensemble sweep (no member dimension): nothing to recompute")
+    store = SweepStore.resume(path, config=config)
+    with store:
+        if store.pending():
+            raise StoreError(f"{path} has {len(store.pending())} pending tiles: finish it with --resume first")
+        store.require_derived()
+        datasets, coords = ensemble_outputs(config, store)
+        store.write_derived(datasets, coords)
+        store.set_attrs(complete=1)
+    return {"path": path, "datasets": sorted(datasets)}
 
 
 def _in_process(runner: TileRunner, todo):
