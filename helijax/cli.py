@@ -415,6 +415,28 @@ def _cmd_continue(args) -> int:
     return cmd_continue(args, _params_from_args(args))
 
 
+def _add_attractors(sub) -> None:
+    p = sub.add_parser(
+        "attractors",
+        help="recompute the attractors and regime fractions of a finished ensemble sweep file",
+        description="Recompute the whole-sweep datasets of an ensemble sweep (regime_fraction with its Wilson "
+        "bounds; attractor, n_attractors, attractor_fraction, ... of helijax._attractors) from the members "
+        "stored in FILE, and replace them in place. Crash-safe: a kill keeps every tile; run it again.",
+        epilog="example:\n  helijax attractors fig6a_fractions.h5",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("file", help="a finished helijax ensemble sweep .h5 file")
+    p.set_defaults(func=_cmd_attractors)
+
+
+def _cmd_attractors(args) -> int:
+    from ._sweep import recompute_attractors
+
+    out = recompute_attractors(args.file)
+    print(f"{out['path']}: {len(out['datasets'])} datasets recomputed ({', '.join(out['datasets'])})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="helijax", description="Sweeps of the hover attitude dynamics of a small helicopter.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -425,6 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report_table(sub)
     _add_status(sub)
     _add_continue(sub)
+    _add_attractors(sub)
     return parser
 
 

@@ -159,3 +159,45 @@ def test_interrupted_ensemble_sweep_resumes_to_identical_data(tmp_path, monkeypa
     # Resuming a finished file recomputes the derived datasets in place, once.
     hj.run_sweep(s, part, resume=True, progress=False)
     _bitwise(a, hj.load(part))
+
+
+def test_kill_inside_the_derived_write_is_recovered_from_the_journal(tmp_path, monkeypatch):
+    """The whole-sweep datasets reach the journal whole before the file is touched: a crash
+    half-way through writing them into the file leaves the dirty marker, and the next open
+    rebuilds the file from the skeleton, the tile records and the derived record."""
+    from helijax import _store
+
+    s = spec(hj.Ensemble.box(**BOX, n=6, seed=4), tile_size=4)
+    full, part = str(tmp_path / "full.h5"), str(tmp_path / "part.h5")
+    hj.run_sweep(s, full, progress=False)
+    real = _store._write_derived
+
+    def torn(f, derived, digest):
+        f.create_dataset("regime_fraction", data=np.zeros(3))  # a half-written file
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_store, "_write_derived", torn)
+    with pytest.raises(KeyboardInterrupt):
+        hj.run_sweep(s, part, progress=False)
+    monkeypatch.setattr(_store, "_write_derived", real)
+    assert os.path.exists(os.path.join(part + ".journal", "dirty"))
+    _bitwise(hj.load(full), hj.load(part))  # rebuilt on load, nothing recomputed
+    assert not os.path.isdir(part + ".journal")
+
+
+def test_attractors_command_recomputes_a_finished_file(tmp_path, capsys):
+    from helijax.cli import main
+
+    s = spec(hj.Ensemble.box(**BOX, n=6, seed=4), tile_size=4)
+    a = str(tmp_path / "a.h5")
+    hj.run_sweep(s, a, progress=False)
+    ref = hj.load(a)
+    assert ref.attractor.dims == ("I_z", "member") and ref.attractor_fraction.dims == ("I_z", "attractor_id")
+    assert np.all(ref.attractor.values >= 0)  # every member has an id (short runs: none diverge)
+    np.testing.assert_allclose(ref.attractor_fraction.sum("attractor_id").values, 1.0)
+    assert main(["attractors", a]) == 0 and "regime_fraction" in capsys.readouterr().out
+    _bitwise(ref, hj.load(a))
+    plain = str(tmp_path / "plain.h5")
+    hj.run_sweep(hj.SweepSpec("p", (hj.Axis.of("I_z", [0.2410]),), **SHORT), plain, progress=False)
+    assert main(["attractors", plain]) == 2
+    assert "not an ensemble sweep" in capsys.readouterr().err
