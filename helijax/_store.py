@@ -422,7 +422,7 @@ class Derived:
     coords: dict[str, tuple[Any, str, str]]
 
     def encode(self) -> list[bytes | memoryview]:
-        arrays = {n: np.ascontiguousarray(a) for n, (_, a, _) in self.datasets.items()}
+        arrays = {n: np.array(a, order="C") for n, (_, a, _) in self.datasets.items()}  # 0-d stays 0-d
         header = json.dumps({
             "datasets": [[n, list(d), arrays[n].dtype.str, list(arrays[n].shape), _jsonable(at)]
                          for n, (d, _, at) in self.datasets.items()],
@@ -1015,7 +1015,10 @@ class SweepStore:
             coords: the new dimensions, dim -> (values, units, long_name).
         """
         with h5py.File(os.path.join(self._j.dir, _SKELETON), "r") as f:
-            known = {n: f[n].shape[0] for n in f if isinstance(f[n], h5py.Dataset) and f[n].is_scale}
+            # A finished file's copy may hold earlier derived dimensions: those are replaced, not kept.
+            old = json.loads(f.attrs.get("helijax_derived", "{}") or "{}").get("coords", [])
+            known = {n: f[n].shape[0] for n in f
+                     if isinstance(f[n], h5py.Dataset) and f[n].is_scale and n not in old}
         coords = dict(coords or {})
         for n, (dims, arr, _) in datasets.items():
             arr = np.asarray(arr)

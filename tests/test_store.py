@@ -617,3 +617,46 @@ def test_reader_holding_the_file_open_defers_updates(tmp_path, capfd):
         reader.communicate(timeout=30)
     assert load(path).tile_done.values.tolist() == [1, 1, 1] + [0] * 6
     assert capfd.readouterr().err == f"helijax: recovered {path}: merged 2 finished tiles from its journal\n"
+
+
+def test_derived_datasets_replace_earlier_ones_and_survive_a_rebuild(tmp_path):
+    """Whole-sweep datasets (fractions, attractors) come after the tiles, can be replaced with other
+    dimension lengths on a finished file, read in xarray, and are part of every rebuild."""
+    path = str(tmp_path / "d.h5")
+
+    def derived(n_ids, value):
+        grid = ("I_y", "I_z")
+        return ({"frac": (grid + ("attractor_id",), np.full((7, 5, n_ids), value), {"units": "1", "long_name": "f"}),
+                 "kind": (("attractor_id",), np.arange(n_ids, dtype=np.int16),
+                          {"flag_values": list(range(n_ids)), "flag_meanings": " ".join("abcd"[:n_ids])}),
+                 "per_state": (("state",), np.arange(5.0), {}), "scalar": ((), np.array(3.5), {})},
+                {"attractor_id": (np.arange(n_ids), "1", "id")})
+
+    with create(path) as st:
+        for t in range(st.n_tiles):
+            st.write_tile(t, tile_data(st, t))
+        assert st.read(["regime"])["regime"].shape == (7, 5)
+        with pytest.raises(StoreError, match="dim 'I_z' has length 4, expected 5"):
+            st.write_derived({"bad": (("I_y", "I_z"), np.zeros((7, 4)), {})})
+        st.require_derived()
+        st.write_derived(*derived(2, 0.5))
+    ds = load(path)
+    assert ds.frac.dims == ("I_y", "I_z", "attractor_id") and ds.frac.shape == (7, 5, 2)
+    assert ds.kind.dtype == np.int16 and float(ds.scalar) == 3.5
+    with SweepStore.resume(path, config=CONFIG) as st:  # a finished file: its copy is the skeleton
+        assert not st.pending()
+        st.write_derived(*derived(3, 0.25))
+    ds = load(path)
+    assert ds.frac.shape == (7, 5, 3) and np.all(ds.frac.values == 0.25) and list(ds.attractor_id.values) == [0, 1, 2]
+    lyap, regime, _ = expected((7, 5), range(9), 4)
+    np.testing.assert_array_equal(ds.regime.values, regime)
+    plain = xr.open_dataset(path, engine="h5netcdf")
+    assert plain.frac.dims == ("I_y", "I_z", "attractor_id")
+    plain.close()
+    # A journal whose file update was interrupted is rebuilt with the derived record in it.
+    with SweepStore.resume(path, config=CONFIG) as st:
+        st.write_derived(*derived(4, 0.125))
+        st._failed = True  # as after a crash inside the file update: the journal stays
+    open(os.path.join(path + ".journal", "dirty"), "w").close()
+    ds = load(path)
+    assert ds.frac.shape == (7, 5, 4) and np.all(ds.frac.values == 0.125) and not os.path.isdir(path + ".journal")
