@@ -217,7 +217,7 @@ def _fill_sinks(f, r, t_end, lanes, args, in_axes, k, spec, t0, dtype, ee, threa
     ok = re[:, 0] < -2.0 * C_BIAS / spec.t_measure
     acc, again = lanes[ok], lanes[~ok]
     # A new result, never the old one mutated: r may be shared with the caller.
-    fields = {name: np.array(getattr(r, name)) for name in _ARRAY_FIELDS}
+    fields = {name: None if getattr(r, name) is None else np.array(getattr(r, name)) for name in _ARRAY_FIELDS}
     if acc.size:
         nd = spec.norm_dims or r.final_state.shape[-1]
         fields["exponents"][acc] = re[ok]
@@ -226,13 +226,15 @@ def _fill_sinks(f, r, t_end, lanes, args, in_axes, k, spec, t0, dtype, ee, threa
         fields["block_exponents"][acc] = np.nan
         fields["block_norm"][acc] = np.linalg.norm(r.final_state[acc, :nd], axis=-1)[:, None]
         # At rest on the equilibrium: every block's time average is the equilibrium itself.
-        fields["block_state_mean"][acc] = r.final_state[acc][:, None, :]
-        fields["block_abs_mean"][acc] = np.abs(r.final_state[acc])[:, None, :]
+        if fields["block_state_mean"] is not None:
+            fields["block_state_mean"][acc] = r.final_state[acc][:, None, :]
+            fields["block_abs_mean"][acc] = np.abs(r.final_state[acc])[:, None, :]
     if again.size:
         full = _run_native(f, y0[again], _take(args, in_axes, again), in_axes, k, spec, t0, dtype,
                            EarlyExit(sinks=False, unbounded=ee.unbounded), threads)
         for name in _ARRAY_FIELDS:
-            fields[name][again] = getattr(full, name)
+            if fields[name] is not None:
+                fields[name][again] = getattr(full, name)
     return LyapunovResult(**fields, benettin=r.benettin)
 
 

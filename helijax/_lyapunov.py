@@ -189,10 +189,6 @@ class LyapunovResult(eqx.Module):
     max_abs: Float[Array, "*batch"]  # max |y|_inf over the measured run
     block_exponents: Float[Array, "*batch blocks k"]
     block_norm: Float[Array, "*batch blocks"]  # per-block mean of |y[:norm_dims]| at the QR times
-    #: Per-block means of y and of |y| (componentwise) at the QR times, the
-    #: features that tell attractors apart (issue 10); NaN where block_norm is.
-    block_state_mean: Float[Array, "*batch blocks n"]
-    block_abs_mean: Float[Array, "*batch blocks n"]
     #: How the lane ended: 0 ran to t_measure; 1 converged to an equilibrium
     #: (exponents are the Jacobian's eigenvalues there); 2 unbounded growth
     #: detected after ``blocks_used`` blocks. Only the batch engine exits early.
@@ -200,6 +196,11 @@ class LyapunovResult(eqx.Module):
     blocks_used: Int[Array, "*batch"]  # blocks the statistics are over
     #: The settings the run used (times as rounded, with their ``note``).
     benettin: Benettin = eqx.field(static=True)
+    #: Per-block means of y and of |y| (componentwise) at the QR times, the
+    #: features that tell attractors apart (issue 10); NaN where block_norm is.
+    #: Both kernels fill them; None only in results built by hand without them.
+    block_state_mean: Float[Array, "*batch blocks n"] | None = None
+    block_abs_mean: Float[Array, "*batch blocks n"] | None = None
 
     @property
     def t_block(self) -> float:

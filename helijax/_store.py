@@ -613,7 +613,16 @@ class _Journal:
             f["tile_done"][...] = mask
 
     def apply(self, tiles: Mapping[int, Mapping[str, np.ndarray] | None], attrs: Mapping[str, Any]) -> bool:
-        """Update the HDF5 file in place; False if a reader holds it open (nothing written).
+        """Update the HDF5 file in place; False if a reader holds it open (nothing written)."""
+        def write(f):
+            self.write_tiles(f, tiles)
+            for k, v in attrs.items():
+                f.attrs[k] = _attr(v)
+
+        return self._update_in_place(write)
+
+    def _update_in_place(self, write) -> bool:
+        """Run ``write(f)`` on the HDF5 file opened in place; False if a reader holds it (nothing written).
 
         The ``dirty`` marker is made durable before the file is touched and
         removed once it is synced: a crash in between leaves the marker, and
@@ -634,9 +643,7 @@ class _Journal:
                 return False
             raise
         try:
-            self.write_tiles(f, tiles)
-            for k, v in attrs.items():
-                f.attrs[k] = _attr(v)
+            write(f)
         finally:
             f.close()
         _fsync_file(self.path)
@@ -647,32 +654,11 @@ class _Journal:
         return Derived.read(os.path.join(self.dir, _DERIVED))
 
     def apply_derived(self) -> bool:
-        """Write the journal's derived datasets into the file in place, under the ``dirty`` marker
-        (a crash in between: the next open rebuilds the file); False if a reader holds it."""
+        """Write the journal's derived datasets into the file in place (as :meth:`apply`)."""
         got = self.derived()
         if got is None:
             return True
-        marker = os.path.join(self.dir, _DIRTY)
-        fd = os.open(marker, os.O_CREAT | os.O_WRONLY, 0o644)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        _fsync_dir(self.dir)
-        try:
-            f = _h5open(self.path, "r+")
-        except OSError as e:
-            if _is_lock_error(e):
-                os.unlink(marker)
-                return False
-            raise
-        try:
-            _write_derived(f, *got)
-        finally:
-            f.close()
-        _fsync_file(self.path)
-        os.unlink(marker)
-        return True
+        return self._update_in_place(lambda f: _write_derived(f, *got))
 
     def derived_applied(self) -> bool:
         """Whether the file holds the journal's derived record (or there is none)."""
