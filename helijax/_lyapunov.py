@@ -367,7 +367,7 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
     i0 = spec.transient_steps
 
     def renorm(carry, _):
-        y, Q, i, status, vmax = carry
+        (y, Q, i, status, vmax), (ysum, asum) = carry
 
         def step(j, s):
             return rk4_step(g, t0 + (i + j) * dt, s, args, dt)
@@ -391,12 +391,17 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         vmax = jnp.where(keep, jnp.maximum(vmax, vabs), vmax)
         logs = jnp.where(keep, logs, 0.0)
         vnorm = jnp.where(keep, vnorm, jnp.nan)
+        # Running sums in the carry (as the native kernel, in the same order), not stacked samples.
         ysamp = jnp.where(keep, y_new, jnp.nan)
-        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), (logs, vnorm, ysamp)
+        sums = (ysum + ysamp, asum + jnp.abs(ysamp))
+        return ((y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), sums), (logs, vnorm)
 
     def block(carry, _):
-        carry, (logs, vnorm, ys) = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
-        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm), jnp.mean(ys, axis=0), jnp.mean(jnp.abs(ys), axis=0))
+        zero = jnp.zeros_like(carry[0])
+        (carry, (ysum, asum)), (logs, vnorm) = jax.lax.scan(renorm, (carry, (zero, zero)), None,
+                                                             length=spec.renorms_per_block)
+        rpb = spec.renorms_per_block
+        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm), ysum / rpb, asum / rpb)
 
     Q0 = jnp.asarray(initial_tangents(y0.shape[0], k, dtype))
     status0 = jnp.where(

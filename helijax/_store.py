@@ -289,6 +289,8 @@ _DIRTY = "dirty"
 #: The journal record of the datasets computed from the whole sweep at its end (fractions, attractors).
 _DERIVED = "derived.rec"
 _DERIVED_MAGIC = b"HJDERIV1\n"
+#: Marker: the sweep is finished only once its derived record exists (the journal is kept until then).
+_DERIVED_REQUIRED = "derived.required"
 
 
 def journal_path(path: str | os.PathLike) -> str:
@@ -653,6 +655,11 @@ class _Journal:
     def derived(self) -> tuple[Derived, str] | None:
         return Derived.read(os.path.join(self.dir, _DERIVED))
 
+    def finished(self) -> bool:
+        """Every tile done, and the derived record written where the sweep asked for one."""
+        return bool(self.done.all()) and not (os.path.exists(os.path.join(self.dir, _DERIVED_REQUIRED))
+                                              and self.derived() is None)
+
     def apply_derived(self) -> bool:
         """Write the journal's derived datasets into the file in place (as :meth:`apply`)."""
         got = self.derived()
@@ -810,7 +817,6 @@ class SweepStore:
         self._failed = False  # a write failed: the file waits for the next resume
         self._closed = False
         self._derived_pending = False
-        self._derived_required = False
 
     @classmethod
     def create(cls, path: str | os.PathLike, *, axes: Sequence[Axis], variables: Sequence[Variable],
@@ -984,8 +990,10 @@ class SweepStore:
         return out
 
     def require_derived(self) -> None:
-        """Keep the journal at close until :meth:`write_derived` has run (the sweep is not done before)."""
-        self._derived_required = True
+        """Keep the journal (at close, and when a reader loads the file) until :meth:`write_derived`
+        has run: the sweep is not finished before."""
+        if not os.path.exists(os.path.join(self._j.dir, _DERIVED_REQUIRED)):
+            _write_atomic(os.path.join(self._j.dir, _DERIVED_REQUIRED), [b"1\n"])
 
     def write_derived(self, datasets: Mapping[str, tuple[Sequence[str], np.ndarray, dict]],
                       coords: Mapping[str, tuple[Any, str, str]] | None = None) -> None:
@@ -1078,7 +1086,7 @@ class SweepStore:
             if not ok or self._derived_pending:
                 _notice(f"{self.path} is open in a reader: {len(self._unapplied)} finished tiles stay in "
                         f"{self._j.dir} and are merged on the next resume or load")
-            elif self._done.all() and not (self._derived_required and self._j.derived() is None):
+            elif self._j.finished():
                 self._j.drop()
         except StoreError as e:
             _notice(str(e))
@@ -1234,7 +1242,7 @@ def load(path: str | os.PathLike) -> Any:
                     return _snapshot(path, xr)
                 try:
                     jr = _recover(path)
-                    if jr.done.all():  # a writer died after its last tile: finish its work
+                    if jr.finished():  # a writer died after its last tile: finish its work
                         jr.drop()
                 except (StoreError, OSError):
                     return _snapshot(path, xr)

@@ -150,6 +150,8 @@ def test_interrupted_ensemble_sweep_resumes_to_identical_data(tmp_path, monkeypa
     with pytest.raises(KeyboardInterrupt):
         hj.run_sweep(s, part, resume=True, progress=False)
     assert os.path.isdir(part + ".journal")
+    mid = hj.load(part)  # every tile there, the fractions not yet: a reader keeps the journal
+    assert "regime_fraction" not in mid and mid.tile_done.values.all() and os.path.isdir(part + ".journal")
     monkeypatch.setattr(_sweep, "ensemble_outputs", real)
     summary = hj.run_sweep(s, part, resume=True, progress=False)
     assert summary["complete"] and summary["points"] == 0
