@@ -218,9 +218,11 @@ class Ensemble:
 
     def describe(self) -> str:
         """One line for files and progress bars."""
-        comps = ",".join(self.components) if self.components else "all free components"
+        comps = ",".join(self.components) if self.components else "all components" if self.is_box else \
+            "every component not swept"
         if self.is_box:
-            return f"{self.n} members, {self.sampler} in the box lo={list(self.lo)} hi={list(self.hi)} ({comps}), seed {self.seed}"
+            return (f"{self.n} members, {self.sampler} in the box lo={list(self.lo)} hi={list(self.hi)} ({comps}), "
+                    f"seed {self.seed}")
         at = "y0" if self.around is None else list(self.around)
         return f"{self.n} members, {self.sampler} within {self.scale:g} of {at} ({comps}), seed {self.seed}"
 

@@ -129,7 +129,7 @@ class SweepSpec:
         k: exponents per point (2..5).
         dt, t_transient, t_measure, t_renorm, n_blocks: the Lyapunov settings (:class:`Benettin`).
         outputs: which outputs to store (``OUTPUTS``).
-        tile_size: points per tile (default: balanced tiles of 256 lanes per device).
+        tile_size: lanes (points x members) per tile (default: balanced, 256 lanes per device).
         description: stored in the file.
         equilibria, refine, backend, dtype, early_exit, round_times, ensemble: see the fields below.
     """
