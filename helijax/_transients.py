@@ -165,16 +165,36 @@ def best_split(x: Float[np.ndarray, "L B"], norm: Float[np.ndarray, "L B"],
     return best_c, p
 
 
-def _segment_regime(result: LyapunovResult, lane: tuple, start: int, stop: int) -> int:
-    """:func:`classify` on the blocks ``start:stop`` of one lane, as if they were a whole run."""
-    spec = result.benettin
-    nb = stop - start
-    seg_spec = dataclasses.replace(spec, t_measure=nb * spec.t_block, n_blocks=nb, note="")
-    be = np.asarray(result.block_exponents)[lane][start:stop]
-    bn = np.asarray(result.block_norm)[lane][start:stop]
-    r = summarise(be[None] * spec.t_block, bn[None], np.asarray([Status.OK]),
-                  np.asarray(result.final_state)[lane][None], np.asarray(result.max_abs)[lane][None], seg_spec)
-    return int(np.asarray(classify(r))[0])
+def _segment_regimes(be: np.ndarray, bn: np.ndarray, fs: np.ndarray, vmax: np.ndarray,
+                     segs: list[tuple[int, int, int]], spec) -> list[int]:
+    """:func:`classify` on the blocks ``start:stop`` of lane ``i`` for each ``(i, start, stop)``, as if
+    each segment were a whole run of its length.
+
+    Each segment is moved to the front of an array of the run's own block count (the blocks after
+    it masked out by ``blocks_used`` and NaN norms), so that every call has the run's shapes and
+    JAX compiles nothing new; segments of one length share one call (their zero band's 3 / T).
+    """
+    from ._engine import bucket
+
+    B = be.shape[-2]
+    out = [0] * len(segs)
+    for nb in sorted({b - a for _, a, b in segs}):
+        which = [j for j, (_, a, b) in enumerate(segs) if b - a == nb]
+        pad = [which[j] for j in bucket(len(which))]
+        logs = np.zeros((len(pad), B, be.shape[-1]))
+        norm = np.full((len(pad), B), np.nan)
+        for r, j in enumerate(pad):
+            i, a, b = segs[j]
+            logs[r, :nb] = be[i, a:b] * spec.t_block
+            norm[r, :nb] = bn[i, a:b]
+        seg_spec = dataclasses.replace(spec, t_measure=nb * spec.t_block, n_blocks=nb, note="")
+        lanes = [segs[j][0] for j in pad]
+        res = summarise(logs, norm, np.zeros(len(pad), np.int32), fs[lanes], vmax[lanes], seg_spec,
+                        blocks_used=np.full(len(pad), nb))
+        codes = np.asarray(classify(res))
+        for r, j in enumerate(which):
+            out[j] = int(codes[r])
+    return out
 
 
 def _segments(x: np.ndarray, norm: np.ndarray, used: int) -> list[tuple[int, int]]:
@@ -208,9 +228,15 @@ def settle(result: LyapunovResult) -> dict[str, np.ndarray]:
     ``settle_time`` (float, s from the orbit's start: ``t_transient + settle_block * t_block``
     for TRANSIENT members, NaN otherwise) and ``changes`` (int16: the number of label changes).
     """
-    base = np.asarray(classify(result)).astype(np.int8)
-    shape = base.shape
+    from ._engine import _ARRAY_FIELDS, bucket
+
+    shape = np.shape(result.status)
     L = int(np.prod(shape, dtype=int))
+    # Lanes padded to a power of two: classify runs op by op, and JAX compiles each op per shape.
+    pad = bucket(L)
+    flat = {f: np.asarray(getattr(result, f)).reshape((L,) + np.shape(getattr(result, f))[len(shape):])[pad]
+            for f in _ARRAY_FIELDS}
+    base = np.asarray(classify(LyapunovResult(**flat, benettin=result.benettin)))[:L].astype(np.int8).reshape(shape)
     be = np.asarray(result.block_exponents, float)
     B = be.shape[-2]
     x = be[..., 0].reshape(L, B)
@@ -230,12 +256,19 @@ def settle(result: LyapunovResult) -> dict[str, np.ndarray]:
     runs &= np.all(np.isfinite(np.where(np.arange(B) < used[:, None], x, 0.0)), axis=-1)
     seg = runs[:, None] & (np.arange(B) < used[:, None])
     c, p = best_split(np.where(seg, x, 0.0), norm, seg)
-    for i in np.flatnonzero(runs & (c >= 0) & (p < ALPHA)):
-        lane = np.unravel_index(i, shape) if shape else ()
-        parts = _segments(np.where(seg[i], x[i], 0.0), norm[i], int(used[i]))
-        labels = [_segment_regime(result, lane, a, b) for a, b in parts]
-        merged = [(parts[0][0], labels[0])]
-        for (a, _), lab in zip(parts[1:], labels[1:]):
+    flagged = np.flatnonzero(runs & (c >= 0) & (p < ALPHA))
+    parts = {i: _segments(np.where(seg[i], x[i], 0.0), norm[i], int(used[i])) for i in flagged}
+    segs = [(i, a, b) for i in flagged for a, b in parts[i] if len(parts[i]) > 1]
+    codes = iter(_segment_regimes(be.reshape(L, B, -1), norm, np.asarray(result.final_state).reshape(L, -1),
+                                  np.asarray(result.max_abs).reshape(L), segs, spec))
+    for i in flagged:
+        parts_i = parts[i]
+        if len(parts_i) < 2:
+            continue
+        labels = [next(codes) for _ in parts_i]
+        parts_i = parts[i]
+        merged = [(parts_i[0][0], labels[0])]
+        for (a, _), lab in zip(parts_i[1:], labels[1:]):
             if lab != merged[-1][1]:
                 merged.append((a, lab))
         n_changes = len(merged) - 1

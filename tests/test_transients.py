@@ -84,7 +84,8 @@ def test_batched_shape_and_early_exit_sinks_untouched():
                           benettin=r.benettin)
     s = settle(r)
     assert s["regime"].shape == (2, 3) and s["settle_time"].shape == (2, 3)
-    assert np.all(s["regime"] == np.asarray(hj.classify(r)))
+    # Block exponents of -0.2 +- 0.01 (and no blocks at all for the early exits): sinks, unchanged.
+    assert np.all(s["regime"] == Regime.SINK) and np.all(s["changes"] == 0)
 
 
 def _lorenz(t, y, args):
