@@ -76,15 +76,20 @@ def test_spin_up_that_stops_is_transient_and_accelerating_one_is_not():
 def test_batched_shape_and_early_exit_sinks_untouched():
     rng = np.random.default_rng(4)
     l1 = rng.normal(-0.2, 0.01, (6, 40))
-    r = _result(l1, l1 - 0.1, np.ones((6, 40)), blocks_used=np.array([0, 40, 40, 40, 0, 40]),
-                exit=np.array([Exit.EQUILIBRIUM, 0, 0, 0, Exit.EQUILIBRIUM, 0]))
-    r = hj.LyapunovResult(**{f: (getattr(r, f).reshape((2, 3) + getattr(r, f).shape[1:]))
-                             for f in ("exponents", "stderr", "kaplan_yorke", "status", "final_state", "max_abs",
-                                       "block_exponents", "block_norm", "exit", "blocks_used")},
-                          benettin=r.benettin)
+    early = np.array([1, 0, 0, 0, 1, 0], bool)
+    r = _result(l1, l1 - 0.1, np.ones((6, 40)), blocks_used=np.where(early, 0, 40),
+                exit=np.where(early, Exit.EQUILIBRIUM, Exit.FULL_RUN))
+    fields = {f: np.array(getattr(r, f)) for f in ("exponents", "stderr", "kaplan_yorke", "status", "final_state",
+                                                     "max_abs", "block_exponents", "block_norm", "exit",
+                                                     "blocks_used")}
+    # As the engine fills an early exit: the Jacobian's exponents, no blocks.
+    fields["exponents"][early] = [-0.5, -1.0]
+    fields["stderr"][early] = 0.0
+    fields["block_exponents"][early] = np.nan
+    r = hj.LyapunovResult(**{f: a.reshape((2, 3) + a.shape[1:]) for f, a in fields.items()}, benettin=r.benettin)
     s = settle(r)
     assert s["regime"].shape == (2, 3) and s["settle_time"].shape == (2, 3)
-    # Block exponents of -0.2 +- 0.01 (and no blocks at all for the early exits): sinks, unchanged.
+    # Block exponents of -0.2 +- 0.01, or the early exits' Jacobian exponents: sinks, unchanged.
     assert np.all(s["regime"] == Regime.SINK) and np.all(s["changes"] == 0)
 
 
