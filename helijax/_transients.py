@@ -166,7 +166,7 @@ def best_split(x: Float[np.ndarray, "L B"], norm: Float[np.ndarray, "L B"],
 
 
 def _segment_regimes(be: np.ndarray, bn: np.ndarray, fs: np.ndarray, vmax: np.ndarray,
-                     segs: list[tuple[int, int, int]], spec) -> list[int]:
+                     segs: list[tuple[int, int, int]], spec, chunk: int) -> list[int]:
     """:func:`classify` on the blocks ``start:stop`` of lane ``i`` for each ``(i, start, stop)``, as if
     each segment were a whole run of its length.
 
@@ -174,43 +174,52 @@ def _segment_regimes(be: np.ndarray, bn: np.ndarray, fs: np.ndarray, vmax: np.nd
     it masked out by ``blocks_used`` and NaN norms), so that every call has the run's shapes and
     JAX compiles nothing new; segments of one length share one call (their zero band's 3 / T).
     """
-    from ._engine import bucket
-
     B = be.shape[-2]
     out = [0] * len(segs)
     for nb in sorted({b - a for _, a, b in segs}):
         which = [j for j, (_, a, b) in enumerate(segs) if b - a == nb]
-        pad = [which[j] for j in bucket(len(which))]
-        logs = np.zeros((len(pad), B, be.shape[-1]))
-        norm = np.full((len(pad), B), np.nan)
-        for r, j in enumerate(pad):
-            i, a, b = segs[j]
-            logs[r, :nb] = be[i, a:b] * spec.t_block
-            norm[r, :nb] = bn[i, a:b]
-        seg_spec = dataclasses.replace(spec, t_measure=nb * spec.t_block, n_blocks=nb, note="")
-        lanes = [segs[j][0] for j in pad]
-        res = summarise(logs, norm, np.zeros(len(pad), np.int32), fs[lanes], vmax[lanes], seg_spec,
-                        blocks_used=np.full(len(pad), nb))
-        codes = np.asarray(classify(res))
-        for r, j in enumerate(which):
-            out[j] = int(codes[r])
+        # Chunks of the whole-run call's padded lane count: the same shapes again.
+        for lo in range(0, len(which), chunk):
+            part = which[lo:lo + chunk]
+            pad = part + [part[-1]] * (chunk - len(part))
+            logs = np.zeros((chunk, B, be.shape[-1]))
+            norm = np.full((chunk, B), np.nan)
+            for r, j in enumerate(pad):
+                i, a, b = segs[j]
+                logs[r, :nb] = be[i, a:b] * spec.t_block
+                norm[r, :nb] = bn[i, a:b]
+            seg_spec = dataclasses.replace(spec, t_measure=nb * spec.t_block, n_blocks=nb, note="")
+            lanes = [segs[j][0] for j in pad]
+            res = summarise(logs, norm, np.zeros(chunk, np.int32), fs[lanes], vmax[lanes], seg_spec,
+                            blocks_used=np.full(chunk, nb))
+            codes = np.asarray(classify(res))
+            for r, j in enumerate(part):
+                out[j] = int(codes[r])
     return out
 
 
-def _segments(x: np.ndarray, norm: np.ndarray, used: int) -> list[tuple[int, int]]:
-    """Binary segmentation of one lane's first ``used`` blocks: [(start, stop), ...] in order."""
+def _segments(x: np.ndarray, norm: np.ndarray, lanes: np.ndarray, c: np.ndarray, used: np.ndarray) -> dict[int, list[tuple[int, int]]]:
+    """Binary segmentation of the lanes ``lanes`` (first split ``c`` already found significant),
+    all segments of one depth in one vectorised :func:`best_split`: {lane: [(start, stop), ...]}."""
     B = x.shape[-1]
-    todo, done = [(0, used)], []
+    idx = np.arange(B)
+    done: dict[int, list[tuple[int, int]]] = {int(i): [] for i in lanes}
+    todo = [(int(i), 0, int(k)) for i, k in zip(lanes, c)] + [(int(i), int(k), int(u)) for i, k, u in
+                                                           zip(lanes, c, used)]
     while todo:
-        a, b = todo.pop()
-        seg = np.zeros((1, B), bool)
-        seg[0, a:b] = True
-        c, p = best_split(x[None], norm[None], seg)
-        if c[0] >= 0 and p[0] < ALPHA:
-            todo += [(a, int(c[0])), (int(c[0]), b)]
-        else:
-            done.append((a, b))
-    return sorted(done)
+        rows = np.array([t[0] for t in todo])
+        a = np.array([t[1] for t in todo])
+        b = np.array([t[2] for t in todo])
+        seg = (idx >= a[:, None]) & (idx < b[:, None])
+        k, p = best_split(np.where(seg, x[rows], 0.0), norm[rows], seg)
+        nxt = []
+        for j, (i, aj, bj) in enumerate(todo):
+            if k[j] >= 0 and p[j] < ALPHA:
+                nxt += [(i, aj, int(k[j])), (i, int(k[j]), bj)]
+            else:
+                done[i].append((aj, bj))
+        todo = nxt
+    return {i: sorted(v) for i, v in done.items()}
 
 
 def settle(result: LyapunovResult) -> dict[str, np.ndarray]:
@@ -257,10 +266,10 @@ def settle(result: LyapunovResult) -> dict[str, np.ndarray]:
     seg = runs[:, None] & (np.arange(B) < used[:, None])
     c, p = best_split(np.where(seg, x, 0.0), norm, seg)
     flagged = np.flatnonzero(runs & (c >= 0) & (p < ALPHA))
-    parts = {i: _segments(np.where(seg[i], x[i], 0.0), norm[i], int(used[i])) for i in flagged}
+    parts = _segments(x, norm, flagged, c[flagged], used[flagged])
     segs = [(i, a, b) for i in flagged for a, b in parts[i] if len(parts[i]) > 1]
     codes = iter(_segment_regimes(be.reshape(L, B, -1), norm, np.asarray(result.final_state).reshape(L, -1),
-                                  np.asarray(result.max_abs).reshape(L), segs, spec))
+                                  np.asarray(result.max_abs).reshape(L), segs, spec, len(pad)))
     for i in flagged:
         parts_i = parts[i]
         if len(parts_i) < 2:

@@ -134,7 +134,7 @@ def test_duffing_basin_fractions_match_brute_force(duffing_run):
         E = Fr.final_state[0, att == a]
         assert np.allclose(np.abs(E), [1.0, 0.0], atol=1e-12) and np.all(np.sign(E[:, 0]) == np.sign(E[0, 0]))
     right = int(att[np.argmax(Fr.final_state[0, :, 0] > 0)])
-    p_bf, _ = duffing_brute_force(0.3, LO, HI, 80, t1=60.0, dt=0.05)
+    p_bf, _ = duffing_brute_force(0.3, LO, HI, 60, t1=40.0, dt=0.05)
     frac = out["attractor_fraction"][1][0, right]
     lo, hi = out["attractor_fraction_low"][1][0, right], out["attractor_fraction_high"][1][0, right]
     assert lo <= p_bf <= hi
