@@ -68,6 +68,13 @@ from ._continuation import continue_all as continue_all  # noqa: E402
 from ._continuation import continue_curve as continue_curve  # noqa: E402
 from ._continuation import continue_equilibrium as continue_equilibrium  # noqa: E402
 from ._continuation import load_curves as load_curves  # noqa: E402
+from ._attractors import Features as Features  # noqa: E402
+from ._attractors import attractor_outputs as attractor_outputs  # noqa: E402
+from ._attractors import features as attractor_features  # noqa: E402
+from ._attractors import find_symmetries as find_symmetries  # noqa: E402
+from ._attractors import polish_equilibria as polish_equilibria  # noqa: E402
+from ._basins import basin_entropy as basin_entropy  # noqa: E402
+from ._transients import settle as settle  # noqa: E402
 
 try:
     __version__ = _version("helijax")

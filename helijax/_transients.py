@@ -237,14 +237,13 @@ def settle(result: LyapunovResult) -> dict[str, np.ndarray]:
     ``settle_time`` (float, s from the orbit's start: ``t_transient + settle_block * t_block``
     for TRANSIENT members, NaN otherwise) and ``changes`` (int16: the number of label changes).
     """
-    from ._engine import _ARRAY_FIELDS, bucket
-
     shape = np.shape(result.status)
     L = int(np.prod(shape, dtype=int))
     # Lanes padded to a power of two: classify runs op by op, and JAX compiles each op per shape.
-    pad = bucket(L)
+    pad = np.minimum(np.arange(1 << max(3, math.ceil(math.log2(max(L, 1))))), L - 1)
+    fields = [f.name for f in dataclasses.fields(LyapunovResult) if f.name != "benettin"]
     flat = {f: np.asarray(getattr(result, f)).reshape((L,) + np.shape(getattr(result, f))[len(shape):])[pad]
-            for f in _ARRAY_FIELDS}
+            for f in fields}
     base = np.asarray(classify(LyapunovResult(**flat, benettin=result.benettin)))[:L].astype(np.int8).reshape(shape)
     be = np.asarray(result.block_exponents, float)
     B = be.shape[-2]
