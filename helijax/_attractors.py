@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import warnings
 from collections.abc import Callable, Sequence
 
 import jax
@@ -336,7 +337,9 @@ def _group_point(p: int, F: dict[str, np.ndarray]) -> tuple[list[_Local], np.nda
         hit = np.union1d(hit, [a]).astype(int)
         local[hit] = len(groups)
         n = len(hit)
-        vm = np.nanmean(v[hit], 0) if np.any(np.isfinite(v[hit])) else v[a]
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a component NaN in every member stays NaN
+            vm = np.nanmean(v[hit], 0)
         sm = np.sqrt(np.sum(se[hit] ** 2, 0)) / n
         regs, counts = np.unique(F["settled_regime"][hit], return_counts=True)
         L1 = F["exponents"][hit, 0]
