@@ -21,8 +21,10 @@ the block statistics of the run, not a user-chosen radius.
   images of each other where a symmetry maps one to the other. They enter
   ``attractor_fraction`` but not ``n_attractors`` (``attractor_kind`` tells them apart).
 * *bounded non-equilibrium* members (periodic, quasi-periodic, chaotic, intermittent,
-  undetermined): feature vector ``v = (state_mean, abs_mean, exponents)`` with standard
-  errors ``(state_mean_se, abs_mean_se, stderr)``. Members a and b are on the same attractor
+  undetermined): members of the same settled regime (a periodic member and an intermittent
+  one are not on one attractor) are compared by their feature vector
+  ``v = (state_mean, abs_mean, exponents)`` with standard errors
+  ``(state_mean_se, abs_mean_se, stderr)``. Members a and b are on the same attractor
   when for every finite component ``|v_a - v_b| <= z sqrt(se_a^2 + se_b^2) + b_a + b_b``, with
   ``z`` the two-sided normal quantile of ``ALPHA / (d (M - 1))`` (Bonferroni over the d
   components and the M - 1 comparisons: the chance of splitting one attractor in two is below
@@ -41,8 +43,9 @@ another id (-1 where A is self-symmetric or its image was not seen at any point 
 **Matching across "param" axes**: between neighbouring points along each param axis,
 candidate pairs of the same kind (equilibrium, bounded, escape in the same direction) are
 ranked by the distance of ``(state_mean, abs_mean)`` (a centroid distance, one of
-``MatchBySSSetDistance``'s), matched nearest first and one to one, up to ``match_threshold``
-(default unlimited, as in Attractors.jl). Ids are the connected components of the matches,
+``MatchBySSSetDistance``'s; the distance of the exponents where the averages are missing),
+matched nearest first and one to one, up to ``match_threshold`` (default unlimited, as in
+Attractors.jl; an id that vanished is not revived, their ``use_vanished = false``). Ids are the connected components of the matches,
 joined nearest first, never joining two attractors of one point. An unmatched attractor
 starts a new id (born); an id that finds no partner ends (dies).
 """
@@ -332,7 +335,8 @@ def _group_point(p: int, F: dict[str, np.ndarray]) -> tuple[list[_Local], np.nda
             hit = free[(kind[free] == Kind.ESCAPE) & (direction[free] == key[0]) & (dsign[free] == key[1])]
         else:
             key = ()
-            same = (kind[free] == Kind.BOUNDED) & _match(v[a], se[a], bias[a], v[free], se[free], bias[free], z)
+            same = (kind[free] == Kind.BOUNDED) & (F["settled_regime"][free] == F["settled_regime"][a])
+            same &= _match(v[a], se[a], bias[a], v[free], se[free], bias[free], z)
             hit = free[same]
         hit = np.union1d(hit, [a]).astype(int)
         local[hit] = len(groups)
@@ -361,6 +365,17 @@ def _mirrors(A: _Local, B: _Local, s: np.ndarray, nn: int, z: float) -> bool:
         E = B.v[:nn]
         return bool(np.linalg.norm(va[:nn] - E) <= ATTRACTOR_RTOL * max(1.0, float(np.linalg.norm(E))))
     return bool(_match(va, A.se, A.bias, B.v, B.se, B.bias, z))
+
+
+def _distance(A: _Local, B: _Local) -> float:
+    """Centroid distance of (mean y, mean |y|); the exponents' distance where the averages are missing."""
+    fin = np.isfinite(A.centroid) & np.isfinite(B.centroid)
+    if fin.any():
+        return float(np.linalg.norm((A.centroid - B.centroid)[fin]))
+    k = len(A.v) - len(A.centroid)
+    ea, eb = A.v[len(A.centroid):], B.v[len(B.centroid):]
+    fin = np.isfinite(ea) & np.isfinite(eb)
+    return float(np.linalg.norm((ea - eb)[fin])) if k and fin.any() else 0.0
 
 
 class _Union:
@@ -464,7 +479,7 @@ def attractor_outputs(features: Features, axes: Sequence[tuple[str, str, np.ndar
                     A, B = locals_[a], locals_[b]
                     if A.kind != B.kind or A.key != B.key:
                         continue
-                    d = float(np.linalg.norm(np.nan_to_num(A.centroid - B.centroid)))
+                    d = _distance(A, B)
                     if d <= match_threshold:
                         cand.append((d, a, b))
             used_a, used_b = set(), set()
