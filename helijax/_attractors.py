@@ -31,7 +31,9 @@ the block statistics of the run, not a user-chosen radius.
   ``ALPHA = 0.27 %`` per point) and ``b`` the known bias of each component: Benettin's
   ``C_BIAS / T`` for exponents (the zero band's bias term), a rounding floor
   ``1e-9 (1 + |v|)`` for the averages. Members join the group of the first unassigned member
-  they match (deterministic in member order).
+  they match (deterministic in member order); then a group whose mean passes the same test
+  against the mean of a larger group of its regime (standard errors of the means) joins it,
+  so that an outlying first member does not split its attractor.
 
 **Symmetry.** For each sign vector s of :func:`find_symmetries`, an attractor A is mapped to
 ``s A``: ``state_mean -> s * state_mean`` (``abs_mean`` and the exponents are invariant). B is A's
@@ -312,7 +314,8 @@ def _group_point(p: int, F: dict[str, np.ndarray]) -> tuple[list[_Local], np.nda
     M = F["regime"].shape[0]
     kind = _kind(F["settled_regime"], F["valid"], F["regime"])
     local = np.full(M, -1, np.int32)
-    groups: list[_Local] = []
+    keys: list[tuple] = []
+    n_groups = 0
     v, se, bias = _vectors(F)
     nn = F["state_mean"].shape[-1]
     d = np.maximum(np.sum(np.isfinite(v), -1), 1)
@@ -339,18 +342,52 @@ def _group_point(p: int, F: dict[str, np.ndarray]) -> tuple[list[_Local], np.nda
             same &= _match(v[a], se[a], bias[a], v[free], se[free], bias[free], z)
             hit = free[same]
         hit = np.union1d(hit, [a]).astype(int)
-        local[hit] = len(groups)
-        n = len(hit)
+        local[hit] = n_groups
+        keys.append(key)
+        n_groups += 1
+
+    def summary(hit):
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a component NaN in every member stays NaN
-            vm = np.nanmean(v[hit], 0)
-        sm = np.sqrt(np.sum(se[hit] ** 2, 0)) / n
+            return np.nanmean(v[hit], 0), np.sqrt(np.sum(se[hit] ** 2, 0)) / len(hit)
+
+    # A group's first member is its reference, and an outlying first member can leave a few members
+    # of its attractor out. Second pass: a bounded group whose mean passes the test against the mean
+    # of a larger group of the same regime (each with the standard error of its mean) joins it.
+    sizes = np.bincount(local[local >= 0], minlength=n_groups)
+    for g in np.argsort(sizes, kind="stable"):
+        hit = np.flatnonzero(local == g)
+        if hit.size == 0 or kind[hit[0]] != Kind.BOUNDED:
+            continue
+        vg, sg = summary(hit)
+        best, best_dev = -1, np.inf
+        for h in range(n_groups):
+            other = np.flatnonzero(local == h)
+            if h == g or other.size < hit.size or kind[other[0]] != Kind.BOUNDED \
+                    or F["settled_regime"][other[0]] != F["settled_regime"][hit[0]]:
+                continue
+            vh, sh = summary(other)
+            if _match(vg, sg, bias[hit[0]], vh, sh, bias[other[0]], z):
+                dev = np.nanmax(np.abs(vg - vh) / np.maximum(np.sqrt(sg**2 + sh**2), 1e-300))
+                if dev < best_dev:
+                    best, best_dev = h, dev
+        if best >= 0:
+            local[hit] = best
+
+    groups: list[_Local] = []
+    final = np.full(M, -1, np.int32)
+    for g in range(n_groups):
+        hit = np.flatnonzero(local == g)
+        if hit.size == 0:
+            continue
+        final[hit] = len(groups)
+        vm, sm = summary(hit)
         regs, counts = np.unique(F["settled_regime"][hit], return_counts=True)
         L1 = F["exponents"][hit, 0]
-        groups.append(_Local(point=p, kind=int(kind[a]), members=hit, key=key, v=vm, se=sm,
+        groups.append(_Local(point=p, kind=int(kind[hit[0]]), members=hit, key=keys[g], v=vm, se=sm,
                              bias=np.mean(bias[hit], 0), centroid=vm[: 2 * nn], regime=int(regs[np.argmax(counts)]),
                              L1=float(np.nanmean(L1)) if np.any(np.isfinite(L1)) else np.nan))
-    return groups, local
+    return groups, final
 
 
 def _mirrors(A: _Local, B: _Local, s: np.ndarray, nn: int, z: float) -> bool:

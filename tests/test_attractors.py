@@ -92,6 +92,10 @@ def test_grouping_tolerances_come_from_the_standard_errors():
     G = dataclasses.replace(F, state_mean_se=F.state_mean_se * 100, abs_mean_se=F.abs_mean_se * 100,
                             stderr=F.stderr * 100)
     assert attractor_outputs(G, [("p", "param", [0.0])])["n_attractors"][1].tolist() == [1]
+    # A member of another settled regime is not on a periodic orbit, however wide its errors.
+    H = dataclasses.replace(G, settled_regime=np.r_[[Regime.INTERMITTENT], G.settled_regime[0, 1:]][None])
+    att = attractor_outputs(H, [("p", "param", [0.0])])["attractor"][1][0]
+    assert att[0] not in set(att[1:]) and len(set(att[1:])) == 1
 
 
 def test_one_attractor_is_rarely_split():
