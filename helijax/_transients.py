@@ -262,7 +262,9 @@ def settle(result: LyapunovResult) -> dict[str, np.ndarray]:
     # Lanes padded to a power of two: classify runs op by op, and JAX compiles each op per shape.
     pad = np.minimum(np.arange(1 << max(3, math.ceil(math.log2(max(L, 1))))), L - 1)
     fields = [f.name for f in dataclasses.fields(LyapunovResult) if f.name != "benettin"]
-    flat = {f: np.asarray(getattr(result, f)).reshape((L,) + np.shape(getattr(result, f))[len(shape):])[pad]
+    # Optional per-block fields (None where a result has none) stay None.
+    flat = {f: None if getattr(result, f) is None else
+            np.asarray(getattr(result, f)).reshape((L,) + np.shape(getattr(result, f))[len(shape):])[pad]
             for f in fields}
     base = np.asarray(classify(LyapunovResult(**flat, benettin=result.benettin)))[:L].astype(np.int8).reshape(shape)
     be = np.asarray(result.block_exponents, float)
