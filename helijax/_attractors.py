@@ -559,7 +559,8 @@ def attractor_outputs(features: Features, axes: Sequence[tuple[str, str, np.ndar
                             mirror[ga] = gb
     att_class = np.array([cls.find(i) for i in range(n_ids)], np.int16)
 
-    attractor = np.where(member_local >= 0, gid[np.maximum(member_local, 0)], -1).astype(np.int16)
+    attractor = (np.where(member_local >= 0, gid[np.maximum(member_local, 0)], -1) if len(gid)
+                 else np.full(member_local.shape, -1)).astype(np.int16)
     bounded = np.isin(np.arange(n_ids), np.flatnonzero(kinds != Kind.ESCAPE))
     present = np.zeros((nP, n_ids), bool)
     for i, g in enumerate(locals_):

@@ -271,3 +271,14 @@ def test_bad_input_is_refused():
         attractor_outputs(F, [("a", "param", [0])], [np.array([1, -1])])
     with pytest.raises(ValueError, match="state_mean_se"):
         dataclasses.replace(F, state_mean_se=F.state_mean_se[..., :2])
+
+
+def test_a_sweep_where_every_member_failed_has_no_attractor():
+    shape = (3, 4)
+    nan2 = np.full(shape + (2,), np.nan)
+    F = Features(regime=np.full(shape, Regime.DIVERGED), settled_regime=np.full(shape, Regime.DIVERGED),
+                 exponents=nan2, stderr=nan2, state_mean=nan2, state_mean_se=nan2, abs_mean=nan2, abs_mean_se=nan2,
+                 final_state=nan2, valid=np.zeros(shape, bool))
+    out = attractor_outputs(F, [("p", "param", np.arange(3))])
+    assert np.all(out["attractor"][1] == -1) and out["n_attractors"][1].tolist() == [0, 0, 0]
+    assert out["attractor_fraction"][1].shape == (3, 0) and out["attractor_regime"][1].shape == (0,)
