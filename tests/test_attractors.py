@@ -117,7 +117,7 @@ LO, HI = np.array([-1.0, -1.0]), np.array([2.0, 1.5])  # an asymmetric box: the 
 @pytest.fixture(scope="module")
 def duffing_run():
     rng = np.random.default_rng(0)
-    M, n = 200, 20
+    M, n = 160, 16  # 416 lanes: padded to 512 like test_transients' batch, one set of JAX shapes
     rand = LO + rng.random((M, 2)) * (HI - LO)
     cells = [LO[i] + (np.arange(n) + 0.5) / n * (HI[i] - LO[i]) for i in range(2)]
     grid = np.stack(np.meshgrid(*cells, indexing="ij"), -1).reshape(-1, 2)
