@@ -73,6 +73,7 @@ from ._attractors import attractor_outputs as attractor_outputs  # noqa: E402
 from ._attractors import features as attractor_features  # noqa: E402
 from ._attractors import find_symmetries as find_symmetries  # noqa: E402
 from ._attractors import polish_equilibria as polish_equilibria  # noqa: E402
+from ._attractors import symmetry_defects as symmetry_defects  # noqa: E402
 from ._basins import basin_entropy as basin_entropy  # noqa: E402
 from ._transients import settle as settle  # noqa: E402
 

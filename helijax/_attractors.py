@@ -62,7 +62,7 @@ from collections.abc import Callable, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 from scipy import stats as _st
 
 from ._basins import DEFAULT_EPS, basin_entropy, basin_entropy_attrs
@@ -244,6 +244,19 @@ def find_symmetries(f: Callable, args, n: int, *, t: float = 0.0, samples: int =
         samples, seed, scale: the random test states.
         rtol: the rounding tolerance.
     """
+    signs, defect = symmetry_defects(f, args, n, t=t, samples=samples, seed=seed, scale=scale)
+    return [signs[i] for i in np.flatnonzero(defect <= rtol)]
+
+
+def symmetry_defects(f: Callable, args, n: int, *, t: float = 0.0, samples: int = 64, seed: int = 0,
+                     scale: float | Sequence[float] = 1.0) -> tuple[Int[np.ndarray, "s n"], Float[np.ndarray, " s"]]:
+    """Every sign flip s (all but the identity) and how far it is from a symmetry of ``f``:
+    ``max over the samples of |f(s y) - s f(y)|_inf / (1 + |f(y)|_inf)`` (0 to rounding for a symmetry).
+
+    A small but nonzero defect is an approximate symmetry (e.g. one broken by small constant
+    torques): its attractors come in near-mirror pairs that are nevertheless distinct.
+    Arguments as in :func:`find_symmetries`.
+    """
     if not (isinstance(n, (int, np.integer)) and 1 <= n <= MAX_SYMMETRY_DIM):
         raise ValueError(f"find_symmetries: n must be an integer in 1..{MAX_SYMMETRY_DIM}, got {n!r}")
     rng = np.random.default_rng(seed)
@@ -254,9 +267,8 @@ def find_symmetries(f: Callable, args, n: int, *, t: float = 0.0, samples: int =
         raise ValueError(f"find_symmetries: f returns shape {F.shape[1:]} for a state of {n} components")
     signs = np.array([s for s in itertools.product((1.0, -1.0), repeat=n)][1:])  # all but the identity
     Fs = np.asarray(fy(jnp.asarray((signs[:, None, :] * y[None]).reshape(-1, n)))).reshape(len(signs), samples, n)
-    tol = rtol * (1.0 + np.max(np.abs(F), axis=-1))
-    ok = np.all(np.max(np.abs(Fs - signs[:, None, :] * F[None]), axis=-1) <= tol[None], axis=-1)
-    return [signs[i].astype(int) for i in np.flatnonzero(ok)]
+    rel = np.max(np.abs(Fs - signs[:, None, :] * F[None]), axis=-1) / (1.0 + np.max(np.abs(F), axis=-1))[None]
+    return signs.astype(int), np.max(rel, axis=-1)
 
 
 # --- grouping one parameter point ---------------------------------------------------------

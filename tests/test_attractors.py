@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import helijax as hj
-from helijax._attractors import Features, Kind, attractor_outputs, find_symmetries
+from helijax._attractors import Features, Kind, attractor_outputs, find_symmetries, symmetry_defects
 from helijax._regimes import Regime
 from helijax._stats import wilson
 
@@ -57,6 +57,12 @@ def test_helicopter_symmetries_and_the_trim_terms():
     assert find_symmetries(hj.vector_field, hj.HeliParams(), 5) == []
     assert _sign_lists(find_symmetries(hj.vector_field, hj.HeliParams(T_t=0.0, D_t=0.0), 5)) == [[-1, -1, 1, -1, -1]]
     assert find_symmetries(hj.vector_field, hj.HeliParams(T_t=0.0), 5) == []  # Q_t = D_t alone breaks it
+    # At Table 1 that flip is the nearest to a symmetry: broken, but only by the tail's small torques.
+    signs, defect = symmetry_defects(hj.vector_field, hj.HeliParams(), 5)
+    order = np.argsort(defect)
+    assert signs[order[0]].tolist() == [-1, -1, 1, -1, -1] and 1e-6 < defect[order[0]] < 0.5 * defect[order[1]]
+    signs, defect = symmetry_defects(hj.vector_field, hj.HeliParams(T_t=0.0, D_t=0.0), 5)
+    assert defect[np.argmin(defect)] < 1e-12
 
 
 # --- grouping by the block statistics (synthetic features) -------------------------------------
