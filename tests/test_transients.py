@@ -8,6 +8,7 @@ import helijax as hj
 from helijax._lyapunov import Benettin, summarise
 from helijax._regimes import Regime
 from helijax._status import Exit
+from helijax._attractors import features
 from helijax._transients import ALPHA, settle
 
 SPEC = Benettin(dt=0.1, t_transient=100.0, t_measure=1000.0, t_renorm=1.0, n_blocks=40)  # 40 blocks of 25 s
@@ -111,3 +112,8 @@ def test_switched_lorenz_transient_and_intermittent():
     assert s["regime"].tolist() == [Regime.CHAOTIC, Regime.TRANSIENT, Regime.INTERMITTENT]
     assert s["settled_regime"][1] == Regime.PERIODIC
     assert abs(s["settle_time"][1] - 70.0) <= spec.t_block
+    # The features average over the settled blocks: the periodic orbit's L1 ~ 0, not the run's mix.
+    F = features(r, s)
+    band = 3 * F.stderr[1, 0] + 3 / F.t_measured[1]
+    assert abs(F.exponents[1, 0]) <= band and r.exponents[1, 0] > 3 * r.stderr[1, 0] + 3 / spec.t_measure
+    assert F.t_measured[1] == spec.t_measure - s["settle_block"][1] * spec.t_block
