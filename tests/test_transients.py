@@ -117,3 +117,21 @@ def test_switched_lorenz_transient_and_intermittent():
     band = 3 * F.stderr[1, 0] + 3 / F.t_measured[1]
     assert abs(F.exponents[1, 0]) <= band and r.exponents[1, 0] > 3 * r.stderr[1, 0] + 3 / spec.t_measure
     assert F.t_measured[1] == spec.t_measure - s["settle_block"][1] * spec.t_block
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blocks", [20, 40])
+def test_false_change_rates_on_stationary_blocks(blocks):
+    """The rates the README quotes: 2000 stationary chaotic lanes, Gaussian and Student-t(5) block noise."""
+    from helijax._transients import best_split
+
+    spec = Benettin(dt=0.1, t_transient=100.0, t_measure=25.0 * blocks, t_renorm=1.0, n_blocks=blocks)
+    rng = np.random.default_rng(5)
+    L = 2000
+    for noise, split_max, change_max in ((lambda s: rng.normal(0, 1, s), ALPHA, 0.002),
+                                         (lambda s: rng.standard_t(5, s) / np.sqrt(5 / 3), 0.04, 0.005)):
+        l1, l2, nm = 0.1 + 0.02 * noise((L, blocks)), 0.01 * noise((L, blocks)), 2 + 0.1 * noise((L, blocks))
+        r = summarise(np.stack([l1, l2], -1) * 25.0, nm, np.zeros(L, int), np.zeros((L, 5)), np.ones(L), spec)
+        _, p = best_split(r.block_exponents[..., 0], r.block_norm, np.ones((L, blocks), bool))
+        assert np.mean(p < ALPHA) <= split_max
+        assert np.mean(settle(r)["changes"] > 0) <= change_max
