@@ -154,7 +154,8 @@ def _masked_stats(x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def features(result: LyapunovResult, settled: dict[str, np.ndarray] | None = None, *,
              block_state_mean: np.ndarray | None = None, block_abs_mean: np.ndarray | None = None,
-             final_state: np.ndarray | None = None) -> Features:
+             final_state: np.ndarray | None = None, f: Callable | None = None, args=None, in_axes=None,
+             t: float | None = None) -> Features:
     """The :class:`Features` of each lane of a Lyapunov run, averaged over its settled blocks.
 
     Arguments:
@@ -166,6 +167,12 @@ def features(result: LyapunovResult, settled: dict[str, np.ndarray] | None = Non
             except for sinks.
         final_state: polished equilibria (:func:`polish_equilibria`) to use for sinks; default
             the result's final state (the early-exit test stops at ``|f| <= 1e-10 (1 + |y|)``).
+        f, args, in_axes: the field, to polish the final states of sinks here (Newton,
+            :func:`polish_equilibria`): a sink that contracts slowly is still ``exp(-|L1| T)``
+            from its equilibrium after a full run, more than the grouping's ``1e-6``. ``args``
+            and ``in_axes`` describe the result's lanes flattened (as for ``lyapunov_batch``);
+            a polish whose residual ``|f|`` is not below ``1e-10 (1 + |y|)`` is not used.
+        t: the time at which to polish (default the end of the run, ``t_transient + t_measure``).
 
     The exponents are the means over the settled blocks (the run's own where it settled before
     the measurement); sinks that exited early keep their Jacobian exponents (stderr 0) and
@@ -188,6 +195,15 @@ def features(result: LyapunovResult, settled: dict[str, np.ndarray] | None = Non
     errs = np.where(own, np.asarray(result.stderr, float), errs)
     fs = np.asarray(result.final_state, float) if final_state is None else np.asarray(final_state, float)
     n = fs.shape[-1]
+    if f is not None and final_state is None:
+        te = float(spec.t_transient + spec.t_measure) if t is None else float(t)
+        flat = fs.reshape(-1, n)
+        pol = polish_equilibria(f, flat, args, in_axes=in_axes, t=te)
+        res = np.max(np.abs(np.asarray(jax.vmap(lambda y, a: f(te, y, a), in_axes=(0, in_axes))(
+            jnp.asarray(pol), args))), axis=-1)
+        good = np.isfinite(res) & (res <= 1e-10 * (1.0 + np.max(np.abs(pol), axis=-1)))
+        sink_lane = (np.asarray(s["settled_regime"]) == Regime.SINK).reshape(-1)
+        fs = np.where((good & sink_lane)[:, None], pol, flat).reshape(fs.shape)
     sink_exit = (np.asarray(result.exit) == Exit.EQUILIBRIUM) | (nblk == 0)
     bsm = getattr(result, "block_state_mean", None) if block_state_mean is None else block_state_mean
     bam = getattr(result, "block_abs_mean", None) if block_abs_mean is None else block_abs_mean

@@ -35,12 +35,12 @@ def block_means(f, y0, args, spec, in_axes=None):
 
 def run_features(f, y0, args, spec, k, in_axes=None, polish=True):
     """Features of lanes of f from the real pipeline: lyapunov_batch (XLA) + settle + block averages."""
-    from helijax._attractors import features, polish_equilibria
+    from helijax._attractors import features
 
     r = hj.lyapunov_batch(f, y0, args, in_axes=in_axes, k=k, spec=spec, backend="xla")
     bm, ba = block_means(f, y0, args, spec, in_axes)
-    fs = polish_equilibria(f, r.final_state, args, in_axes=in_axes) if polish else None
-    return features(r, block_state_mean=bm, block_abs_mean=ba, final_state=fs), r
+    kw = dict(f=f, args=args, in_axes=in_axes) if polish else {}
+    return features(r, block_state_mean=bm, block_abs_mean=ba, **kw), r
 
 
 def duffing(t, y, delta):
