@@ -21,15 +21,19 @@ the block statistics of the run, not a user-chosen radius.
   images of each other where a symmetry maps one to the other. They enter
   ``attractor_fraction`` but not ``n_attractors`` (``attractor_kind`` tells them apart).
 * *bounded non-equilibrium* members (periodic, quasi-periodic, chaotic, intermittent,
-  undetermined): feature vector ``v = (state_mean, abs_mean, exponents)`` with standard
-  errors ``(state_mean_se, abs_mean_se, stderr)``. Members a and b are on the same attractor
+  undetermined): members of the same settled regime (a periodic member and an intermittent
+  one are not on one attractor) are compared by their feature vector
+  ``v = (state_mean, abs_mean, exponents)`` with standard errors
+  ``(state_mean_se, abs_mean_se, stderr)``. Members a and b are on the same attractor
   when for every finite component ``|v_a - v_b| <= z sqrt(se_a^2 + se_b^2) + b_a + b_b``, with
   ``z`` the two-sided normal quantile of ``ALPHA / (d (M - 1))`` (Bonferroni over the d
   components and the M - 1 comparisons: the chance of splitting one attractor in two is below
   ``ALPHA = 0.27 %`` per point) and ``b`` the known bias of each component: Benettin's
   ``C_BIAS / T`` for exponents (the zero band's bias term), a rounding floor
   ``1e-9 (1 + |v|)`` for the averages. Members join the group of the first unassigned member
-  they match (deterministic in member order).
+  they match (deterministic in member order); then a group whose mean passes the same test
+  against the mean of a larger group of its regime (standard errors of the means) joins it,
+  so that an outlying first member does not split its attractor.
 
 **Symmetry.** For each sign vector s of :func:`find_symmetries`, an attractor A is mapped to
 ``s A``: ``state_mean -> s * state_mean`` (``abs_mean`` and the exponents are invariant). B is A's
@@ -41,8 +45,9 @@ another id (-1 where A is self-symmetric or its image was not seen at any point 
 **Matching across "param" axes**: between neighbouring points along each param axis,
 candidate pairs of the same kind (equilibrium, bounded, escape in the same direction) are
 ranked by the distance of ``(state_mean, abs_mean)`` (a centroid distance, one of
-``MatchBySSSetDistance``'s), matched nearest first and one to one, up to ``match_threshold``
-(default unlimited, as in Attractors.jl). Ids are the connected components of the matches,
+``MatchBySSSetDistance``'s; the distance of the exponents where the averages are missing),
+matched nearest first and one to one, up to ``match_threshold`` (default unlimited, as in
+Attractors.jl; an id that vanished is not revived, their ``use_vanished = false``). Ids are the connected components of the matches,
 joined nearest first, never joining two attractors of one point. An unmatched attractor
 starts a new id (born); an id that finds no partner ends (dies).
 """
@@ -51,12 +56,13 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import warnings
 from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 from scipy import stats as _st
 
 from ._basins import DEFAULT_EPS, basin_entropy, basin_entropy_attrs
@@ -148,7 +154,8 @@ def _masked_stats(x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def features(result: LyapunovResult, settled: dict[str, np.ndarray] | None = None, *,
              block_state_mean: np.ndarray | None = None, block_abs_mean: np.ndarray | None = None,
-             final_state: np.ndarray | None = None) -> Features:
+             final_state: np.ndarray | None = None, f: Callable | None = None, args=None, in_axes=None,
+             t: float | None = None) -> Features:
     """The :class:`Features` of each lane of a Lyapunov run, averaged over its settled blocks.
 
     Arguments:
@@ -160,6 +167,12 @@ def features(result: LyapunovResult, settled: dict[str, np.ndarray] | None = Non
             except for sinks.
         final_state: polished equilibria (:func:`polish_equilibria`) to use for sinks; default
             the result's final state (the early-exit test stops at ``|f| <= 1e-10 (1 + |y|)``).
+        f, args, in_axes: the field, to polish the final states of sinks here (Newton,
+            :func:`polish_equilibria`): a sink that contracts slowly is still ``exp(-|L1| T)``
+            from its equilibrium after a full run, more than the grouping's ``1e-6``. ``args``
+            and ``in_axes`` describe the result's lanes flattened (as for ``lyapunov_batch``);
+            a polish whose residual ``|f|`` is not below ``1e-10 (1 + |y|)`` is not used.
+        t: the time at which to polish (default the end of the run, ``t_transient + t_measure``).
 
     The exponents are the means over the settled blocks (the run's own where it settled before
     the measurement); sinks that exited early keep their Jacobian exponents (stderr 0) and
@@ -182,6 +195,15 @@ def features(result: LyapunovResult, settled: dict[str, np.ndarray] | None = Non
     errs = np.where(own, np.asarray(result.stderr, float), errs)
     fs = np.asarray(result.final_state, float) if final_state is None else np.asarray(final_state, float)
     n = fs.shape[-1]
+    if f is not None and final_state is None:
+        te = float(spec.t_transient + spec.t_measure) if t is None else float(t)
+        flat = fs.reshape(-1, n)
+        pol = polish_equilibria(f, flat, args, in_axes=in_axes, t=te)
+        res = np.max(np.abs(np.asarray(jax.vmap(lambda y, a: f(te, y, a), in_axes=(0, in_axes))(
+            jnp.asarray(pol), args))), axis=-1)
+        good = np.isfinite(res) & (res <= 1e-10 * (1.0 + np.max(np.abs(pol), axis=-1)))
+        sink_lane = (np.asarray(s["settled_regime"]) == Regime.SINK).reshape(-1)
+        fs = np.where((good & sink_lane)[:, None], pol, flat).reshape(fs.shape)
     sink_exit = (np.asarray(result.exit) == Exit.EQUILIBRIUM) | (nblk == 0)
     bsm = getattr(result, "block_state_mean", None) if block_state_mean is None else block_state_mean
     bam = getattr(result, "block_abs_mean", None) if block_abs_mean is None else block_abs_mean
@@ -238,6 +260,19 @@ def find_symmetries(f: Callable, args, n: int, *, t: float = 0.0, samples: int =
         samples, seed, scale: the random test states.
         rtol: the rounding tolerance.
     """
+    signs, defect = symmetry_defects(f, args, n, t=t, samples=samples, seed=seed, scale=scale)
+    return [signs[i] for i in np.flatnonzero(defect <= rtol)]
+
+
+def symmetry_defects(f: Callable, args, n: int, *, t: float = 0.0, samples: int = 64, seed: int = 0,
+                     scale: float | Sequence[float] = 1.0) -> tuple[Int[np.ndarray, "s n"], Float[np.ndarray, " s"]]:
+    """Every sign flip s (all but the identity) and how far it is from a symmetry of ``f``:
+    ``max over the samples of |f(s y) - s f(y)|_inf / (1 + |f(y)|_inf)`` (0 to rounding for a symmetry).
+
+    A small but nonzero defect is an approximate symmetry (e.g. one broken by small constant
+    torques): its attractors come in near-mirror pairs that are nevertheless distinct.
+    Arguments as in :func:`find_symmetries`.
+    """
     if not (isinstance(n, (int, np.integer)) and 1 <= n <= MAX_SYMMETRY_DIM):
         raise ValueError(f"find_symmetries: n must be an integer in 1..{MAX_SYMMETRY_DIM}, got {n!r}")
     rng = np.random.default_rng(seed)
@@ -248,9 +283,8 @@ def find_symmetries(f: Callable, args, n: int, *, t: float = 0.0, samples: int =
         raise ValueError(f"find_symmetries: f returns shape {F.shape[1:]} for a state of {n} components")
     signs = np.array([s for s in itertools.product((1.0, -1.0), repeat=n)][1:])  # all but the identity
     Fs = np.asarray(fy(jnp.asarray((signs[:, None, :] * y[None]).reshape(-1, n)))).reshape(len(signs), samples, n)
-    tol = rtol * (1.0 + np.max(np.abs(F), axis=-1))
-    ok = np.all(np.max(np.abs(Fs - signs[:, None, :] * F[None]), axis=-1) <= tol[None], axis=-1)
-    return [signs[i].astype(int) for i in np.flatnonzero(ok)]
+    rel = np.max(np.abs(Fs - signs[:, None, :] * F[None]), axis=-1) / (1.0 + np.max(np.abs(F), axis=-1))[None]
+    return signs.astype(int), np.max(rel, axis=-1)
 
 
 # --- grouping one parameter point ---------------------------------------------------------
@@ -308,7 +342,8 @@ def _group_point(p: int, F: dict[str, np.ndarray]) -> tuple[list[_Local], np.nda
     M = F["regime"].shape[0]
     kind = _kind(F["settled_regime"], F["valid"], F["regime"])
     local = np.full(M, -1, np.int32)
-    groups: list[_Local] = []
+    keys: list[tuple] = []
+    n_groups = 0
     v, se, bias = _vectors(F)
     nn = F["state_mean"].shape[-1]
     d = np.maximum(np.sum(np.isfinite(v), -1), 1)
@@ -331,19 +366,56 @@ def _group_point(p: int, F: dict[str, np.ndarray]) -> tuple[list[_Local], np.nda
             hit = free[(kind[free] == Kind.ESCAPE) & (direction[free] == key[0]) & (dsign[free] == key[1])]
         else:
             key = ()
-            same = (kind[free] == Kind.BOUNDED) & _match(v[a], se[a], bias[a], v[free], se[free], bias[free], z)
+            same = (kind[free] == Kind.BOUNDED) & (F["settled_regime"][free] == F["settled_regime"][a])
+            same &= _match(v[a], se[a], bias[a], v[free], se[free], bias[free], z)
             hit = free[same]
         hit = np.union1d(hit, [a]).astype(int)
-        local[hit] = len(groups)
-        n = len(hit)
-        vm = np.nanmean(v[hit], 0) if np.any(np.isfinite(v[hit])) else v[a]
-        sm = np.sqrt(np.sum(se[hit] ** 2, 0)) / n
+        local[hit] = n_groups
+        keys.append(key)
+        n_groups += 1
+
+    def summary(hit):
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a component NaN in every member stays NaN
+            return np.nanmean(v[hit], 0), np.sqrt(np.sum(se[hit] ** 2, 0)) / len(hit)
+
+    # A group's first member is its reference, and an outlying first member can leave a few members
+    # of its attractor out. Second pass: a bounded group whose mean passes the test against the mean
+    # of a larger group of the same regime (each with the standard error of its mean) joins it.
+    sizes = np.bincount(local[local >= 0], minlength=n_groups)
+    for g in np.argsort(sizes, kind="stable"):
+        hit = np.flatnonzero(local == g)
+        if hit.size == 0 or kind[hit[0]] != Kind.BOUNDED:
+            continue
+        vg, sg = summary(hit)
+        best, best_dev = -1, np.inf
+        for h in range(n_groups):
+            other = np.flatnonzero(local == h)
+            if h == g or other.size < hit.size or kind[other[0]] != Kind.BOUNDED \
+                    or F["settled_regime"][other[0]] != F["settled_regime"][hit[0]]:
+                continue
+            vh, sh = summary(other)
+            if _match(vg, sg, bias[hit[0]], vh, sh, bias[other[0]], z):
+                dev = np.nanmax(np.abs(vg - vh) / np.maximum(np.sqrt(sg**2 + sh**2), 1e-300))
+                if dev < best_dev:
+                    best, best_dev = h, dev
+        if best >= 0:
+            local[hit] = best
+
+    groups: list[_Local] = []
+    final = np.full(M, -1, np.int32)
+    for g in range(n_groups):
+        hit = np.flatnonzero(local == g)
+        if hit.size == 0:
+            continue
+        final[hit] = len(groups)
+        vm, sm = summary(hit)
         regs, counts = np.unique(F["settled_regime"][hit], return_counts=True)
         L1 = F["exponents"][hit, 0]
-        groups.append(_Local(point=p, kind=int(kind[a]), members=hit, key=key, v=vm, se=sm,
+        groups.append(_Local(point=p, kind=int(kind[hit[0]]), members=hit, key=keys[g], v=vm, se=sm,
                              bias=np.mean(bias[hit], 0), centroid=vm[: 2 * nn], regime=int(regs[np.argmax(counts)]),
                              L1=float(np.nanmean(L1)) if np.any(np.isfinite(L1)) else np.nan))
-    return groups, local
+    return groups, final
 
 
 def _mirrors(A: _Local, B: _Local, s: np.ndarray, nn: int, z: float) -> bool:
@@ -358,6 +430,17 @@ def _mirrors(A: _Local, B: _Local, s: np.ndarray, nn: int, z: float) -> bool:
         E = B.v[:nn]
         return bool(np.linalg.norm(va[:nn] - E) <= ATTRACTOR_RTOL * max(1.0, float(np.linalg.norm(E))))
     return bool(_match(va, A.se, A.bias, B.v, B.se, B.bias, z))
+
+
+def _distance(A: _Local, B: _Local) -> float:
+    """Centroid distance of (mean y, mean |y|); the exponents' distance where the averages are missing."""
+    fin = np.isfinite(A.centroid) & np.isfinite(B.centroid)
+    if fin.any():
+        return float(np.linalg.norm((A.centroid - B.centroid)[fin]))
+    k = len(A.v) - len(A.centroid)
+    ea, eb = A.v[len(A.centroid):], B.v[len(B.centroid):]
+    fin = np.isfinite(ea) & np.isfinite(eb)
+    return float(np.linalg.norm((ea - eb)[fin])) if k and fin.any() else 0.0
 
 
 class _Union:
@@ -461,7 +544,7 @@ def attractor_outputs(features: Features, axes: Sequence[tuple[str, str, np.ndar
                     A, B = locals_[a], locals_[b]
                     if A.kind != B.kind or A.key != B.key:
                         continue
-                    d = float(np.linalg.norm(np.nan_to_num(A.centroid - B.centroid)))
+                    d = _distance(A, B)
                     if d <= match_threshold:
                         cand.append((d, a, b))
             used_a, used_b = set(), set()
@@ -504,7 +587,8 @@ def attractor_outputs(features: Features, axes: Sequence[tuple[str, str, np.ndar
                             mirror[ga] = gb
     att_class = np.array([cls.find(i) for i in range(n_ids)], np.int16)
 
-    attractor = np.where(member_local >= 0, gid[np.maximum(member_local, 0)], -1).astype(np.int16)
+    attractor = (np.where(member_local >= 0, gid[np.maximum(member_local, 0)], -1) if len(gid)
+                 else np.full(member_local.shape, -1)).astype(np.int16)
     bounded = np.isin(np.arange(n_ids), np.flatnonzero(kinds != Kind.ESCAPE))
     present = np.zeros((nP, n_ids), bool)
     for i, g in enumerate(locals_):
