@@ -388,15 +388,16 @@ def point_outputs(spec: SweepSpec, r: LyapunovResult) -> dict[str, Array]:
     }
 
 
-def member_features(r: LyapunovResult) -> dict[str, np.ndarray]:
+def member_features(r: LyapunovResult, params: HeliParams) -> dict[str, np.ndarray]:
     """Per-lane outputs of an ensemble sweep: ``regime`` with TRANSIENT / INTERMITTENT
     (:func:`helijax._transients.settle`), the settled regime and time, and the features the
-    attractors are told apart by, averaged over the settled blocks (:func:`helijax._attractors.features`)."""
+    attractors are told apart by, averaged over the settled blocks (:func:`helijax._attractors.features`;
+    a sink's averages are its Newton-polished equilibrium)."""
     from ._attractors import features
     from ._transients import settle
 
     s = settle(r)
-    ft = features(r, s)
+    ft = features(r, s, f=vector_field, args=params, in_axes=batch_axes(params))
     return {"regime": s["regime"].astype(np.int8), "settled_regime": s["settled_regime"].astype(np.int8),
             "settle_time": np.asarray(s["settle_time"], float),
             "state_mean": ft.state_mean, "state_mean_se": ft.state_mean_se,
@@ -428,7 +429,7 @@ class TileRunner:
             else np.asarray(x)[idx], r))
         out = {k: np.asarray(v)[:len(flat)].copy() for k, v in out.items()}
         if self.spec.ensemble is not None:
-            out.update(member_features(jax.tree_util.tree_map(np.asarray, r)))
+            out.update(member_features(jax.tree_util.tree_map(np.asarray, r), params))
         return out
 
     def __call__(self, flat: np.ndarray) -> dict[str, np.ndarray]:
@@ -732,10 +733,13 @@ def ensemble_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple]
                                                       "long_name": "members counted in regime_fraction"}),
     }
     valid = (reg >= 0) & (v["status"] == Status.OK)
+    # A sink's state_mean is its polished equilibrium (member_features): the state to group sinks by.
+    sink = (v["settled_regime"] == Regime.SINK)[..., None]
     feats = Features(regime=reg, settled_regime=v["settled_regime"], exponents=v["lyapunov_settled"],
                      stderr=v["lyapunov_settled_stderr"], state_mean=v["state_mean"],
                      state_mean_se=v["state_mean_se"], abs_mean=v["abs_mean"], abs_mean_se=v["abs_mean_se"],
-                     final_state=v["final_state"], valid=valid, t_measured=v["t_settled"])
+                     final_state=np.where(sink, v["state_mean"], v["final_state"]), valid=valid,
+                     t_measured=v["t_settled"])
     first = {n: float(vals[0]) for n, kind, vals in axes if kind == "param"}
     params = HeliParams(**{**config["params"], **first})
     sym = find_symmetries(vector_field, params, len(STATE_NAMES), t=float(config["t_transient"] + config["t_measure"]))
