@@ -36,7 +36,7 @@ import socket
 import struct
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import h5py
@@ -367,35 +367,54 @@ def _record_name(tile: int) -> str:
     return f"tile-{tile:09d}.rec"
 
 
-def _encode_tile(tile: int, arrays: Mapping[str, np.ndarray]) -> list[bytes | memoryview]:
-    """A tile record: magic, header length, JSON header, raw C-order arrays, sha256 of all before."""
-    header = json.dumps({"tile": tile, "vars": [[n, a.dtype.str, list(a.shape)] for n, a in arrays.items()]}).encode()
-    parts: list[bytes | memoryview] = [_REC_MAGIC, struct.pack("<Q", len(header)), header]
-    parts += [memoryview(a).cast("B") for a in arrays.values()]
+def _frame(magic: bytes, header: dict, arrays: Sequence[np.ndarray]) -> list[bytes | memoryview]:
+    """A journal record: magic, header length, JSON header, raw C-order arrays, sha256 of all before."""
+    head = json.dumps(header).encode()
+    parts: list[bytes | memoryview] = [magic, struct.pack("<Q", len(head)), head]
+    parts += [memoryview(a).cast("B") if a.size else b"" for a in arrays]
     h = hashlib.sha256()
     for p in parts:
         h.update(p)
     return [*parts, h.digest()]
 
 
-def _decode_tile(raw: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
-    """The tile and arrays of a record, or None if it is damaged (bad checksum, truncated)."""
-    if len(raw) < len(_REC_MAGIC) + 8 + 32 or not raw.startswith(_REC_MAGIC):
+def _unframe(raw: bytes, magic: bytes, arrays: Callable[[dict], Sequence[tuple[str, list[int]]]]
+             ) -> tuple[dict, list[np.ndarray]] | None:
+    """The header and arrays of a :func:`_frame` record, or None if it is damaged (bad checksum,
+    truncated); ``arrays(header)`` lists the (dtype, shape) of the arrays in order."""
+    if len(raw) < len(magic) + 8 + 32 or not raw.startswith(magic):
         return None
     if hashlib.sha256(memoryview(raw)[:-32]).digest() != raw[-32:]:
         return None
-    (n,) = struct.unpack_from("<Q", raw, len(_REC_MAGIC))
-    pos = len(_REC_MAGIC) + 8
+    (n,) = struct.unpack_from("<Q", raw, len(magic))
+    pos = len(magic) + 8
     try:
         header = json.loads(raw[pos:pos + n])
         pos += n
-        arrays = {}
-        for name, dt, shape in header["vars"]:
-            dtype = np.dtype(dt)
-            size = math.prod(shape) * dtype.itemsize
-            arrays[name] = np.frombuffer(raw, dtype, math.prod(shape), pos).reshape(shape)
-            pos += size
-        return int(header["tile"]), arrays
+        out = []
+        for dt, shape in arrays(header):
+            dtype, count = np.dtype(dt), math.prod(shape)
+            out.append(np.frombuffer(raw, dtype, count, pos).reshape(shape))
+            pos += count * dtype.itemsize
+        return header, out
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _encode_tile(tile: int, arrays: Mapping[str, np.ndarray]) -> list[bytes | memoryview]:
+    """A tile record (:func:`_frame`): the header names each variable's dtype and shape."""
+    return _frame(_REC_MAGIC, {"tile": tile, "vars": [[n, a.dtype.str, list(a.shape)] for n, a in arrays.items()]},
+                  list(arrays.values()))
+
+
+def _decode_tile(raw: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
+    """The tile and arrays of a record, or None if it is damaged (bad checksum, truncated)."""
+    got = _unframe(raw, _REC_MAGIC, lambda h: [(dt, shape) for _, dt, shape in h["vars"]])
+    if got is None:
+        return None
+    header, arrays = got
+    try:
+        return int(header["tile"]), {v[0]: a for v, a in zip(header["vars"], arrays)}
     except (ValueError, KeyError, TypeError):
         return None
 
@@ -425,17 +444,12 @@ class Derived:
 
     def encode(self) -> list[bytes | memoryview]:
         arrays = {n: np.array(a, order="C") for n, (_, a, _) in self.datasets.items()}  # 0-d stays 0-d
-        header = json.dumps({
+        header = {
             "datasets": [[n, list(d), arrays[n].dtype.str, list(arrays[n].shape), _jsonable(at)]
                          for n, (d, _, at) in self.datasets.items()],
             "coords": {k: [_jsonable(list(v) if not isinstance(v, np.ndarray) else v), u, ln]
-                       for k, (v, u, ln) in self.coords.items()}}).encode()
-        parts: list[bytes | memoryview] = [_DERIVED_MAGIC, struct.pack("<Q", len(header)), header]
-        parts += [memoryview(a).cast("B") if a.size else b"" for a in arrays.values()]
-        h = hashlib.sha256()
-        for p in parts:
-            h.update(p)
-        return [*parts, h.digest()]
+                       for k, (v, u, ln) in self.coords.items()}}
+        return _frame(_DERIVED_MAGIC, header, list(arrays.values()))
 
     @classmethod
     def read(cls, path: str) -> tuple[Derived, str] | None:
@@ -445,21 +459,13 @@ class Derived:
                 raw = f.read()
         except FileNotFoundError:
             return None
-        if not raw.startswith(_DERIVED_MAGIC) or len(raw) < len(_DERIVED_MAGIC) + 40:
+        got = _unframe(raw, _DERIVED_MAGIC, lambda h: [(d[2], d[3]) for d in h["datasets"]])
+        if got is None:
             return None
-        if hashlib.sha256(memoryview(raw)[:-32]).digest() != raw[-32:]:
-            return None
-        (n,) = struct.unpack_from("<Q", raw, len(_DERIVED_MAGIC))
-        pos = len(_DERIVED_MAGIC) + 8
+        header, arrays = got
         try:
-            header = json.loads(raw[pos:pos + n])
-            pos += n
-            datasets = {}
-            for name, dims, dt, shape, attrs in header["datasets"]:
-                dtype = np.dtype(dt)
-                count = math.prod(shape)
-                datasets[name] = (tuple(dims), np.frombuffer(raw, dtype, count, pos).reshape(shape).copy(), attrs)
-                pos += count * dtype.itemsize
+            datasets = {name: (tuple(dims), a.copy(), attrs)
+                        for (name, dims, _, _, attrs), a in zip(header["datasets"], arrays)}
             coords = {k: (v, u, ln) for k, (v, u, ln) in header["coords"].items()}
         except (ValueError, KeyError, TypeError):
             return None
