@@ -11,7 +11,7 @@ window*, recording one component (the observable, ω_x by default) every
 
 * **frequencies**: Laskar's NAFF idea done with an FFT: the strongest peak of
   the Hann-windowed spectrum, its frequency refined by maximising the windowed
-  Fourier integral (golden section, to ~1e-5 of a bin, far below 1/T), its
+  Fourier integral (Newton's method on its power, to rounding, far below 1/T), its
   sinusoid fitted (weighted least squares over all peaks found so far) and
   subtracted, and again, ``n_peaks`` times. A peak within 2 bins (the Hann
   main lobe's half-width, 2/T) of a stronger one is unresolved and dropped;
@@ -73,6 +73,9 @@ MAX_DIVISOR = 3
 #: The largest probability that the peaks fit a one- or two-base structure by
 #: chance (a false alarm) for the structure to count.
 FALSE_MATCH = 1e-2
+#: Newton iterations of a peak's frequency: from the interpolated FFT peak
+#: (~1e-2 of a bin off) quadratic convergence reaches rounding in about four.
+NEWTON_ITERS = 6
 
 
 class EvidenceSpec(eqx.Module):
@@ -193,18 +196,31 @@ def record(f: Callable, y0: Float[Array, " n"], args: Any, t0: Float[Array, ""],
 # --- frequencies --------------------------------------------------------------------
 
 
-def _golden_max(g, lo, hi, iters: int = 28):
-    """The argmax of a unimodal g on [lo, hi] by golden-section search."""
-    r = (math.sqrt(5.0) - 1.0) / 2.0
+def _newton_max(a: Float[Array, " m"], t: Float[Array, " m"], f0, lo, hi, iters: int = NEWTON_ITERS):
+    """The maximiser of ``|sum a e^(-2 pi i f t)|^2`` near ``f0`` in ``[lo, hi]``, by Newton's method.
 
-    def body(_, s):
-        a, b = s
-        c, d = b - r * (b - a), a + r * (b - a)
-        left = g(c) > g(d)
-        return jnp.where(left, a, c), jnp.where(left, d, b)
+    Each iteration evaluates the windowed Fourier sum and its first two
+    derivatives in f from one set of cosines and sines (golden section needs
+    two per iteration and ~28 iterations for the same 1e-6 of a bin); from
+    the interpolated FFT peak (~1e-2 of a bin off) it converges quadratically.
+    A step is taken only where the power is concave and is kept inside the bracket.
+    """
+    tw = 2 * jnp.pi * t
 
-    a, b = jax.lax.fori_loop(0, iters, body, (lo, hi))
-    return 0.5 * (a + b)
+    def body(_, f):
+        ph = tw * f
+        c, s = jnp.cos(ph), jnp.sin(ph)
+        C, S = jnp.sum(a * c), jnp.sum(a * s)
+        at = a * tw
+        C1, S1 = -jnp.sum(at * s), jnp.sum(at * c)
+        att = at * tw
+        C2, S2 = -jnp.sum(att * c), -jnp.sum(att * s)
+        d1 = 2 * (C * C1 + S * S1)
+        d2 = 2 * (C1 * C1 + C * C2 + S1 * S1 + S * S2)
+        step = jnp.where(d2 < 0, -d1 / jnp.where(d2 < 0, d2, -1.0), 0.0)
+        return jnp.clip(f + step, lo, hi)
+
+    return jax.lax.fori_loop(0, iters, body, f0)
 
 
 def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude: float):
@@ -228,21 +244,18 @@ def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude:
     x = x - jnp.sum(w * x) / jnp.sum(w)
     df = 1.0 / T
 
-    def dtft(r, fr):
-        ph = 2 * jnp.pi * fr * t
-        return jnp.sum(w * r * jnp.cos(ph)) ** 2 + jnp.sum(w * r * jnp.sin(ph)) ** 2
-
-    def fit(fs, used):
-        # Weighted least squares of x on cos/sin of the frequencies found (Gram-Schmidt of NAFF).
-        ph = 2 * jnp.pi * fs[None, :] * t[:, None]
-        B = jnp.concatenate([jnp.cos(ph), jnp.sin(ph)], axis=1) * jnp.concatenate([used, used])[None, :]
+    def fit(Bc, Bs, used):
+        # Weighted least squares of x on cos/sin of the frequencies found (Gram-Schmidt of NAFF);
+        # the basis columns are computed once, when their frequency is found.
+        u2 = jnp.concatenate([used, used])
+        B = jnp.concatenate([Bc, Bs], axis=1) * u2[None, :]
         G = (B * w[:, None]).T @ B
-        G = G + jnp.diag(1.0 - jnp.concatenate([used, used]))
+        G = G + jnp.diag(1.0 - u2)
         c = jnp.linalg.solve(G, (B * w[:, None]).T @ x)
         return c, B @ c
 
-    def step(k, s):
-        fs, used, r = s
+    def loop(k, s):
+        fs, used, r, nearv, Bc, Bs = s
         P = jnp.abs(jnp.fft.rfft(w * r)) ** 2
         P = P.at[:2].set(0.0)  # the mean's leakage
         j = jnp.clip(jnp.argmax(P), 1, P.shape[0] - 2)
@@ -250,22 +263,21 @@ def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude:
         den = la - 2 * lb + lc
         off = jnp.where(den < 0, 0.5 * (la - lc) / den, 0.0)
         f0 = (j + jnp.clip(off, -0.5, 0.5)) * df
-        fr = _golden_max(lambda u: dtft(r, u), f0 - 0.5 * df, f0 + 0.5 * df)
+        fr = _newton_max(w * r, t, f0, f0 - 0.5 * df, f0 + 0.5 * df)
         # Unresolved: within the Hann main lobe's half-width (2 bins) of a peak already found.
         near = jnp.any(used * (jnp.abs(fs - fr) < 2 * df) > 0)
         fs = fs.at[k].set(fr)
         used = used.at[k].set(1.0)
-        _, model = fit(fs, used)
-        return fs, used, x - model, near
-
-    def loop(k, s):
-        fs, used, r, nearv = s
-        fs2, used2, r2, near = step(k, (fs, used, r))
-        return fs2, used2, r2, nearv.at[k].set(near)
+        ph = 2 * jnp.pi * fr * t
+        Bc, Bs = Bc.at[:, k].set(jnp.cos(ph)), Bs.at[:, k].set(jnp.sin(ph))
+        _, model = fit(Bc, Bs, used)
+        return fs, used, x - model, nearv.at[k].set(near), Bc, Bs
 
     fs0 = jnp.zeros(n_peaks)
-    fs, used, _, near = jax.lax.fori_loop(0, n_peaks, loop, (fs0, jnp.zeros(n_peaks), x, jnp.zeros(n_peaks, bool)))
-    c, _ = fit(fs, used)
+    basis0 = jnp.zeros((m, n_peaks), x.dtype)
+    fs, used, _, near, Bc, Bs = jax.lax.fori_loop(
+        0, n_peaks, loop, (fs0, jnp.zeros(n_peaks), x, jnp.zeros(n_peaks, bool), basis0, basis0))
+    c, _ = fit(Bc, Bs, used)
     amp = jnp.sqrt(c[:n_peaks] ** 2 + c[n_peaks:] ** 2)
     significant = (amp >= rel_amplitude * jnp.max(amp)) & ~near & (fs > 2 * df) & (fs < 0.5 / dt_s - 2 * df) & finite
     order = jnp.argsort(-jnp.where(significant, amp, -1.0))
@@ -469,27 +481,85 @@ def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str,
 _cache: dict[Any, Callable] = {}
 
 
-def _window_fn(f, spec: EvidenceSpec, dt: float, sample_steps: int, in_axes, args_tree):
-    key = (f, spec, float(dt), sample_steps, str(in_axes), args_tree)
+def _record_fn(f, dt: float, sample_steps: int, n_samples: int, observable: int, in_axes, args_tree):
+    key = ("record", f, float(dt), sample_steps, n_samples, observable, str(in_axes), args_tree)
     fn = _cache.get(key)
     if fn is None:
-        dt_s = sample_steps * dt
-
-        def one(y, a, t0):
-            x, y_end, status = record(f, y, a, t0, dt, sample_steps, spec.n_samples, spec.observable)
-            return analyse(x, dt_s, spec), y_end, status
-
-        fn = _cache[key] = jax.jit(jax.vmap(one, in_axes=(0, in_axes, 0)))
+        fn = _cache[key] = jax.jit(jax.vmap(lambda y, a, t0: record(f, y, a, t0, dt, sample_steps, n_samples,
+                                                                    observable), in_axes=(0, in_axes, 0)))
     return fn
 
 
-#: Lanes per evidence call: bounds the memory of the XLA window (see evidence_batch).
+def _analyse_fn(spec: EvidenceSpec, dt_s: float):
+    key = ("analyse", spec, float(dt_s))
+    fn = _cache.get(key)
+    if fn is None:
+        fn = _cache[key] = jax.jit(jax.vmap(lambda x: analyse(x, dt_s, spec)))
+    return fn
+
+
+#: Lanes per XLA call (the window in XLA, the analysis): XLA holds ~20 MB of
+#: window intermediates per lane, so a whole 512-point tile in one call would
+#: need ~10 GB (measured: 2.0 GB RSS at 64 lanes, 5.6 GB at 256).
 CHUNK_LANES = 32
+
+
+def _chunks(todo: np.ndarray):
+    from ._engine import bucket
+
+    for lo in range(0, len(todo), CHUNK_LANES):
+        part = todo[lo:lo + CHUNK_LANES]
+        yield part, part[bucket(len(part))]
+
+
+def window_series(f: Callable, y: np.ndarray, args: Any, t: np.ndarray, dt: float, sample_steps: int,
+                  spec: EvidenceSpec, *, in_axes: Any = None, backend: str = "native"):
+    """The observable's series over one evidence window for every lane of ``y`` (NumPy in and out).
+
+    ``backend="native"`` runs :mod:`._evidence_native`'s kernel (falling back
+    to XLA where the field has a primitive it cannot transcribe); ``"xla"``
+    runs :func:`record`, vmapped, at most ``CHUNK_LANES`` lanes a call.
+    Returns ``(series (b, n_samples), final states (b, n), status (b,))``.
+    """
+    from ._codegen import Unsupported
+    from ._engine import _take
+
+    if backend == "native":
+        from . import _evidence_native
+
+        try:
+            return _evidence_native.record(f, y, args, in_axes, t, dt, sample_steps, spec.n_samples, spec.observable)
+        except Unsupported:
+            pass
+    fn = _record_fn(f, dt, sample_steps, spec.n_samples, spec.observable, in_axes,
+                    jax.tree_util.tree_structure(args))
+    idx_all = np.arange(len(y))
+    parts = []
+    for part, idx in _chunks(idx_all):
+        got = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
+        parts.append(jax.tree_util.tree_map(lambda v, m=len(part): np.asarray(v)[:m], got))
+    return tuple(np.concatenate(v) for v in zip(*parts))
+
+
+def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec) -> dict[str, np.ndarray]:
+    """:func:`analyse` of every row of ``x`` (b, n_samples), at most ``CHUNK_LANES`` rows a call.
+
+    The calls are spread over the local JAX devices (round robin, dispatched
+    asynchronously, so on a CPU host with several devices they run on several
+    cores); a row's result does not depend on its device or chunk.
+    """
+    fn = _analyse_fn(spec, dt_s)
+    devs = jax.local_devices()
+    pending = []
+    for i, (part, idx) in enumerate(_chunks(np.arange(len(x)))):
+        pending.append((len(part), fn(jax.device_put(x[idx], devs[i % len(devs)]))))
+    parts = [jax.tree_util.tree_map(lambda v, m=m: np.asarray(v)[:m], got) for m, got in pending]
+    return jax.tree_util.tree_map(lambda *v: np.concatenate(v), *parts)
 
 
 def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Float[Array, " b"], dt: float,
                    t_measure: float, spec: EvidenceSpec, *, in_axes: Any = None, lanes: Int[Array, " l"] | None = None,
-                   ) -> dict[str, np.ndarray]:
+                   backend: str = "auto") -> dict[str, np.ndarray]:
     """The evidence of each lane's orbit, from its state at the end of the Lyapunov run (see the module docstring).
 
     Arguments:
@@ -503,6 +573,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         in_axes: the batch axes of ``args`` (as for ``jax.vmap``).
         lanes: the lanes that need evidence (default: all); the others get
             NaN frequencies and ``flags = 0``.
+        backend: where the window is integrated: "native" (numba, see
+            :mod:`._evidence_native`), "xla", or "auto" (as for the Lyapunov
+            run: native on a CPU with numba). The analysis runs in XLA.
 
     An orbit still converging after a window is run on from where it ended,
     up to ``spec.max_windows`` windows; the last window's evidence counts.
@@ -510,8 +583,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     ``base_frequency`` (2), ``flags`` (:class:`EvidenceFlag` without the
     exponent-dependent CONFLICT bit), ``converging``, ``k01``, ``t_evidence``.
     """
-    from ._engine import _take, bucket
+    from ._engine import _take, resolve_backend
 
+    backend = resolve_backend(backend)
     y_end = np.asarray(y_end, float)
     b, n = y_end.shape
     spec.check_state(n)
@@ -524,20 +598,12 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         return out
     steps = spec.sample_steps(t_measure, dt)
     t_win = steps * spec.n_samples * dt
-    fn = _window_fn(f, spec, dt, steps, in_axes, jax.tree_util.tree_structure(args))
     y = y_end.copy()
     t = np.asarray(t_end, float) + np.zeros(b)
     for _ in range(spec.max_windows):
-        # At most CHUNK_LANES lanes per call: XLA holds ~20 MB of window
-        # intermediates per lane, so a whole 512-point tile in one call would
-        # need ~10 GB (measured: 2.0 GB RSS at 64 lanes, 5.6 GB at 256).
-        parts = []
-        for lo in range(0, len(todo), CHUNK_LANES):
-            part = todo[lo:lo + CHUNK_LANES]
-            idx = part[bucket(len(part))]
-            got = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
-            parts.append(jax.tree_util.tree_map(lambda v, m=len(part): np.asarray(v)[:m], got))
-        ev, y_new, status = jax.tree_util.tree_map(lambda *v: np.concatenate(v), *parts)
+        sub = _take(args, in_axes, todo) if in_axes is not None else args
+        x, y_new, status = window_series(f, y[todo], sub, t[todo], dt, steps, spec, in_axes=in_axes, backend=backend)
+        ev = analyse_batch(x, steps * dt, spec)
         y[todo] = y_new
         t[todo] += t_win
         out["t_evidence"][todo] += t_win
@@ -560,7 +626,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
 
 
 def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: EvidenceSpec | None = None,
-                         in_axes: Any = None, t0: float = 0.0) -> dict[str, np.ndarray]:
+                         in_axes: Any = None, t0: float = 0.0, backend: str = "auto") -> dict[str, np.ndarray]:
     """The regime of each point of a Lyapunov result, decided with the evidence of its orbit.
 
     Arguments:
@@ -570,6 +636,7 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
         spec: the :class:`EvidenceSpec` (default settings if None).
         in_axes: the batch axes of ``args``.
         t0: the Lyapunov run's initial time.
+        backend: where the evidence window is integrated (see :func:`evidence_batch`).
 
     Only points whose exponent label is periodic, quasi-periodic or chaotic
     get an evidence window. Returns NumPy arrays per point: ``regime``
@@ -591,7 +658,8 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
     reg0 = np.asarray(classify(r))
     need = np.isin(reg0, [int(x) for x in NEEDS_EVIDENCE]) & (np.asarray(r.status) == Status.OK)
     t_end = np.full(len(y_end), t0 + b.t_transient + b.t_measure)
-    ev = evidence_batch(f, y_end, args, t_end, b.dt, b.t_measure, spec, in_axes=in_axes, lanes=np.flatnonzero(need))
+    ev = evidence_batch(f, y_end, args, t_end, b.dt, b.t_measure, spec, in_axes=in_axes, lanes=np.flatnonzero(need),
+                        backend=backend)
     reg, flags = refine_regime(reg0, ev["flags"])
     used = np.asarray(r.blocks_used) * b.t_block + ev["t_evidence"]
     return {"regime": reg, "regime_exponents": reg0, "regime_evidence": flags, "frequency": ev["frequency"],

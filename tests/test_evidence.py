@@ -81,6 +81,13 @@ def field(t, y, case):
     return jax.lax.switch(case, FIELDS, y)
 
 
+def field_arith(t, y, case):
+    # The same six systems without a switch (a float case index, no integer
+    # leaf), so the native evidence window can compile them: exactly the
+    # active field, since 1 * a + 0 * b == a in IEEE arithmetic for finite b.
+    return sum(jnp.where(case == i, 1.0, 0.0) * g(y) for i, g in enumerate(FIELDS))
+
+
 @pytest.fixture(scope="module")
 def runs():
     y0 = np.array([c[1] for c in CASES.values()], float)
@@ -97,6 +104,57 @@ def test_known_systems_get_their_regime_with_default_settings(runs, name):
     got = Regime(int(out["regime"][i]))
     assert got == CASES[name][2], (name, got.name, EvidenceFlag.describe(out["regime_evidence"][i]),
                                    out["frequency"][i], out["k01"][i])
+
+
+@pytest.fixture(scope="module")
+def runs_native(runs):
+    r, _ = runs
+    cases = np.arange(len(CASES), dtype=float)
+    return regime_with_evidence(field_arith, r, cases, in_axes=0, backend="native")
+
+
+def test_the_native_window_gives_every_system_its_regime(runs, runs_native):
+    """The window integrated by the native kernel: the same labels and frequencies as the XLA window."""
+    _, out = runs
+    for i, name in enumerate(NAMES):
+        assert Regime(int(runs_native["regime"][i])) == CASES[name][2], (name, EvidenceFlag.describe(
+            runs_native["regime_evidence"][i]))
+    regular = [NAMES.index(n) for n in ("torus", "hopf_far", "hopf_slow", "damped")]
+    np.testing.assert_allclose(runs_native["frequency"][regular], out["frequency"][regular], rtol=1e-9)
+    np.testing.assert_array_equal(runs_native["regime_evidence"][regular], out["regime_evidence"][regular])
+
+
+def test_native_window_series_equals_the_xla_one_to_rounding():
+    """A short window of two Fig. 6c points and a lane that blows up (y' = a y^2 from 1 at a = 1: t = 1)."""
+    from helijax import _evidence_native
+    from helijax._evidence import window_series
+    from helijax._model import batch_axes
+
+    spec = EvidenceSpec(n_samples=256)
+    p = hj.HeliParams(I_x=0.29, I_y=np.array([0.0896, 0.2]), I_z=np.array([0.2289, 0.26]))
+    y0 = np.array([[0.3, -0.2, 0.1, 0.05, 0.0], [0.01, 0.02, -0.01, 0.0, 0.0]])
+    t0 = np.array([1000.0, 3.0])
+    got = [window_series(hj.vector_field, y0, p, t0, 2e-3, 7, spec, in_axes=batch_axes(p), backend=b)
+           for b in ("native", "xla")]
+    (xn, yn, sn), (xx, yx, sx) = got
+    assert np.all(np.isfinite(xn)) and np.all(sn == 0) and np.all(sx == 0)
+    np.testing.assert_allclose(xn, xx, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(yn, yx, rtol=1e-11, atol=1e-13)
+
+    def blow(t, y, a):
+        return a * y * y
+
+    a = np.array([1.0, -1.0])
+    x1, y1, s1 = _evidence_native.record(blow, np.ones((2, 1)), a, 0, np.zeros(2), 0.01, 5, 64, 0)
+    x2, y2, s2 = window_series(blow, np.ones((2, 1)), a, np.zeros(2), 0.01, 5, EvidenceSpec(n_samples=256),
+                               in_axes=0, backend="xla")
+    x2 = x2[:, :64]
+    assert s1[0] != 0 and s1[1] == 0
+    np.testing.assert_array_equal(np.isnan(x1), np.isnan(x2))
+    bad = np.flatnonzero(np.isnan(x1[0]))
+    assert 15 <= bad[0] <= 25 and np.all(np.isnan(x1[0, bad[0]:]))  # the blow-up is near t = 1 (sample 20)
+    np.testing.assert_allclose(x1[1], 1 / (1 + 0.05 * np.arange(1, 65)), rtol=1e-8)  # y = 1/(1 + t)
+    np.testing.assert_allclose(y1[0], x1[0, bad[0] - 1], rtol=1e-12)  # frozen at its last good sample
 
 
 def test_the_exponents_alone_cannot_tell_these_apart(runs):
