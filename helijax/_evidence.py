@@ -73,6 +73,10 @@ MAX_DIVISOR = 3
 #: The largest probability that the peaks fit a one- or two-base structure by
 #: chance (a false alarm) for the structure to count.
 FALSE_MATCH = 1e-2
+#: The fewest periods of the strongest line in a window for the 0-1 test: at
+#: 4 samples per period, 50 periods leave a regression over 20 lags; with
+#: fewer, K is not computed (6 periods gave K = 0.97 from 3 lags for a decaying line).
+MIN_PERIODS_01 = 50
 #: Newton iterations of a peak's frequency: from the interpolated FFT peak
 #: (~1e-2 of a bin off) quadratic convergence reaches rounding in about four.
 NEWTON_ITERS = 6
@@ -196,7 +200,7 @@ def record(f: Callable, y0: Float[Array, " n"], args: Any, t0: Float[Array, ""],
 # --- frequencies --------------------------------------------------------------------
 
 
-def _newton_max(a: Float[Array, " m"], t: Float[Array, " m"], f0, lo, hi, iters: int = NEWTON_ITERS):
+def _newton_max(a: Float[Array, " m"], dt_s: float, f0, lo, hi, iters: int = NEWTON_ITERS):
     """The maximiser of ``|sum a e^(-2 pi i f t)|^2`` near ``f0`` in ``[lo, hi]``, by Newton's method.
 
     Each iteration evaluates the windowed Fourier sum and its first two
@@ -205,7 +209,7 @@ def _newton_max(a: Float[Array, " m"], t: Float[Array, " m"], f0, lo, hi, iters:
     the interpolated FFT peak (~1e-2 of a bin off) it converges quadratically.
     A step is taken only where the power is concave and is kept inside the bracket.
     """
-    tw = 2 * jnp.pi * t
+    tw = 2 * jnp.pi * (jnp.arange(a.shape[-1]) * dt_s)
 
     def body(_, f):
         ph = tw * f
@@ -244,18 +248,13 @@ def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude:
     x = x - jnp.sum(w * x) / jnp.sum(w)
     df = 1.0 / T
 
-    def fit(Bc, Bs, used):
-        # Weighted least squares of x on cos/sin of the frequencies found (Gram-Schmidt of NAFF);
-        # the basis columns are computed once, when their frequency is found.
-        u2 = jnp.concatenate([used, used])
-        B = jnp.concatenate([Bc, Bs], axis=1) * u2[None, :]
-        G = (B * w[:, None]).T @ B
-        G = G + jnp.diag(1.0 - u2)
-        c = jnp.linalg.solve(G, (B * w[:, None]).T @ x)
-        return c, B @ c
-
-    def loop(k, s):
-        fs, used, r, nearv, Bc, Bs = s
+    # Peak after peak (unrolled: n_peaks is small and static): the strongest line
+    # of the residual, refined; then the weighted least-squares fit of x on the
+    # cos/sin of all the frequencies found so far (Gram-Schmidt of NAFF), whose
+    # basis rows are computed once, when their frequency is found.
+    fs, cos_rows, sin_rows, near = [], [], [], []
+    r = x
+    for _ in range(n_peaks):
         P = jnp.abs(jnp.fft.rfft(w * r)) ** 2
         P = P.at[:2].set(0.0)  # the mean's leakage
         j = jnp.clip(jnp.argmax(P), 1, P.shape[0] - 2)
@@ -263,21 +262,18 @@ def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude:
         den = la - 2 * lb + lc
         off = jnp.where(den < 0, 0.5 * (la - lc) / den, 0.0)
         f0 = (j + jnp.clip(off, -0.5, 0.5)) * df
-        fr = _newton_max(w * r, t, f0, f0 - 0.5 * df, f0 + 0.5 * df)
+        fr = _newton_max(w * r, dt_s, f0, f0 - 0.5 * df, f0 + 0.5 * df)
         # Unresolved: within the Hann main lobe's half-width (2 bins) of a peak already found.
-        near = jnp.any(used * (jnp.abs(fs - fr) < 2 * df) > 0)
-        fs = fs.at[k].set(fr)
-        used = used.at[k].set(1.0)
+        near.append(jnp.any(jnp.abs(jnp.stack(fs) - fr) < 2 * df) if fs else jnp.asarray(False))
+        fs.append(fr)
         ph = 2 * jnp.pi * fr * t
-        Bc, Bs = Bc.at[:, k].set(jnp.cos(ph)), Bs.at[:, k].set(jnp.sin(ph))
-        _, model = fit(Bc, Bs, used)
-        return fs, used, x - model, nearv.at[k].set(near), Bc, Bs
-
-    fs0 = jnp.zeros(n_peaks)
-    basis0 = jnp.zeros((m, n_peaks), x.dtype)
-    fs, used, _, near, Bc, Bs = jax.lax.fori_loop(
-        0, n_peaks, loop, (fs0, jnp.zeros(n_peaks), x, jnp.zeros(n_peaks, bool), basis0, basis0))
-    c, _ = fit(Bc, Bs, used)
+        cos_rows.append(jnp.cos(ph))
+        sin_rows.append(jnp.sin(ph))
+        B = jnp.stack(cos_rows + sin_rows)
+        Bw = B * w[None, :]
+        c = jnp.linalg.solve(Bw @ B.T, Bw @ x)
+        r = x - c @ B
+    fs, near = jnp.stack(fs), jnp.stack(near)
     amp = jnp.sqrt(c[:n_peaks] ** 2 + c[n_peaks:] ** 2)
     significant = (amp >= rel_amplitude * jnp.max(amp)) & ~near & (fs > 2 * df) & (fs < 0.5 / dt_s - 2 * df) & finite
     order = jnp.argsort(-jnp.where(significant, amp, -1.0))
@@ -454,8 +450,32 @@ def c_values(n_c: int) -> np.ndarray:
     return np.random.default_rng(20261214).uniform(np.pi / 5, 4 * np.pi / 5, n_c)
 
 
-def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str, Array]:
-    """The evidence of one window's series (see the module docstring). Jittable, vmappable."""
+def k01_stride(f1, dt_s: float, T: float, spec: EvidenceSpec):
+    """The 0-1 test's sampling stride for a strongest line at ``f1`` (NaN: none), and whether the test can be run.
+
+    Decimated to ``samples_per_period_01`` samples per period, a window with
+    fewer than ``MIN_PERIODS_01`` periods of its strongest line leaves a
+    regression over fewer than ~20 lags (n <= N/10): no test (K is not computed).
+    """
+    xp = jnp if isinstance(f1, jax.Array) else np
+    f1v = xp.where(xp.isfinite(f1), f1, 1.0 / T)
+    stride = xp.maximum(xp.round(1.0 / (f1v * dt_s * spec.samples_per_period_01)), 1).astype(xp.int32)
+    return stride, xp.isfinite(f1) & (f1v * T >= MIN_PERIODS_01)
+
+
+def _k01(x, f1, dt_s: float, spec: EvidenceSpec):
+    m = x.shape[-1]
+    stride, testable = k01_stride(f1, dt_s, m * dt_s, spec)
+    k01 = zero_one_test(x, stride, jnp.asarray(c_values(spec.n_c), x.dtype))
+    return jnp.where(testable & jnp.all(jnp.isfinite(x)), k01, jnp.nan)
+
+
+def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec, *, k01: bool = True) -> dict[str, Array]:
+    """The evidence of one window's series (see the module docstring). Jittable, vmappable.
+
+    ``k01=False`` skips the 0-1 test (``k01`` NaN): the batch driver runs it
+    only on the window whose evidence counts.
+    """
     m = x.shape[-1]
     T = m * dt_s
     freq, amp, sig = frequencies(x, dt_s, spec.n_peaks, spec.rel_amplitude)
@@ -466,14 +486,11 @@ def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str,
     one, two = one & ~alias, two & ~alias
     bases = jnp.where(alias, jnp.nan, bases)
     conv, dec, a3, a_inf = amplitude_trend(x, freq[0], dt_s, spec.amp_rtol)
-    f1 = jnp.where(sig[0], freq[0], 1.0 / T)
-    stride = jnp.maximum(jnp.round(1.0 / (f1 * dt_s * spec.samples_per_period_01)), 1).astype(jnp.int32)
-    k01 = zero_one_test(x, stride, jnp.asarray(c_values(spec.n_c), x.dtype))
     finite = jnp.all(jnp.isfinite(x))
     return {"frequency": freq, "amplitude": amp, "base_frequency": bases, "one_base": one & finite,
             "two_base": two & finite, "converging": conv & finite, "decaying": dec & finite,
-            "amplitude_end": a3, "amplitude_limit": a_inf, "k01": jnp.where(finite, k01, jnp.nan),
-            "finite": finite}
+            "amplitude_end": a3, "amplitude_limit": a_inf,
+            "k01": _k01(x, freq[0], dt_s, spec) if k01 else jnp.full((), jnp.nan, x.dtype), "finite": finite}
 
 
 # --- the batch driver ------------------------------------------------------------------
@@ -490,11 +507,13 @@ def _record_fn(f, dt: float, sample_steps: int, n_samples: int, observable: int,
     return fn
 
 
-def _analyse_fn(spec: EvidenceSpec, dt_s: float):
-    key = ("analyse", spec, float(dt_s))
+def _analyse_fn(spec: EvidenceSpec, dt_s: float, what: str):
+    key = (what, spec, float(dt_s))
     fn = _cache.get(key)
     if fn is None:
-        fn = _cache[key] = jax.jit(jax.vmap(lambda x: analyse(x, dt_s, spec)))
+        one = ((lambda x: analyse(x, dt_s, spec, k01=False)) if what == "spectrum"
+               else (lambda x, f1: _k01(x, f1, dt_s, spec)))
+        fn = _cache[key] = jax.jit(jax.vmap(one))
     return fn
 
 
@@ -541,18 +560,20 @@ def window_series(f: Callable, y: np.ndarray, args: Any, t: np.ndarray, dt: floa
     return tuple(np.concatenate(v) for v in zip(*parts))
 
 
-def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec) -> dict[str, np.ndarray]:
-    """:func:`analyse` of every row of ``x`` (b, n_samples), at most ``CHUNK_LANES`` rows a call.
+def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec, f1: np.ndarray | None = None):
+    """:func:`analyse` without the 0-1 test of every row of ``x`` (b, n_samples); with ``f1`` (the
+    rows' strongest frequencies), the 0-1 test's K alone. At most ``CHUNK_LANES`` rows a call.
 
     The calls are spread over the local JAX devices (round robin, dispatched
     asynchronously, so on a CPU host with several devices they run on several
     cores); a row's result does not depend on its device or chunk.
     """
-    fn = _analyse_fn(spec, dt_s)
+    fn = _analyse_fn(spec, dt_s, "spectrum" if f1 is None else "k01")
     devs = jax.local_devices()
     pending = []
     for i, (part, idx) in enumerate(_chunks(np.arange(len(x)))):
-        pending.append((len(part), fn(jax.device_put(x[idx], devs[i % len(devs)]))))
+        ins = (x[idx],) if f1 is None else (x[idx], f1[idx])
+        pending.append((len(part), fn(*jax.device_put(ins, devs[i % len(devs)]))))
     parts = [jax.tree_util.tree_map(lambda v, m=m: np.asarray(v)[:m], got) for m, got in pending]
     return jax.tree_util.tree_map(lambda *v: np.concatenate(v), *parts)
 
@@ -600,7 +621,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     t_win = steps * spec.n_samples * dt
     y = y_end.copy()
     t = np.asarray(t_end, float) + np.zeros(b)
-    for _ in range(spec.max_windows):
+    for window in range(spec.max_windows):
         sub = _take(args, in_axes, todo) if in_axes is not None else args
         x, y_new, status = window_series(f, y[todo], sub, t[todo], dt, steps, spec, in_axes=in_axes, backend=backend)
         ev = analyse_batch(x, steps * dt, spec)
@@ -608,6 +629,12 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         t[todo] += t_win
         out["t_evidence"][todo] += t_win
         ok = (status == Status.OK) & ev["finite"]
+        # The 0-1 test only on the window whose evidence counts (it is a third of the analysis).
+        goes_on = ev["converging"] & ok & (window < spec.max_windows - 1)
+        last = np.flatnonzero(~goes_on)
+        if last.size:
+            ev["k01"][last] = analyse_batch(x[last], steps * dt, spec, f1=ev["frequency"][last, 0])
+        untested = ~goes_on & ok & np.isnan(ev["k01"])
         for k in ("frequency", "amplitude", "base_frequency", "k01"):
             out[k][todo] = ev[k]
         fl = np.full(len(todo), int(EvidenceFlag.EXAMINED), np.int16)
@@ -617,6 +644,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         fl |= np.where(ev["converging"], int(EvidenceFlag.CONVERGING), 0).astype(np.int16)
         fl |= np.where(ev["decaying"], int(EvidenceFlag.DECAYING), 0).astype(np.int16)
         fl |= np.where(ev["k01"] > K01_CHAOS, int(EvidenceFlag.CHAOS_01), 0).astype(np.int16)
+        fl |= np.where(untested, int(EvidenceFlag.NO_01), 0).astype(np.int16)
         out["flags"][todo] = fl
         out["converging"][todo] = ev["converging"]
         todo = todo[ev["converging"] & ok]

@@ -80,6 +80,7 @@ class EvidenceFlag(enum.IntFlag):
     DECAYING = 32  # the amplitude extrapolates to zero: converging onto an equilibrium
     CHAOS_01 = 64  # the 0-1 test says chaotic (K > K01_CHAOS)
     CONFLICT = 128  # the evidence contradicts the exponents: the label is undetermined
+    NO_01 = 256  # no 0-1 test: too few periods of the strongest line in the window (K not computed)
 
     @classmethod
     def flag_attrs(cls) -> dict[str, object]:
@@ -245,7 +246,12 @@ def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
 
     A positive L1 stays ``chaotic`` unless the 0-1 test and the spectrum both
     say regular (K <= 0.5 and a one- or two-base spectrum): then
-    ``undetermined``, a conflict. Points not examined keep their label.
+    ``undetermined``, a conflict. Conversely, where L1 is in the band and the
+    spectrum is regular (so the label would be periodic, quasi-periodic or
+    sink) but the 0-1 test says chaotic (K > 0.5), the evidence conflicts:
+    ``undetermined``. A window without a 0-1 test (``no_01``: too few periods
+    of its strongest line) decides by the spectrum alone. Points not examined
+    keep their label.
 
     Arguments:
         regime: the exponent-based :class:`Regime` codes (:func:`classify`).
@@ -272,9 +278,11 @@ def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
     # orbit whose strongest peak fades is not a spiral onto an equilibrium.
     regular = has(E.ONE_BASE) | has(E.TWO_BASE)
     out = np.where(banded & has(E.DECAYING) & regular, Regime.SINK, out)
-    chaos_bad = seen & (reg == Regime.CHAOTIC) & ~has(E.CHAOS_01) & (has(E.ONE_BASE) | has(E.TWO_BASE))
-    out = np.where(chaos_bad, Regime.UNDETERMINED, out)
-    conflict |= chaos_bad
+    chaos_bad = seen & (reg == Regime.CHAOTIC) & ~has(E.CHAOS_01) & ~has(E.NO_01) & regular
+    # The converse: a regular spectrum in the band, but K says chaotic.
+    regular_bad = banded & regular & has(E.CHAOS_01) & ~has(E.CONVERGING)
+    out = np.where(chaos_bad | regular_bad, Regime.UNDETERMINED, out)
+    conflict |= chaos_bad | regular_bad
     ev = np.where(conflict, ev | int(E.CONFLICT), ev).astype(np.int16)
     return out.astype(np.int8), ev
 

@@ -204,6 +204,41 @@ def test_refine_rules_on_flag_combinations():
     assert [bool(f & E.CONFLICT) for f in flags] == [False, True, True, True, False, False, False, True]
 
 
+def test_a_chaotic_01_test_against_a_regular_spectrum_in_the_band_is_a_conflict():
+    """The converse of the chaotic rule: K > 0.5 against a one- or two-base spectrum leaves the label open;
+    without a 0-1 test (too few periods) the spectrum decides alone, in both directions."""
+    E, R = EvidenceFlag, Regime
+    ex = int(E.EXAMINED)
+    cases = [  # (exponents, evidence, expected, conflict)
+        (R.QUASI_PERIODIC, ex | E.ONE_BASE | E.DECAYING | E.CHAOS_01, R.UNDETERMINED, True),
+        (R.QUASI_PERIODIC, ex | E.ONE_BASE | E.DECAYING | E.NO_01, R.SINK, False),
+        (R.QUASI_PERIODIC, ex | E.TWO_BASE | E.CHAOS_01, R.UNDETERMINED, True),
+        (R.QUASI_PERIODIC, ex | E.TWO_BASE, R.QUASI_PERIODIC, False),
+        (R.PERIODIC, ex | E.ONE_BASE | E.NO_01, R.PERIODIC, False),
+        (R.CHAOTIC, ex | E.ONE_BASE | E.NO_01, R.CHAOTIC, False),
+        (R.CHAOTIC, ex | E.ONE_BASE, R.UNDETERMINED, True),
+    ]
+    out, flags = refine_regime(np.array([c[0] for c in cases]), np.array([int(c[1]) for c in cases]))
+    assert [R(int(o)) for o in out] == [c[2] for c in cases]
+    assert [bool(f & E.CONFLICT) for f in flags] == [c[3] for c in cases]
+
+
+def test_no_01_test_on_a_window_with_few_periods():
+    """A line at 0.0118 Hz over 508 s (6 periods, Fig. 6c's sampling): decimated to 4 samples a period the
+    test would regress over 3 lags (it gave K = 0.97 for a decaying line); K is not computed there."""
+    from helijax._evidence import MIN_PERIODS_01, analyse
+
+    dt_s, m = 0.062, 8192
+    t = np.arange(m) * dt_s
+    slow = np.exp(-0.002 * t) * np.cos(2 * np.pi * 0.0118 * t)
+    fast = np.cos(2 * np.pi * 0.5 * t) + 0.3 * np.cos(2 * np.pi * 0.5 * GOLD * t)
+    assert 0.0118 * m * dt_s < MIN_PERIODS_01 < 0.5 * m * dt_s
+    k_slow = float(analyse(jnp.asarray(slow), dt_s, EvidenceSpec())["k01"])
+    k_fast = float(analyse(jnp.asarray(fast), dt_s, EvidenceSpec())["k01"])
+    assert math.isnan(k_slow)
+    assert k_fast < 0.5  # a torus: regular
+
+
 def test_base_structure_on_exact_spectra():
     tol = 0.5 / 500
     sig = np.array([True, True, True, True, False])
