@@ -7,6 +7,14 @@ of its points by brute force (every point run for the full time, no early
 exit) and compares the regime labels point by point.
 
     python benchmarks/map_fig6c.py [--resolution 200] [--sample 400] [--out fig6c_200.h5] [--json out.json]
+    python benchmarks/map_fig6c.py --evidence-cost [--resolution 30] [--full-map fig6c_200.h5] [--json out.json]
+
+``--evidence-cost`` (issue 15) instead runs the same map twice in one process,
+without and with the regime evidence (the outputs of ``EVIDENCE_OUTPUTS``),
+after a warm-up of both on a 2 x 2 map (compilation, timed apart), and
+reports the added cost side by side; with ``--full-map`` (a finished
+200 x 200 file without the evidence) it estimates the full map's added cost
+from the measured cost per evidence window (see ``evidence_cost``).
 
 The sweep is resumable (``--resume``): a killed run continues where it stopped
 (its wall time is then the sum over the runs, as the file records).
@@ -40,8 +48,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--evidence-cost", action="store_true", help="the evidence's added cost, side by side")
+    ap.add_argument("--full-map", default=None, help="with --evidence-cost: a 200 x 200 map to extrapolate to")
+    ap.add_argument("--windows-per-point", default=os.path.join(HERE, "results_evidence_fig6c.json"),
+                    help="with --full-map: the re-measure whose evidence windows per examined point are used")
     a = ap.parse_args(argv)
     build = load_sweep_script(os.path.join(HERE, "..", "sweeps", "fig6c_inertia_map.py"))
+    if a.evidence_cost:
+        return evidence_cost(build, a)
     spec = build(a.resolution)
     if a.sample < 1 or a.sample > spec.n_points:
         raise SystemExit(f"--sample must be in 1..{spec.n_points}")
@@ -95,6 +109,65 @@ def main(argv=None) -> dict:
                    "sample": a.sample, "agreement": float(same.mean()), "full_run_bitwise": bitwise,
                    "disagreements": disagree, "regimes": counts, "exits": exits,
                    "sweep_summary": {k: v for k, v in summary.items() if k != "path"}}, a.json)
+
+
+def evidence_cost(build, a) -> dict:
+    """The same map without and with the evidence, in one process; the added cost, and the full map's estimate."""
+    import json
+    import tempfile
+
+    from helijax._regimes import NEEDS_EVIDENCE, EvidenceFlag
+    from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
+
+    def timed(spec, path):
+        t = time.perf_counter()
+        hj.run_sweep(spec, path, progress=False)
+        return time.perf_counter() - t
+
+    base = build(a.resolution)
+    ev = dataclasses.replace(base, outputs=OUTPUTS + EVIDENCE_OUTPUTS)
+    tmp = tempfile.mkdtemp(prefix="map_fig6c_evidence_")
+    # Warm-up: both configurations on a 2 x 2 map compile every kernel (numba, XLA) once.
+    warm = {name: timed(dataclasses.replace(s, axes=tuple(hj.Axis.of(x.name, x.values[:2]) for x in s.axes)),
+                        os.path.join(tmp, f"warm_{name}.h5")) for name, s in (("off", base), ("on", ev))}
+    t_off = timed(base, os.path.join(tmp, "off.h5"))
+    t_on = timed(ev, os.path.join(tmp, "on.h5"))
+    d = hj.load(os.path.join(tmp, "on.h5"))
+    flags = d["regime_evidence"].values.ravel()
+    examined = (flags & int(EvidenceFlag.EXAMINED)) != 0
+    t_win = float(ev.evidence_spec().sample_steps(ev.t_measure, ev.dt) * ev.evidence_spec().n_samples * ev.dt)
+    used = d["t_measure_used"].values.ravel()
+    windows = int(np.round(np.nansum(used[examined] - ev.t_measure) / t_win))
+    added = t_on - t_off
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores (shared); backend {resolve_backend(base.backend)}")
+    print(f"Fig. 6c map {base.shape[0]}x{base.shape[1]} = {base.n_points} points, same process, warm kernels:")
+    print(f"  {'evidence':>9} {'wall (s)':>9}")
+    print(f"  {'off':>9} {t_off:9.1f}")
+    print(f"  {'on':>9} {t_on:9.1f}   added {added:.1f} s = {100 * added / t_off:.1f} % of the map")
+    print(f"  examined {int(examined.sum())} points ({100 * examined.mean():.1f} %), {windows} evidence windows "
+          f"of {t_win:.0f} s: {added / max(windows, 1) * 1e3:.0f} ms per window")
+    print(f"  warm-up on a 2 x 2 map (compilation; the caches may have been warm): off {warm['off']:.1f} s, "
+          f"on {warm['on']:.1f} s")
+    out = {"resolution": a.resolution, "points": base.n_points, "wall_off_s": t_off, "wall_on_s": t_on,
+           "added_s": added, "added_fraction": added / t_off, "examined": int(examined.sum()), "windows": windows,
+           "window_s": t_win, "s_per_window": added / max(windows, 1), "warmup_s": warm}
+    if a.full_map:
+        full = hj.load(a.full_map)
+        wall = float(full.attrs["wall_time_s"])
+        need = int(np.isin(full["regime"].values, [int(r) for r in NEEDS_EVIDENCE]).sum())
+        # Windows per examined point: from the re-measure of the map's quasi-periodic points (they
+        # include the orbits still converging, which run the whole budget); the periodic and chaotic
+        # points of the map are assumed alike.
+        rows = json.load(open(a.windows_per_point))["rows"]
+        per = float(np.mean([(r["t_measure_used"] - ev.t_measure) / t_win for r in rows
+                             if np.isfinite(r["t_measure_used"]) and r["t_measure_used"] > ev.t_measure]))
+        est = need * per * added / max(windows, 1)
+        print(f"  full map {a.full_map}: {wall:.0f} s without the evidence; {need} points to examine x {per:.2f} "
+              f"windows each (from {os.path.basename(a.windows_per_point)}) x {added / max(windows, 1) * 1e3:.0f} ms "
+              f"-> ~{est:.0f} s added = ~{100 * est / wall:.0f} % (+ one compilation, {warm['on']:.0f} s at most)")
+        out.update({"full_map_wall_s": wall, "full_map_examined": need, "windows_per_point": per,
+                    "full_map_added_estimate_s": est, "full_map_added_fraction": est / wall})
+    return finish(out, a.json)
 
 
 if __name__ == "__main__":
