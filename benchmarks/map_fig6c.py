@@ -127,9 +127,20 @@ def evidence_cost(build, a) -> dict:
     base = build(a.resolution)
     ev = dataclasses.replace(base, outputs=OUTPUTS + EVIDENCE_OUTPUTS)
     tmp = tempfile.mkdtemp(prefix="map_fig6c_evidence_")
-    # Warm-up: both configurations on a 2 x 2 map compile every kernel (numba, XLA) once.
+    # Warm-up: both configurations on a 2 x 2 map compile every kernel (numba, XLA) once, and the
+    # evidence's analysis is compiled for each of its batch shapes (8, 16, 32 lanes): a process
+    # compiles them once (and JAX's persistent cache keeps them for the next).
     warm = {name: timed(dataclasses.replace(s, axes=tuple(hj.Axis.of(x.name, x.values[:2]) for x in s.axes)),
                         os.path.join(tmp, f"warm_{name}.h5")) for name, s in (("off", base), ("on", ev))}
+    from helijax._evidence import CHUNK_LANES, analyse_batch
+
+    es = ev.evidence_spec()
+    dt_s = es.sample_steps(ev.t_measure, ev.dt) * ev.dt
+    t = time.perf_counter()
+    for n in (8, 16, CHUNK_LANES):
+        analyse_batch(np.zeros((n, es.n_samples)), dt_s, es)
+        analyse_batch(np.zeros((n, es.n_samples)), dt_s, es, f1=np.ones(n))
+    warm["analysis_shapes"] = time.perf_counter() - t
     t_off = timed(base, os.path.join(tmp, "off.h5"))
     t_on = timed(ev, os.path.join(tmp, "on.h5"))
     d = hj.load(os.path.join(tmp, "on.h5"))
@@ -146,8 +157,8 @@ def evidence_cost(build, a) -> dict:
     print(f"  {'on':>9} {t_on:9.1f}   added {added:.1f} s = {100 * added / t_off:.1f} % of the map")
     print(f"  examined {int(examined.sum())} points ({100 * examined.mean():.1f} %), {windows} evidence windows "
           f"of {t_win:.0f} s: {added / max(windows, 1) * 1e3:.0f} ms per window")
-    print(f"  warm-up on a 2 x 2 map (compilation; the caches may have been warm): off {warm['off']:.1f} s, "
-          f"on {warm['on']:.1f} s")
+    print(f"  warm-up (compilation; the caches may have been warm): a 2 x 2 map off {warm['off']:.1f} s, "
+          f"on {warm['on']:.1f} s; the analysis at 8, 16, 32 lanes {warm['analysis_shapes']:.1f} s")
     out = {"resolution": a.resolution, "points": base.n_points, "wall_off_s": t_off, "wall_on_s": t_on,
            "added_s": added, "added_fraction": added / t_off, "examined": int(examined.sum()), "windows": windows,
            "window_s": t_win, "s_per_window": added / max(windows, 1), "warmup_s": warm}
@@ -164,7 +175,8 @@ def evidence_cost(build, a) -> dict:
         est = need * per * added / max(windows, 1)
         print(f"  full map {a.full_map}: {wall:.0f} s without the evidence; {need} points to examine x {per:.2f} "
               f"windows each (from {os.path.basename(a.windows_per_point)}) x {added / max(windows, 1) * 1e3:.0f} ms "
-              f"-> ~{est:.0f} s added = ~{100 * est / wall:.0f} % (+ one compilation, {warm['on']:.0f} s at most)")
+              f"-> ~{est:.0f} s added = ~{100 * est / wall:.0f} % (+ one compilation, "
+              f"~{warm['on'] - warm['off'] + warm['analysis_shapes']:.0f} s)")
         out.update({"full_map_wall_s": wall, "full_map_examined": need, "windows_per_point": per,
                     "full_map_added_estimate_s": est, "full_map_added_fraction": est / wall})
     return finish(out, a.json)

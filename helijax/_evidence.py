@@ -78,8 +78,8 @@ FALSE_MATCH = 1e-2
 #: fewer, K is not computed (6 periods gave K = 0.97 from 3 lags for a decaying line).
 MIN_PERIODS_01 = 50
 #: Newton iterations of a peak's frequency: from the interpolated FFT peak
-#: (~1e-2 of a bin off) quadratic convergence reaches rounding in about four.
-NEWTON_ITERS = 6
+#: (~1e-2 of a bin off) quadratic convergence reaches rounding in three; one more for margin.
+NEWTON_ITERS = 4
 
 
 class EvidenceSpec(eqx.Module):
@@ -414,7 +414,9 @@ def zero_one_test(x: Float[Array, " m"], stride: Int[Array, ""], cs: Float[Array
     nmax = m // 10
     ns = jnp.arange(1, nmax + 1)
     nmask = ns <= ncut
-    L = 1 << (2 * m - 1).bit_length()
+    # Zero padding to L >= m + nmax keeps the correlation linear up to lag nmax; the
+    # smallest 5-smooth such L (9216 for m = 8192, not the power of two 16384).
+    L = _smooth_at_least(m + nmax)
 
     def one_c(c):
         p = jnp.cumsum(phi * jnp.cos(c * (j + 1)))
@@ -443,6 +445,20 @@ def zero_one_test(x: Float[Array, " m"], stride: Int[Array, ""], cs: Float[Array
         return jnp.where(var > 0, cov / var, 0.0)
 
     return jnp.median(jax.vmap(one_c)(cs))
+
+
+def _smooth_at_least(n: int) -> int:
+    """The smallest integer >= n whose prime factors are 2, 3 and 5 (a fast FFT length)."""
+    best = 1 << max(n - 1, 1).bit_length()
+    p5 = 1
+    while p5 < best:
+        p3 = p5
+        while p3 < best:
+            v = p3 * (1 << max(0, (-(-n // p3) - 1).bit_length()))
+            best = min(best, v) if v >= n else best
+            p3 *= 3
+        p5 *= 5
+    return best
 
 
 def c_values(n_c: int) -> np.ndarray:

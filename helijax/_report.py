@@ -617,6 +617,9 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     from ._bifurcation_report import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
     add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row)
+    from ._evidence_report import add_evidence_rows  # issue 15: what Fig. 6c's quasi-periodic region is
+
+    add_evidence_rows(ctx, Row)
     d6 = load(paths["fig6d_points"])
     sets = spectrum_settings(d6)
     t_measure = file_config(d6)["lyapunov"]["t_measure"]

@@ -313,3 +313,34 @@ def test_point_cli_prints_the_evidence_and_refuses_bad_input(capsys):
     assert "unknown observable 'omega_w'" in capsys.readouterr().err
     assert main(["point", "--lyapunov", "--budget", "0"]) == 2
     assert "budget must be a number >= 1" in capsys.readouterr().err
+
+
+def test_report_rows_carry_the_stored_remeasure_and_its_rule():
+    """The stored counts are those of benchmarks/results_evidence_fig6c.json; the verdict follows the Wilson rule."""
+    import dataclasses
+    import json
+    import pathlib
+
+    from helijax._evidence_report import FIG6C_200, quasi_periodic_rows, summarise
+
+    path = pathlib.Path(__file__).parent.parent / "benchmarks" / "results_evidence_fig6c.json"
+    rows = json.loads(path.read_text())["rows"]
+    assert summarise(rows) == FIG6C_200
+
+    @dataclasses.dataclass
+    class Row:
+        claim: str
+        paper: str
+        helijax: str
+        settings: str
+        verdict: str
+        reason: str = ""
+
+    def verdict(torus, n):
+        base = dict.fromkeys(FIG6C_200, 0)
+        return quasi_periodic_rows({**base, "points": n, "torus": torus, "periodic": n - torus}, Row)[0].verdict
+
+    # 60/100: Wilson [0.50, 0.69] just above 1/2; 40/100 below; 50/100 straddles.
+    assert (verdict(61, 100), verdict(39, 100), verdict(50, 100)) == ("agrees", "differs", "unresolved")
+    row = quasi_periodic_rows(FIG6C_200, Row)[0]
+    assert f"tori (two base frequencies) {FIG6C_200['torus']}" in row.helijax and "not recomputed" in row.settings
