@@ -60,7 +60,8 @@ def main(argv=None) -> dict:
     after = [name(c) for c in ev["regime"]]
     flags = [EvidenceFlag.describe(f) for f in ev["regime_evidence"]]
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores; map {a.map}: {n} quasi-periodic points re-run")
-    print(f"  Lyapunov runs {t_ly:.1f} s (native, k = 3); evidence {t_ev:.1f} s (XLA, compile included)")
+    print(f"  Lyapunov runs {t_ly:.1f} s (native, k = 3); evidence {t_ev:.1f} s (native window, XLA analysis, "
+          "compile included)")
     print(f"  {'exponents alone':>16} -> {'with the evidence':<18} {'points':>6}  flags (most common)")
     table = []
     for (b, e), cnt in sorted(Counter(zip(before, after)).items(), key=lambda kv: -kv[1]):
