@@ -23,8 +23,8 @@ CATEGORIES = ("torus", "periodic", "converging", "conflict", "sink", "chaotic", 
 
 #: The 200 x 200 map's quasi-periodic points re-measured with the evidence: counts per category
 #: (:func:`summarise` of the rows of benchmarks/results_evidence_fig6c.json).
-FIG6C_200 = {"points": 1219, "torus": 426, "periodic": 247, "converging": 333, "conflict": 197, "sink": 1,
-             "chaotic": 8, "failed": 7, "aliased": 160}
+FIG6C_200 = {"points": 1219, "torus": 425, "periodic": 244, "converging": 324, "conflict": 210, "sink": 1,
+             "chaotic": 8, "failed": 7, "aliased": 163}
 FIG6C_200_SOURCE = ("python benchmarks/evidence_fig6c.py --map fig6c_200.h5 --json "
                     "benchmarks/results_evidence_fig6c.json (every point the 200 x 200 map labelled "
                     "quasi_periodic, re-run from the origin: dt = 2 ms, 500 s + 500 s, native kernel; "
