@@ -38,8 +38,15 @@ window*, recording one component (the observable, ω_x by default) every
   the strongest peak before the test: consecutive samples a quarter turn apart,
   coarse enough for the test yet leaving ~4 samples per period over the window.
   (Half a period, with a phase-coherent flow such as Rossler's, aliases into
-  a near-alternating series and K falls to ~0.2.) K is a cross-check only:
-  the rules call a positive L1 chaotic unless K and the spectrum both say regular.
+  a near-alternating series and K falls to ~0.2.) A window with fewer than
+  ``MIN_PERIODS_01`` periods of its strongest line gets no test (K NaN, the
+  ``no_01`` flag): its regression would run over a handful of lags. K is a
+  cross-check: the rules call a positive L1 chaotic unless K and the
+  spectrum both say regular, and a regular spectrum in the band with K > 0.5
+  a conflict. It is computed only on the window whose evidence counts.
+
+The window runs in native code (:mod:`._evidence_native`) where the field can
+be transcribed, else in XLA (:func:`record`); the analysis runs in XLA.
 
 The rules that combine this evidence with the exponents are in
 :func:`helijax._regimes.refine_regime` (and the README).
