@@ -119,9 +119,14 @@ def evidence_cost(build, a) -> dict:
     from helijax._regimes import NEEDS_EVIDENCE, EvidenceFlag
     from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
 
+    cpu = {}
+
     def timed(spec, path):
-        t = time.perf_counter()
+        # Wall time, and the process's CPU time (all its threads): on a shared machine the
+        # other users' load swings the wall time; the CPU seconds this work needs swing less.
+        t, c = time.perf_counter(), time.process_time()
         hj.run_sweep(spec, path, progress=False)
+        cpu[path] = time.process_time() - c
         return time.perf_counter() - t
 
     base = build(a.resolution)
@@ -143,6 +148,7 @@ def evidence_cost(build, a) -> dict:
     warm["analysis_shapes"] = time.perf_counter() - t
     t_off = timed(base, os.path.join(tmp, "off.h5"))
     t_on = timed(ev, os.path.join(tmp, "on.h5"))
+    c_off, c_on = cpu[os.path.join(tmp, "off.h5")], cpu[os.path.join(tmp, "on.h5")]
     d = hj.load(os.path.join(tmp, "on.h5"))
     flags = d["regime_evidence"].values.ravel()
     examined = (flags & int(EvidenceFlag.EXAMINED)) != 0
@@ -152,14 +158,16 @@ def evidence_cost(build, a) -> dict:
     added = t_on - t_off
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores (shared); backend {resolve_backend(base.backend)}")
     print(f"Fig. 6c map {base.shape[0]}x{base.shape[1]} = {base.n_points} points, same process, warm kernels:")
-    print(f"  {'evidence':>9} {'wall (s)':>9}")
-    print(f"  {'off':>9} {t_off:9.1f}")
-    print(f"  {'on':>9} {t_on:9.1f}   added {added:.1f} s = {100 * added / t_off:.1f} % of the map")
+    print(f"  {'evidence':>9} {'wall (s)':>9} {'CPU (s)':>9}")
+    print(f"  {'off':>9} {t_off:9.1f} {c_off:9.1f}")
+    print(f"  {'on':>9} {t_on:9.1f} {c_on:9.1f}   added {added:.1f} s = {100 * added / t_off:.1f} % of the map's "
+          f"wall time, {c_on - c_off:.1f} CPU s = {100 * (c_on - c_off) / c_off:.1f} % of its CPU time")
     print(f"  examined {int(examined.sum())} points ({100 * examined.mean():.1f} %), {windows} evidence windows "
           f"of {t_win:.0f} s: {added / max(windows, 1) * 1e3:.0f} ms per window")
     print(f"  warm-up (compilation; the caches may have been warm): a 2 x 2 map off {warm['off']:.1f} s, "
           f"on {warm['on']:.1f} s; the analysis at 8, 16, 32 lanes {warm['analysis_shapes']:.1f} s")
     out = {"resolution": a.resolution, "points": base.n_points, "wall_off_s": t_off, "wall_on_s": t_on,
+           "cpu_off_s": c_off, "cpu_on_s": c_on, "added_cpu_fraction": (c_on - c_off) / c_off,
            "added_s": added, "added_fraction": added / t_off, "examined": int(examined.sum()), "windows": windows,
            "window_s": t_win, "s_per_window": added / max(windows, 1), "warmup_s": warm}
     if a.full_map:
