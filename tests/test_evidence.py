@@ -239,6 +239,82 @@ def test_no_01_test_on_a_window_with_few_periods():
     assert k_fast < 0.5  # a torus: regular
 
 
+def test_base_structure_on_exact_spectra():
+    tol = 0.5 / 500
+    sig = np.array([True, True, True, True, False])
+    f0 = 0.3
+    one, two, bases = base_structure(jnp.array([f0, 2 * f0, 3 * f0, 5 * f0, np.nan]), jnp.array(sig), tol)
+    assert bool(one) and not bool(two)
+    np.testing.assert_allclose(bases[0], f0)
+    fa, fb = 0.3, 0.3 * GOLD
+    one, two, bases = base_structure(jnp.array([fa, fb, fa + fb, fb - fa, np.nan]), jnp.array(sig), tol)
+    assert not bool(one) and bool(two)
+
+
+def test_frequency_refinement_beats_the_resolution():
+    dt_s, m = 0.06, 8192
+    t = np.arange(m) * dt_s
+    f1, f2 = 0.2371, 0.2371 * math.sqrt(2)
+    x = np.cos(2 * np.pi * f1 * t + 0.3) + 0.2 * np.sin(2 * np.pi * f2 * t)
+    fr, amp, sig = frequencies(jnp.asarray(x), dt_s, 4, 1e-3)
+    assert int(np.sum(sig)) == 2
+    np.testing.assert_allclose(np.asarray(fr[:2]), [f1, f2], atol=1e-3 / (m * dt_s))
+    np.testing.assert_allclose(np.asarray(amp[:2]), [1.0, 0.2], rtol=1e-3)
+
+
+@pytest.mark.parametrize("kw, culprit", [({"observable": -1}, "observable"), ({"budget": 0.5}, "budget"),
+                                          ({"n_samples": 10}, "n_samples")])
+def test_bad_settings_get_a_one_line_error(kw, culprit):
+    with pytest.raises(EvidenceError, match=culprit) as exc:
+        EvidenceSpec(**kw)
+    assert "\n" not in str(exc.value)
+
+
+def test_unknown_observable_is_refused_before_any_run():
+    with pytest.raises(EvidenceError, match="unknown observable 'omega_q'.*omega_x"):
+        observable_index("omega_q", hj.STATE_NAMES)
+    with pytest.raises(EvidenceError, match="unknown observable 7"):
+        EvidenceSpec(observable=7).check_state(5)
+
+
+def test_sweep_writes_the_evidence_outputs(tmp_path):
+    from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
+
+    spec = hj.SweepSpec("ev", (hj.Axis.of("I_y", [0.0896, 0.1244]),), params={"I_x": 0.29, "I_z": 0.2289},
+                        k=3, dt=2e-3, t_transient=100.0, t_measure=100.0, outputs=OUTPUTS + EVIDENCE_OUTPUTS,
+                        evidence_budget=2)
+    hj.run_sweep(spec, str(tmp_path / "ev.h5"), progress=False)
+    d = hj.load(str(tmp_path / "ev.h5"))
+    assert d["frequency"].dims == ("I_y", "peak") and d["frequency"].attrs["units"] == "Hz"
+    assert d["regime_evidence"].attrs["flag_meanings"].split()[:3] == ["examined", "one_base", "two_base"]
+    examined = (d["regime_evidence"].values & EvidenceFlag.EXAMINED) != 0
+    assert examined.any(), d["regime"].values
+    used = d["t_measure_used"].values
+    # An examined point measured its Lyapunov time plus 1..budget windows of ~t_measure each.
+    assert np.all(used[examined] > 190) and np.all(used[examined] < 100 + 2 * 110)
+    assert np.all(np.isfinite(d["frequency"].values[examined, 0]))
+    assert set(np.unique(d["converging"].values)) <= {0, 1}
+
+
+def test_sweep_refuses_bad_evidence_settings():
+    from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
+
+    ax = (hj.Axis.of("I_y", [0.1]),)
+    with pytest.raises(hj.SweepError, match="unknown observable 'omega_w'"):
+        hj.SweepSpec("ev", ax, outputs=OUTPUTS + EVIDENCE_OUTPUTS, evidence_observable="omega_w")
+    with pytest.raises(hj.SweepError, match="budget"):
+        hj.SweepSpec("ev", ax, outputs=OUTPUTS + ("frequency",), evidence_budget=0)
+
+
+def test_point_cli_prints_the_evidence_and_refuses_bad_input(capsys):
+    from helijax.cli import main
+
+    assert main(["point", "--lyapunov", "--observable", "omega_w"]) == 2
+    assert "unknown observable 'omega_w'" in capsys.readouterr().err
+    assert main(["point", "--lyapunov", "--budget", "0"]) == 2
+    assert "budget must be a number >= 1" in capsys.readouterr().err
+
+
 def test_report_rows_carry_the_stored_remeasure_and_its_rule():
     """The stored counts are those of benchmarks/results_evidence_fig6c.json; the verdict follows the Wilson rule."""
     import json
