@@ -11,7 +11,7 @@ window*, recording one component (the observable, ω_x by default) every
 
 * **frequencies**: Laskar's NAFF idea done with an FFT: the strongest peak of
   the Hann-windowed spectrum, its frequency refined by maximising the windowed
-  Fourier integral (golden section, to ~1e-5 of a bin, far below 1/T), its
+  Fourier integral (Newton's method on its power, to rounding, far below 1/T), its
   sinusoid fitted (weighted least squares over all peaks found so far) and
   subtracted, and again, ``n_peaks`` times. A peak within 2 bins (the Hann
   main lobe's half-width, 2/T) of a stronger one is unresolved and dropped;
@@ -38,8 +38,15 @@ window*, recording one component (the observable, ω_x by default) every
   the strongest peak before the test: consecutive samples a quarter turn apart,
   coarse enough for the test yet leaving ~4 samples per period over the window.
   (Half a period, with a phase-coherent flow such as Rossler's, aliases into
-  a near-alternating series and K falls to ~0.2.) K is a cross-check only:
-  the rules call a positive L1 chaotic unless K and the spectrum both say regular.
+  a near-alternating series and K falls to ~0.2.) A window with fewer than
+  ``MIN_PERIODS_01`` periods of its strongest line gets no test (K NaN, the
+  ``no_01`` flag): its regression would run over a handful of lags. K is a
+  cross-check: the rules call a positive L1 chaotic unless K and the
+  spectrum both say regular, and a regular spectrum in the band with K > 0.5
+  a conflict. It is computed only on the window whose evidence counts.
+
+The window runs in native code (:mod:`._evidence_native`) where the field can
+be transcribed, else in XLA (:func:`record`); the analysis runs in XLA.
 
 The rules that combine this evidence with the exponents are in
 :func:`helijax._regimes.refine_regime` (and the README).
@@ -73,6 +80,13 @@ MAX_DIVISOR = 3
 #: The largest probability that the peaks fit a one- or two-base structure by
 #: chance (a false alarm) for the structure to count.
 FALSE_MATCH = 1e-2
+#: The fewest periods of the strongest line in a window for the 0-1 test: at
+#: 4 samples per period, 50 periods leave a regression over 20 lags; with
+#: fewer, K is not computed (6 periods gave K = 0.97 from 3 lags for a decaying line).
+MIN_PERIODS_01 = 50
+#: Newton iterations of a peak's frequency: from the interpolated FFT peak
+#: (~1e-2 of a bin off) quadratic convergence reaches rounding in three; one more for margin.
+NEWTON_ITERS = 4
 
 
 class EvidenceSpec(eqx.Module):
@@ -193,18 +207,31 @@ def record(f: Callable, y0: Float[Array, " n"], args: Any, t0: Float[Array, ""],
 # --- frequencies --------------------------------------------------------------------
 
 
-def _golden_max(g, lo, hi, iters: int = 28):
-    """The argmax of a unimodal g on [lo, hi] by golden-section search."""
-    r = (math.sqrt(5.0) - 1.0) / 2.0
+def _newton_max(a: Float[Array, " m"], dt_s: float, f0, lo, hi, iters: int = NEWTON_ITERS):
+    """The maximiser of ``|sum a e^(-2 pi i f t)|^2`` near ``f0`` in ``[lo, hi]``, by Newton's method.
 
-    def body(_, s):
-        a, b = s
-        c, d = b - r * (b - a), a + r * (b - a)
-        left = g(c) > g(d)
-        return jnp.where(left, a, c), jnp.where(left, d, b)
+    Each iteration evaluates the windowed Fourier sum and its first two
+    derivatives in f from one set of cosines and sines (golden section needs
+    two per iteration and ~28 iterations for the same 1e-6 of a bin); from
+    the interpolated FFT peak (~1e-2 of a bin off) it converges quadratically.
+    A step is taken only where the power is concave and is kept inside the bracket.
+    """
+    tw = 2 * jnp.pi * (jnp.arange(a.shape[-1]) * dt_s)
 
-    a, b = jax.lax.fori_loop(0, iters, body, (lo, hi))
-    return 0.5 * (a + b)
+    def body(_, f):
+        ph = tw * f
+        c, s = jnp.cos(ph), jnp.sin(ph)
+        C, S = jnp.sum(a * c), jnp.sum(a * s)
+        at = a * tw
+        C1, S1 = -jnp.sum(at * s), jnp.sum(at * c)
+        att = at * tw
+        C2, S2 = -jnp.sum(att * c), -jnp.sum(att * s)
+        d1 = 2 * (C * C1 + S * S1)
+        d2 = 2 * (C1 * C1 + C * C2 + S1 * S1 + S * S2)
+        step = jnp.where(d2 < 0, -d1 / jnp.where(d2 < 0, d2, -1.0), 0.0)
+        return jnp.clip(f + step, lo, hi)
+
+    return jax.lax.fori_loop(0, iters, body, f0)
 
 
 def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude: float):
@@ -228,21 +255,13 @@ def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude:
     x = x - jnp.sum(w * x) / jnp.sum(w)
     df = 1.0 / T
 
-    def dtft(r, fr):
-        ph = 2 * jnp.pi * fr * t
-        return jnp.sum(w * r * jnp.cos(ph)) ** 2 + jnp.sum(w * r * jnp.sin(ph)) ** 2
-
-    def fit(fs, used):
-        # Weighted least squares of x on cos/sin of the frequencies found (Gram-Schmidt of NAFF).
-        ph = 2 * jnp.pi * fs[None, :] * t[:, None]
-        B = jnp.concatenate([jnp.cos(ph), jnp.sin(ph)], axis=1) * jnp.concatenate([used, used])[None, :]
-        G = (B * w[:, None]).T @ B
-        G = G + jnp.diag(1.0 - jnp.concatenate([used, used]))
-        c = jnp.linalg.solve(G, (B * w[:, None]).T @ x)
-        return c, B @ c
-
-    def step(k, s):
-        fs, used, r = s
+    # Peak after peak (unrolled: n_peaks is small and static): the strongest line
+    # of the residual, refined; then the weighted least-squares fit of x on the
+    # cos/sin of all the frequencies found so far (Gram-Schmidt of NAFF), whose
+    # basis rows are computed once, when their frequency is found.
+    fs, cos_rows, sin_rows, near = [], [], [], []
+    r = x
+    for _ in range(n_peaks):
         P = jnp.abs(jnp.fft.rfft(w * r)) ** 2
         P = P.at[:2].set(0.0)  # the mean's leakage
         j = jnp.clip(jnp.argmax(P), 1, P.shape[0] - 2)
@@ -250,22 +269,18 @@ def frequencies(x: Float[Array, " m"], dt_s: float, n_peaks: int, rel_amplitude:
         den = la - 2 * lb + lc
         off = jnp.where(den < 0, 0.5 * (la - lc) / den, 0.0)
         f0 = (j + jnp.clip(off, -0.5, 0.5)) * df
-        fr = _golden_max(lambda u: dtft(r, u), f0 - 0.5 * df, f0 + 0.5 * df)
+        fr = _newton_max(w * r, dt_s, f0, f0 - 0.5 * df, f0 + 0.5 * df)
         # Unresolved: within the Hann main lobe's half-width (2 bins) of a peak already found.
-        near = jnp.any(used * (jnp.abs(fs - fr) < 2 * df) > 0)
-        fs = fs.at[k].set(fr)
-        used = used.at[k].set(1.0)
-        _, model = fit(fs, used)
-        return fs, used, x - model, near
-
-    def loop(k, s):
-        fs, used, r, nearv = s
-        fs2, used2, r2, near = step(k, (fs, used, r))
-        return fs2, used2, r2, nearv.at[k].set(near)
-
-    fs0 = jnp.zeros(n_peaks)
-    fs, used, _, near = jax.lax.fori_loop(0, n_peaks, loop, (fs0, jnp.zeros(n_peaks), x, jnp.zeros(n_peaks, bool)))
-    c, _ = fit(fs, used)
+        near.append(jnp.any(jnp.abs(jnp.stack(fs) - fr) < 2 * df) if fs else jnp.asarray(False))
+        fs.append(fr)
+        ph = 2 * jnp.pi * fr * t
+        cos_rows.append(jnp.cos(ph))
+        sin_rows.append(jnp.sin(ph))
+        B = jnp.stack(cos_rows + sin_rows)
+        Bw = B * w[None, :]
+        c = jnp.linalg.solve(Bw @ B.T, Bw @ x)
+        r = x - c @ B
+    fs, near = jnp.stack(fs), jnp.stack(near)
     amp = jnp.sqrt(c[:n_peaks] ** 2 + c[n_peaks:] ** 2)
     significant = (amp >= rel_amplitude * jnp.max(amp)) & ~near & (fs > 2 * df) & (fs < 0.5 / dt_s - 2 * df) & finite
     order = jnp.argsort(-jnp.where(significant, amp, -1.0))
@@ -406,7 +421,9 @@ def zero_one_test(x: Float[Array, " m"], stride: Int[Array, ""], cs: Float[Array
     nmax = m // 10
     ns = jnp.arange(1, nmax + 1)
     nmask = ns <= ncut
-    L = 1 << (2 * m - 1).bit_length()
+    # Zero padding to L >= m + nmax keeps the correlation linear up to lag nmax; the
+    # smallest 5-smooth such L (9216 for m = 8192, not the power of two 16384).
+    L = _smooth_at_least(m + nmax)
 
     def one_c(c):
         p = jnp.cumsum(phi * jnp.cos(c * (j + 1)))
@@ -437,13 +454,51 @@ def zero_one_test(x: Float[Array, " m"], stride: Int[Array, ""], cs: Float[Array
     return jnp.median(jax.vmap(one_c)(cs))
 
 
+def _smooth_at_least(n: int) -> int:
+    """The smallest integer >= n whose prime factors are 2, 3 and 5 (a fast FFT length)."""
+    best = 1 << max(n - 1, 1).bit_length()
+    p5 = 1
+    while p5 < best:
+        p3 = p5
+        while p3 < best:
+            v = p3 * (1 << max(0, (-(-n // p3) - 1).bit_length()))
+            best = min(best, v) if v >= n else best
+            p3 *= 3
+        p5 *= 5
+    return best
+
+
 def c_values(n_c: int) -> np.ndarray:
     """The 0-1 test's c values: random in (pi/5, 4pi/5), avoiding resonances near 0 and pi; fixed seed."""
     return np.random.default_rng(20261214).uniform(np.pi / 5, 4 * np.pi / 5, n_c)
 
 
-def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str, Array]:
-    """The evidence of one window's series (see the module docstring). Jittable, vmappable."""
+def k01_stride(f1, dt_s: float, T: float, spec: EvidenceSpec):
+    """The 0-1 test's sampling stride for a strongest line at ``f1`` (NaN: none), and whether the test can be run.
+
+    Decimated to ``samples_per_period_01`` samples per period, a window with
+    fewer than ``MIN_PERIODS_01`` periods of its strongest line leaves a
+    regression over fewer than ~20 lags (n <= N/10): no test (K is not computed).
+    """
+    xp = jnp if isinstance(f1, jax.Array) else np
+    f1v = xp.where(xp.isfinite(f1), f1, 1.0 / T)
+    stride = xp.maximum(xp.round(1.0 / (f1v * dt_s * spec.samples_per_period_01)), 1).astype(xp.int32)
+    return stride, xp.isfinite(f1) & (f1v * T >= MIN_PERIODS_01)
+
+
+def _k01(x, f1, dt_s: float, spec: EvidenceSpec):
+    m = x.shape[-1]
+    stride, testable = k01_stride(f1, dt_s, m * dt_s, spec)
+    k01 = zero_one_test(x, stride, jnp.asarray(c_values(spec.n_c), x.dtype))
+    return jnp.where(testable & jnp.all(jnp.isfinite(x)), k01, jnp.nan)
+
+
+def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec, *, k01: bool = True) -> dict[str, Array]:
+    """The evidence of one window's series (see the module docstring). Jittable, vmappable.
+
+    ``k01=False`` skips the 0-1 test (``k01`` NaN): the batch driver runs it
+    only on the window whose evidence counts.
+    """
     m = x.shape[-1]
     T = m * dt_s
     freq, amp, sig = frequencies(x, dt_s, spec.n_peaks, spec.rel_amplitude)
@@ -454,14 +509,11 @@ def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str,
     one, two = one & ~alias, two & ~alias
     bases = jnp.where(alias, jnp.nan, bases)
     conv, dec, a3, a_inf = amplitude_trend(x, freq[0], dt_s, spec.amp_rtol)
-    f1 = jnp.where(sig[0], freq[0], 1.0 / T)
-    stride = jnp.maximum(jnp.round(1.0 / (f1 * dt_s * spec.samples_per_period_01)), 1).astype(jnp.int32)
-    k01 = zero_one_test(x, stride, jnp.asarray(c_values(spec.n_c), x.dtype))
     finite = jnp.all(jnp.isfinite(x))
     return {"frequency": freq, "amplitude": amp, "base_frequency": bases, "one_base": one & finite,
             "two_base": two & finite, "converging": conv & finite, "decaying": dec & finite,
-            "amplitude_end": a3, "amplitude_limit": a_inf, "k01": jnp.where(finite, k01, jnp.nan),
-            "finite": finite}
+            "amplitude_end": a3, "amplitude_limit": a_inf,
+            "k01": _k01(x, freq[0], dt_s, spec) if k01 else jnp.full((), jnp.nan, x.dtype), "finite": finite}
 
 
 # --- the batch driver ------------------------------------------------------------------
@@ -469,27 +521,89 @@ def analyse(x: Float[Array, " m"], dt_s: float, spec: EvidenceSpec) -> dict[str,
 _cache: dict[Any, Callable] = {}
 
 
-def _window_fn(f, spec: EvidenceSpec, dt: float, sample_steps: int, in_axes, args_tree):
-    key = (f, spec, float(dt), sample_steps, str(in_axes), args_tree)
+def _record_fn(f, dt: float, sample_steps: int, n_samples: int, observable: int, in_axes, args_tree):
+    key = ("record", f, float(dt), sample_steps, n_samples, observable, str(in_axes), args_tree)
     fn = _cache.get(key)
     if fn is None:
-        dt_s = sample_steps * dt
-
-        def one(y, a, t0):
-            x, y_end, status = record(f, y, a, t0, dt, sample_steps, spec.n_samples, spec.observable)
-            return analyse(x, dt_s, spec), y_end, status
-
-        fn = _cache[key] = jax.jit(jax.vmap(one, in_axes=(0, in_axes, 0)))
+        fn = _cache[key] = jax.jit(jax.vmap(lambda y, a, t0: record(f, y, a, t0, dt, sample_steps, n_samples,
+                                                                    observable), in_axes=(0, in_axes, 0)))
     return fn
 
 
-#: Lanes per evidence call: bounds the memory of the XLA window (see evidence_batch).
+def _analyse_fn(spec: EvidenceSpec, dt_s: float, what: str):
+    key = (what, spec, float(dt_s))
+    fn = _cache.get(key)
+    if fn is None:
+        one = ((lambda x: analyse(x, dt_s, spec, k01=False)) if what == "spectrum"
+               else (lambda x, f1: _k01(x, f1, dt_s, spec)))
+        fn = _cache[key] = jax.jit(jax.vmap(one))
+    return fn
+
+
+#: Lanes per XLA call (the window in XLA, the analysis): XLA holds ~20 MB of
+#: window intermediates per lane, so a whole 512-point tile in one call would
+#: need ~10 GB (measured: 2.0 GB RSS at 64 lanes, 5.6 GB at 256).
 CHUNK_LANES = 32
+
+
+def _chunks(todo: np.ndarray):
+    from ._engine import bucket
+
+    for lo in range(0, len(todo), CHUNK_LANES):
+        part = todo[lo:lo + CHUNK_LANES]
+        yield part, part[bucket(len(part))]
+
+
+def window_series(f: Callable, y: np.ndarray, args: Any, t: np.ndarray, dt: float, sample_steps: int,
+                  spec: EvidenceSpec, *, in_axes: Any = None, backend: str = "native"):
+    """The observable's series over one evidence window for every lane of ``y`` (NumPy in and out).
+
+    ``backend="native"`` runs :mod:`._evidence_native`'s kernel (falling back
+    to XLA where the field has a primitive it cannot transcribe); ``"xla"``
+    runs :func:`record`, vmapped, at most ``CHUNK_LANES`` lanes a call.
+    Returns ``(series (b, n_samples), final states (b, n), status (b,))``.
+    """
+    from ._codegen import Unsupported
+    from ._engine import _take
+
+    if backend == "native":
+        from . import _evidence_native
+
+        try:
+            return _evidence_native.record(f, y, args, in_axes, t, dt, sample_steps, spec.n_samples, spec.observable)
+        except Unsupported:
+            pass
+    fn = _record_fn(f, dt, sample_steps, spec.n_samples, spec.observable, in_axes,
+                    jax.tree_util.tree_structure(args))
+    idx_all = np.arange(len(y))
+    parts = []
+    for part, idx in _chunks(idx_all):
+        got = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
+        parts.append(jax.tree_util.tree_map(lambda v, m=len(part): np.asarray(v)[:m], got))
+    return tuple(np.concatenate(v) for v in zip(*parts))
+
+
+def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec, f1: np.ndarray | None = None):
+    """:func:`analyse` without the 0-1 test of every row of ``x`` (b, n_samples); with ``f1`` (the
+    rows' strongest frequencies), the 0-1 test's K alone. At most ``CHUNK_LANES`` rows a call.
+
+    The calls are spread over the local JAX devices (round robin, dispatched
+    asynchronously, so on a CPU host with several devices they run on several
+    cores); a row's result does not depend on its device or chunk.
+    """
+    fn = _analyse_fn(spec, dt_s, "spectrum" if f1 is None else "k01")
+    devs = jax.local_devices()
+    pending = []
+    for i, (part, idx) in enumerate(_chunks(np.arange(len(x)))):
+        ins = (x[idx],) if f1 is None else (x[idx], f1[idx])
+        pending.append((len(part), fn(*jax.device_put(ins, devs[i % len(devs)]))))
+    parts = [jax.tree_util.tree_map(lambda v, m=m: np.asarray(v)[:m], got) for m, got in pending]
+    return jax.tree_util.tree_map(lambda *v: np.concatenate(v), *parts)
 
 
 def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Float[Array, " b"], dt: float,
                    t_measure: float, spec: EvidenceSpec, *, in_axes: Any = None, lanes: Int[Array, " l"] | None = None,
-                   ) -> dict[str, np.ndarray]:
+                   backend: str = "auto") -> dict[str, np.ndarray]:
     """The evidence of each lane's orbit, from its state at the end of the Lyapunov run (see the module docstring).
 
     Arguments:
@@ -503,6 +617,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         in_axes: the batch axes of ``args`` (as for ``jax.vmap``).
         lanes: the lanes that need evidence (default: all); the others get
             NaN frequencies and ``flags = 0``.
+        backend: where the window is integrated: "native" (numba, see
+            :mod:`._evidence_native`), "xla", or "auto" (as for the Lyapunov
+            run: native on a CPU with numba). The analysis runs in XLA.
 
     An orbit still converging after a window is run on from where it ended,
     up to ``spec.max_windows`` windows; the last window's evidence counts.
@@ -510,8 +627,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     ``base_frequency`` (2), ``flags`` (:class:`EvidenceFlag` without the
     exponent-dependent CONFLICT bit), ``converging``, ``k01``, ``t_evidence``.
     """
-    from ._engine import _take, bucket
+    from ._engine import _take, resolve_backend
 
+    backend = resolve_backend(backend)
     y_end = np.asarray(y_end, float)
     b, n = y_end.shape
     spec.check_state(n)
@@ -524,24 +642,22 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         return out
     steps = spec.sample_steps(t_measure, dt)
     t_win = steps * spec.n_samples * dt
-    fn = _window_fn(f, spec, dt, steps, in_axes, jax.tree_util.tree_structure(args))
     y = y_end.copy()
     t = np.asarray(t_end, float) + np.zeros(b)
-    for _ in range(spec.max_windows):
-        # At most CHUNK_LANES lanes per call: XLA holds ~20 MB of window
-        # intermediates per lane, so a whole 512-point tile in one call would
-        # need ~10 GB (measured: 2.0 GB RSS at 64 lanes, 5.6 GB at 256).
-        parts = []
-        for lo in range(0, len(todo), CHUNK_LANES):
-            part = todo[lo:lo + CHUNK_LANES]
-            idx = part[bucket(len(part))]
-            got = fn(y[idx], _take(args, in_axes, idx) if in_axes is not None else args, t[idx])
-            parts.append(jax.tree_util.tree_map(lambda v, m=len(part): np.asarray(v)[:m], got))
-        ev, y_new, status = jax.tree_util.tree_map(lambda *v: np.concatenate(v), *parts)
+    for window in range(spec.max_windows):
+        sub = _take(args, in_axes, todo) if in_axes is not None else args
+        x, y_new, status = window_series(f, y[todo], sub, t[todo], dt, steps, spec, in_axes=in_axes, backend=backend)
+        ev = analyse_batch(x, steps * dt, spec)
         y[todo] = y_new
         t[todo] += t_win
         out["t_evidence"][todo] += t_win
         ok = (status == Status.OK) & ev["finite"]
+        # The 0-1 test only on the window whose evidence counts (it is a third of the analysis).
+        goes_on = ev["converging"] & ok & (window < spec.max_windows - 1)
+        last = np.flatnonzero(~goes_on)
+        if last.size:
+            ev["k01"][last] = analyse_batch(x[last], steps * dt, spec, f1=ev["frequency"][last, 0])
+        untested = ~goes_on & ok & np.isnan(ev["k01"])
         for k in ("frequency", "amplitude", "base_frequency", "k01"):
             out[k][todo] = ev[k]
         fl = np.full(len(todo), int(EvidenceFlag.EXAMINED), np.int16)
@@ -551,6 +667,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         fl |= np.where(ev["converging"], int(EvidenceFlag.CONVERGING), 0).astype(np.int16)
         fl |= np.where(ev["decaying"], int(EvidenceFlag.DECAYING), 0).astype(np.int16)
         fl |= np.where(ev["k01"] > K01_CHAOS, int(EvidenceFlag.CHAOS_01), 0).astype(np.int16)
+        fl |= np.where(untested, int(EvidenceFlag.NO_01), 0).astype(np.int16)
         out["flags"][todo] = fl
         out["converging"][todo] = ev["converging"]
         todo = todo[ev["converging"] & ok]
@@ -560,7 +677,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
 
 
 def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: EvidenceSpec | None = None,
-                         in_axes: Any = None, t0: float = 0.0) -> dict[str, np.ndarray]:
+                         in_axes: Any = None, t0: float = 0.0, backend: str = "auto") -> dict[str, np.ndarray]:
     """The regime of each point of a Lyapunov result, decided with the evidence of its orbit.
 
     Arguments:
@@ -570,6 +687,7 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
         spec: the :class:`EvidenceSpec` (default settings if None).
         in_axes: the batch axes of ``args``.
         t0: the Lyapunov run's initial time.
+        backend: where the evidence window is integrated (see :func:`evidence_batch`).
 
     Only points whose exponent label is periodic, quasi-periodic or chaotic
     get an evidence window. Returns NumPy arrays per point: ``regime``
@@ -591,7 +709,8 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
     reg0 = np.asarray(classify(r))
     need = np.isin(reg0, [int(x) for x in NEEDS_EVIDENCE]) & (np.asarray(r.status) == Status.OK)
     t_end = np.full(len(y_end), t0 + b.t_transient + b.t_measure)
-    ev = evidence_batch(f, y_end, args, t_end, b.dt, b.t_measure, spec, in_axes=in_axes, lanes=np.flatnonzero(need))
+    ev = evidence_batch(f, y_end, args, t_end, b.dt, b.t_measure, spec, in_axes=in_axes, lanes=np.flatnonzero(need),
+                        backend=backend)
     reg, flags = refine_regime(reg0, ev["flags"])
     used = np.asarray(r.blocks_used) * b.t_block + ev["t_evidence"]
     return {"regime": reg, "regime_exponents": reg0, "regime_evidence": flags, "frequency": ev["frequency"],

@@ -81,6 +81,13 @@ def field(t, y, case):
     return jax.lax.switch(case, FIELDS, y)
 
 
+def field_arith(t, y, case):
+    # The same six systems without a switch (a float case index, no integer
+    # leaf), so the native evidence window can compile them: exactly the
+    # active field, since 1 * a + 0 * b == a in IEEE arithmetic for finite b.
+    return sum(jnp.where(case == i, 1.0, 0.0) * g(y) for i, g in enumerate(FIELDS))
+
+
 @pytest.fixture(scope="module")
 def runs():
     y0 = np.array([c[1] for c in CASES.values()], float)
@@ -97,6 +104,57 @@ def test_known_systems_get_their_regime_with_default_settings(runs, name):
     got = Regime(int(out["regime"][i]))
     assert got == CASES[name][2], (name, got.name, EvidenceFlag.describe(out["regime_evidence"][i]),
                                    out["frequency"][i], out["k01"][i])
+
+
+@pytest.fixture(scope="module")
+def runs_native(runs):
+    r, _ = runs
+    cases = np.arange(len(CASES), dtype=float)
+    return regime_with_evidence(field_arith, r, cases, in_axes=0, backend="native")
+
+
+def test_the_native_window_gives_every_system_its_regime(runs, runs_native):
+    """The window integrated by the native kernel: the same labels and frequencies as the XLA window."""
+    _, out = runs
+    for i, name in enumerate(NAMES):
+        assert Regime(int(runs_native["regime"][i])) == CASES[name][2], (name, EvidenceFlag.describe(
+            runs_native["regime_evidence"][i]))
+    regular = [NAMES.index(n) for n in ("torus", "hopf_far", "hopf_slow", "damped")]
+    np.testing.assert_allclose(runs_native["frequency"][regular], out["frequency"][regular], rtol=1e-9)
+    np.testing.assert_array_equal(runs_native["regime_evidence"][regular], out["regime_evidence"][regular])
+
+
+def test_native_window_series_equals_the_xla_one_to_rounding():
+    """A short window of two Fig. 6c points and a lane that blows up (y' = a y^2 from 1 at a = 1: t = 1)."""
+    from helijax import _evidence_native
+    from helijax._evidence import window_series
+    from helijax._model import batch_axes
+
+    spec = EvidenceSpec(n_samples=256)
+    p = hj.HeliParams(I_x=0.29, I_y=np.array([0.0896, 0.2]), I_z=np.array([0.2289, 0.26]))
+    y0 = np.array([[0.3, -0.2, 0.1, 0.05, 0.0], [0.01, 0.02, -0.01, 0.0, 0.0]])
+    t0 = np.array([1000.0, 3.0])
+    got = [window_series(hj.vector_field, y0, p, t0, 2e-3, 7, spec, in_axes=batch_axes(p), backend=b)
+           for b in ("native", "xla")]
+    (xn, yn, sn), (xx, yx, sx) = got
+    assert np.all(np.isfinite(xn)) and np.all(sn == 0) and np.all(sx == 0)
+    np.testing.assert_allclose(xn, xx, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(yn, yx, rtol=1e-11, atol=1e-13)
+
+    def blow(t, y, a):
+        return a * y * y
+
+    a = np.array([1.0, -1.0])
+    x1, y1, s1 = _evidence_native.record(blow, np.ones((2, 1)), a, 0, np.zeros(2), 0.01, 5, 64, 0)
+    x2, y2, s2 = window_series(blow, np.ones((2, 1)), a, np.zeros(2), 0.01, 5, EvidenceSpec(n_samples=256),
+                               in_axes=0, backend="xla")
+    x2 = x2[:, :64]
+    assert s1[0] != 0 and s1[1] == 0
+    np.testing.assert_array_equal(np.isnan(x1), np.isnan(x2))
+    bad = np.flatnonzero(np.isnan(x1[0]))
+    assert 15 <= bad[0] <= 25 and np.all(np.isnan(x1[0, bad[0]:]))  # the blow-up is near t = 1 (sample 20)
+    np.testing.assert_allclose(x1[1], 1 / (1 + 0.05 * np.arange(1, 65)), rtol=1e-8)  # y = 1/(1 + t)
+    np.testing.assert_allclose(y1[0], x1[0, bad[0] - 1], rtol=1e-12)  # frozen at its last good sample
 
 
 def test_the_exponents_alone_cannot_tell_these_apart(runs):
@@ -144,6 +202,41 @@ def test_refine_rules_on_flag_combinations():
     assert [R(int(c)) for c in out] == [R.PERIODIC, R.UNDETERMINED, R.UNDETERMINED, R.UNDETERMINED, R.CHAOTIC,
                                         R.SINK, R.SINK, R.UNDETERMINED]
     assert [bool(f & E.CONFLICT) for f in flags] == [False, True, True, True, False, False, False, True]
+
+
+def test_a_chaotic_01_test_against_a_regular_spectrum_in_the_band_is_a_conflict():
+    """The converse of the chaotic rule: K > 0.5 against a one- or two-base spectrum leaves the label open;
+    without a 0-1 test (too few periods) the spectrum decides alone, in both directions."""
+    E, R = EvidenceFlag, Regime
+    ex = int(E.EXAMINED)
+    cases = [  # (exponents, evidence, expected, conflict)
+        (R.QUASI_PERIODIC, ex | E.ONE_BASE | E.DECAYING | E.CHAOS_01, R.UNDETERMINED, True),
+        (R.QUASI_PERIODIC, ex | E.ONE_BASE | E.DECAYING | E.NO_01, R.SINK, False),
+        (R.QUASI_PERIODIC, ex | E.TWO_BASE | E.CHAOS_01, R.UNDETERMINED, True),
+        (R.QUASI_PERIODIC, ex | E.TWO_BASE, R.QUASI_PERIODIC, False),
+        (R.PERIODIC, ex | E.ONE_BASE | E.NO_01, R.PERIODIC, False),
+        (R.CHAOTIC, ex | E.ONE_BASE | E.NO_01, R.CHAOTIC, False),
+        (R.CHAOTIC, ex | E.ONE_BASE, R.UNDETERMINED, True),
+    ]
+    out, flags = refine_regime(np.array([c[0] for c in cases]), np.array([int(c[1]) for c in cases]))
+    assert [R(int(o)) for o in out] == [c[2] for c in cases]
+    assert [bool(f & E.CONFLICT) for f in flags] == [c[3] for c in cases]
+
+
+def test_no_01_test_on_a_window_with_few_periods():
+    """A line at 0.0118 Hz over 508 s (6 periods, Fig. 6c's sampling): decimated to 4 samples a period the
+    test would regress over 3 lags (it gave K = 0.97 for a decaying line); K is not computed there."""
+    from helijax._evidence import MIN_PERIODS_01, _k01
+
+    dt_s, m = 0.062, 8192
+    t = np.arange(m) * dt_s
+    slow = np.exp(-0.002 * t) * np.cos(2 * np.pi * 0.0118 * t)
+    fast = np.cos(2 * np.pi * 0.5 * t) + 0.3 * np.cos(2 * np.pi * 0.5 * GOLD * t)
+    assert 0.0118 * m * dt_s < MIN_PERIODS_01 < 0.5 * m * dt_s
+    k = jax.jit(jax.vmap(lambda x, f1: _k01(x, f1, dt_s, EvidenceSpec())))
+    k_slow, k_fast = np.asarray(k(jnp.asarray(np.stack([slow, fast])), jnp.asarray([0.0118, 0.5])))
+    assert math.isnan(k_slow)
+    assert k_fast < 0.5  # a torus: regular
 
 
 def test_base_structure_on_exact_spectra():
@@ -220,3 +313,25 @@ def test_point_cli_prints_the_evidence_and_refuses_bad_input(capsys):
     assert "unknown observable 'omega_w'" in capsys.readouterr().err
     assert main(["point", "--lyapunov", "--budget", "0"]) == 2
     assert "budget must be a number >= 1" in capsys.readouterr().err
+
+
+def test_report_rows_carry_the_stored_remeasure_and_its_rule():
+    """The stored counts are those of benchmarks/results_evidence_fig6c.json; the verdict follows the Wilson rule."""
+    import json
+    import pathlib
+
+    from helijax._evidence_report import FIG6C_200, quasi_periodic_rows, summarise
+    from helijax._report import Row
+
+    path = pathlib.Path(__file__).parent.parent / "benchmarks" / "results_evidence_fig6c.json"
+    rows = json.loads(path.read_text())["rows"]
+    assert summarise(rows) == FIG6C_200
+
+    def verdict(torus, n):
+        base = dict.fromkeys(FIG6C_200, 0)
+        return quasi_periodic_rows({**base, "points": n, "torus": torus, "periodic": n - torus}, Row)[0].verdict
+
+    # 60/100: Wilson [0.50, 0.69] just above 1/2; 40/100 below; 50/100 straddles.
+    assert (verdict(61, 100), verdict(39, 100), verdict(50, 100)) == ("agrees", "differs", "unresolved")
+    row = quasi_periodic_rows(FIG6C_200, Row)[0]
+    assert f"tori (two base frequencies) {FIG6C_200['torus']}" in row.helijax and "not recomputed" in row.settings
