@@ -465,7 +465,8 @@ class TileRunner:
         for dt in np.unique(out["dt"][need]):
             lanes = np.flatnonzero(need & (out["dt"] == dt))
             ev = evidence_batch(vector_field, out["final_state"], params, np.full(n, spec.t_transient + spec.t_measure),
-                                float(dt), spec.t_measure, ev_spec, in_axes=batch_axes(params), lanes=lanes)
+                                float(dt), spec.t_measure, ev_spec, in_axes=batch_axes(params), lanes=lanes,
+                                backend=spec.backend)
             for k in res:
                 res[k][lanes] = ev[k][lanes]
         out["regime"], out["regime_evidence"] = refine_regime(out["regime"], res["flags"])
