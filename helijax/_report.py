@@ -186,7 +186,8 @@ def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settin
                settings, "agrees" if ok else "differs", reason)
 
 
-def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tuple[float, float, float]:
+def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float,
+                   backend: str = "auto") -> tuple[float, float, float]:
     """Mean L1 over ``members`` starts spread along one chaotic orbit, its s.e., and one run's scatter."""
     from ._integrate import simulate
 
@@ -194,7 +195,7 @@ def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tu
                   solver="dopri8")
     t_transient = min(50.0, t_measure)
     r = lyapunov_batch(vector_field, np.asarray(tr.ys), params, k=2,
-                       spec=Benettin(t_transient=t_transient, t_measure=t_measure))
+                       spec=Benettin(t_transient=t_transient, t_measure=t_measure), backend=backend)
     l1 = r.exponents[:, 0]
     l1 = l1[np.isfinite(l1)]
     return float(l1.mean()), float(l1.std(ddof=1) / np.sqrt(len(l1))), float(l1.std(ddof=1))
@@ -307,7 +308,14 @@ def sweep_settings(ds) -> str:
     n = [len(c["axes"][a]) for a in c["axis_order"]]
     grid = f"{n[0]} points" if len(n) == 1 else "x".join(map(str, n)) + " grid"
     return (f"{grid}, RK4 dt={c['dt']:g}, {c['t_transient']:g} s transient, {c['t_measure']:g} s measured, "
-            f"{c['n_blocks']} blocks")
+            f"{c['n_blocks']} blocks{_backend_note(c)}")
+
+
+def _backend_note(c: dict[str, Any]) -> str:
+    """", native" / ", xla": the backend a file's Lyapunov runs used (absent from files written before it was
+    recorded for runs)."""
+    b = c.get("backend") or (c.get("lyapunov") or {}).get("backend")
+    return f", {b}" if b else ""
 
 
 def trajectory_settings(ds) -> str:
@@ -323,7 +331,7 @@ def spectrum_settings(ds) -> str:
     start = min(ly["t_transient"], c["t1"])
     tail = "" if start == ly["t_transient"] else f", RK4 on to {ly['t_transient']:g} s"
     return (f"RK4 dt={ly['dt']:g} from the {c['solver'].capitalize()} orbit's state at {start:g} s{tail}, "
-            f"{ly['t_measure']:g} s measured, {ly['n_blocks']} blocks")
+            f"{ly['t_measure']:g} s measured, {ly['n_blocks']} blocks{_backend_note(c)}")
 
 
 def run_params(ds, run: str) -> HeliParams:
@@ -341,21 +349,46 @@ class Context:
     data: Path
     figs: Path
     progress: bool
+    backend: str = "auto"
     rows: list[Row] = dataclasses.field(default_factory=list)
     sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
-def build_specs(mode: str) -> dict[str, Any]:
-    """Every figure's spec for ``mode``, built once (some scripts solve for equilibria first)."""
+def build_specs(mode: str, backend: str = "auto") -> dict[str, Any]:
+    """Every figure's spec for ``mode``, built once (some scripts solve for equilibria first).
+
+    Arguments:
+        mode: "quick", "full" or "smoke" (see :func:`reproduce`).
+        backend: where every Lyapunov run goes ("auto", "native", "xla"); the scripts leave it "auto".
+    """
+    check_backend(backend)
     specs = {}
     for script, quick in JOBS:
         build = load_sweep_script(str(sweeps_dir() / script))
         if mode == "smoke":
-            specs[script] = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
+            spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
         else:
-            specs[script] = build(quick if mode == "quick" else None)
+            spec = build(quick if mode == "quick" else None)
+        specs[script] = with_backend(spec, backend)
     return specs
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` resolved ("auto" -> native on a CPU with numba); a one-line :class:`SweepError` otherwise."""
+    from ._engine import BACKENDS, resolve_backend
+
+    if backend not in BACKENDS:
+        raise SweepError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    try:
+        return resolve_backend(backend)
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def with_backend(spec, backend: str):
+    """``spec`` with its Lyapunov runs on ``backend`` (a sweep, or the spectra of a runs spec)."""
+    return spec if backend == "auto" else dataclasses.replace(spec, backend=backend)
 
 
 def expected_seconds(specs: dict[str, Any]) -> float:
@@ -432,7 +465,7 @@ def _prepare_out(out: str) -> Path:
 
 
 def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
-              specs: dict[str, Any] | None = None, announce: bool = False) -> str:
+              specs: dict[str, Any] | None = None, announce: bool = False, backend: str = "auto") -> str:
     """Run the paper's figures and write ``out/report.md``; returns its path.
 
     Arguments:
@@ -442,18 +475,21 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         progress: progress bars and per-job lines on stderr.
         specs: the figures' specs, as :func:`build_specs` returns them (default: built here).
         announce: print the expected wall time to stderr before running.
+        backend: where the Lyapunov runs go: "native" (numba, CPU), "xla", or "auto" (native on a CPU).
+            The verdicts must not depend on it (``benchmarks/backend_verdicts.py`` compares them).
     """
     if mode not in ("quick", "full", "smoke"):
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
+    check_backend(backend)
     outp = _prepare_out(out)  # fail on a bad path before the specs are even built
-    specs = specs if specs is not None else build_specs(mode)
+    specs = specs if specs is not None else build_specs(mode, backend)
     if announce:
         est = expected_seconds(specs)
         print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
               f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
               if mode == "full" else f"helijax reproduce --{mode}: expected about {est / 60:.0f} min",
               file=sys.stderr)
-    ctx = Context(mode, outp, outp / "data", outp / "figures", progress)
+    ctx = Context(mode, outp, outp / "data", outp / "figures", progress, backend)
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
     t0 = time.perf_counter()
@@ -493,11 +529,12 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
     members = {"smoke": 2, "quick": 8}.get(ctx.mode, 32)
-    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure)
+    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure, ctx.backend)
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
     rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
-                    _pm(m, m_se) + f" ({members} runs)", f"{members} starts along the orbit, {t_measure:g} s each",
+                    _pm(m, m_se) + f" ({members} runs)",
+                    f"{members} starts along the orbit, {t_measure:g} s each, {check_backend(ctx.backend)}",
                     "agrees" if abs(m - paper.L1_CHAOS) <= 2 * m_se else "differs",
                     "" if abs(m - paper.L1_CHAOS) <= 2 * m_se else
                     f"the printed value is one finite run: {abs(m - paper.L1_CHAOS) / m_se:.1f} ensemble s.e. "
@@ -692,7 +729,8 @@ def render(ctx: Context) -> str:
     lines = [
         "# helijax reproduction report",
         "",
-        f"Mode: **{ctx.mode}**. Machine: {platform.processor() or platform.machine()}, "
+        f"Mode: **{ctx.mode}**, Lyapunov backend {check_backend(ctx.backend)}"
+        + ("" if ctx.backend != "auto" else " (auto)") + f". Machine: {platform.processor() or platform.machine()}, "
         f"{prov['device_count']} {prov['device_kind']} device(s). helijax {prov['helijax_version']} "
         f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s.",
         "",
@@ -719,8 +757,8 @@ def render(ctx: Context) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main_reproduce(mode: str, out: str, progress: bool = True) -> int:
-    print(reproduce(mode, out, progress=progress, announce=True))
+def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto") -> int:
+    print(reproduce(mode, out, progress=progress, announce=True, backend=backend))
     return 0
 
 

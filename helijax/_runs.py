@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ._engine import lyapunov_batch
+from ._engine import BACKENDS, lyapunov_batch, resolve_backend
 from ._integrate import Solver, simulate
 from ._lyapunov import Benettin, check_k
 from ._regimes import MIN_K, Regime, classify
@@ -74,6 +74,7 @@ class RunsSpec:
         k: exponents per run.
         rtol, atol: Dopri8's tolerances.
         description: stored in the file.
+        backend: where the spectra run ("auto", "native", "xla"; the trajectories are diffrax's either way).
     """
 
     name: str
@@ -85,6 +86,7 @@ class RunsSpec:
     rtol: float = 1e-10
     atol: float = 1e-10
     description: str = ""
+    backend: str = "auto"
 
     def __post_init__(self):
         object.__setattr__(self, "runs", tuple(self.runs))
@@ -99,6 +101,9 @@ class RunsSpec:
             raise SweepError(f"n_save must be an integer >= 2, got {self.n_save!r}")
         try:
             check_k(self.k, len(STATE_NAMES))
+            if self.backend not in BACKENDS:
+                raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+            resolve_backend(self.backend)
         except ValueError as exc:
             raise SweepError(str(exc)) from None
 
@@ -106,6 +111,10 @@ class RunsSpec:
         # The settings as used; a rounding note only where there is one (older files have none).
         ly = None if self.lyapunov is None else {k: v for k, v in dataclasses.asdict(self.lyapunov).items()
                                                  if k != "note" or v} | {"k": self.k}
+        if ly is not None:
+            # The backend that ran the spectra ("auto" resolved), as in a sweep's config: the two round
+            # differently, and the report's settings say which one a row's numbers came from.
+            ly["backend"] = resolve_backend(self.backend)
         return {
             "name": self.name,
             "model": "helicopter-eq12",
@@ -174,7 +183,8 @@ def run_runs(spec: RunsSpec, out: str, *, resume: bool = False, progress: bool =
         status[i] = int(tr.status)
         if ben is not None:
             y_start, t_start_ly, ben_i = _lyapunov_start(ts, data[i, :, :5], np.asarray(run.y0, float), ben)
-            r = lyapunov_batch(vector_field, y_start[None], p, k=spec.k, spec=ben_i, t0=t_start_ly)
+            r = lyapunov_batch(vector_field, y_start[None], p, k=spec.k, spec=ben_i, t0=t_start_ly,
+                              backend=spec.backend)
             lam[i], err[i] = r.exponents[0], r.stderr[0]
             status[i] = max(status[i], int(r.status[0]))
             if spec.k >= MIN_K:

@@ -310,7 +310,8 @@ def _add_reproduce(sub) -> None:
         description="Run the sweeps of Figs. 3-7, compare every quantitative claim of the paper with the "
         "computed value, and write DIR/report.md with the figures embedded.",
         epilog="examples:\n  helijax reproduce --quick --out repro      # coarse grids, ~10 min on 2 cores\n"
-        "  helijax reproduce --full --out repro-full  # publication resolution, resumable",
+        "  helijax reproduce --full --out repro-full  # publication resolution, resumable\n"
+        "  helijax reproduce --quick --backend xla --out repro-xla   # the same in XLA's arithmetic",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     g = p.add_mutually_exclusive_group()
@@ -320,13 +321,16 @@ def _add_reproduce(sub) -> None:
     g.add_argument("--smoke", dest="mode", action="store_const", const="smoke", help=argparse.SUPPRESS)
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--backend", choices=("native", "xla", "auto"), default="auto",
+                   help="where the Lyapunov runs go: native (numba threads, CPU), xla (jit + vmap), or auto "
+                        "(native on a CPU; default). Orbits may differ between them; verdicts must not")
     p.set_defaults(func=_cmd_reproduce, mode="quick")
 
 
 def _cmd_reproduce(args) -> int:
     from ._report import main_reproduce
 
-    return main_reproduce(args.mode, args.out, progress=not args.no_progress)
+    return main_reproduce(args.mode, args.out, progress=not args.no_progress, backend=args.backend)
 
 
 def _add_report_table(sub) -> None:
