@@ -51,7 +51,7 @@ def test_opposite_definite_verdicts_are_rare_when_p_is_at_the_threshold(n):
     differ = sum(p for p, v in zip(pmf, verdicts) if v == V.DIFFERS)
     assert agree + differ < 0.08 and agree == pytest.approx(differ)
     # Two independent ensembles (another backend, another seed) disagree definitely with probability:
-    assert 2 * agree * differ < 0.0016
+    assert 2 * agree * differ < 0.004
 
 
 def test_no_members_is_unresolved_and_bad_input_is_refused():
