@@ -81,4 +81,4 @@ def test_pooled_window_counts_every_member_of_every_point_inside():
     x = np.linspace(0.23, 0.245, 6)
     assert V.dominant_extent(x, [v.verdict for v in V.point_verdicts(hit, valid)]) == (x[0], x[4])
     assert V.dominant_extent(x, [V.MIXED] * 6) is None
-    assert list(V.inside(x, [(0.2329, 0.2361), (0.2449, 0.3)])) == [False, False, True, True, False, True]
+    assert list(V.inside(x, [(0.2329, 0.2361), (0.2449, 0.3)])) == [False, True, True, False, False, True]
