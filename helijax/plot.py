@@ -43,7 +43,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 from ._store import RUNS_FORMAT, load  # noqa: E402
 
 __all__ = ["REGIME_COLOURS", "NOT_COMPUTED_COLOUR", "regime_map", "lyapunov_map", "basin_map", "spectrum_plot",
-           "timeseries_plot", "phase_portrait", "plot_file"]
+           "timeseries_plot", "phase_portrait", "fraction_plot", "fraction_map", "n_attractors_map", "plot_file"]
 
 #: Regime name (``flag_meanings`` of ``regime``) -> colour.
 REGIME_COLOURS: dict[str, str] = {
@@ -70,7 +70,8 @@ _BASIN_OTHER = {
 }
 _LINE_COLOURS = ("#000000", "#d95f02", "#1b9e77", "#7570b3", "#e7298a")
 _STATE_NAMES = ("omega_x", "omega_y", "omega_z", "a", "b")  # order of Eq. 12 (helijax._model.STATE_NAMES)
-_NON_AXIS_DIMS = ("exponent", "state", "tile")
+# "member": the ensemble of initial states; "regime", "attractor_id": the categories of the fractions.
+_NON_AXIS_DIMS = ("exponent", "state", "tile", "member", "regime", "attractor_id", "peak")
 _GREEK = {"alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "kappa", "lambda", "mu", "nu",
           "xi", "pi", "rho", "sigma", "tau", "phi", "chi", "psi", "omega", "Omega", "Phi", "Psi"}
 _DPI = 120
@@ -677,6 +678,183 @@ def phase_portrait(ds, run: str, components: Sequence[str] = ("omega_x", "omega_
 # --- files -----------------------------------------------------------------------------
 
 
+# --- ensembles: fractions over the members of each point ---------------------------------
+
+
+def _regime_fractions(ds):
+    """(fraction, low, high, names) over (*axes, regime): the file's ``regime_fraction`` or, where a file has
+    only per-member regimes, the same computed here (Wilson 95 %, numerically diverged members left out)."""
+    from ._stats import fractions
+
+    axes = _sweep_axes(ds)
+    if "regime_fraction" in ds:
+        cat = next(d for d in ds["regime_fraction"].dims if d not in axes)
+        out = [np.asarray(ds[v].transpose(*axes, cat).values, float)
+               for v in ("regime_fraction", "regime_fraction_low", "regime_fraction_high")]
+        return (*out, _category_names(ds, cat, out[0].shape[-1]))
+    if "regime" not in ds or "member" not in ds["regime"].dims:
+        raise ValueError("no regime_fraction and no per-member regime in this dataset: not an ensemble sweep")
+    flags = _flags(ds["regime"], _DEFAULT_REGIMES)
+    codes = _codes(ds["regime"].transpose(*axes, "member"))
+    n_cat = max(flags) + 1
+    valid = (codes >= 0) & (codes < n_cat) & (codes != _code_of(flags, "diverged"))
+    frac, low, high, _ = fractions(np.where(valid, codes, 0), n_cat, axis=-1, valid=valid)
+    return frac, low, high, [flags.get(i, f"regime {i}") for i in range(n_cat)]
+
+
+def _category_names(ds, dim: str, n: int) -> list[str]:
+    """Regime names along a fraction's category dimension: a string coordinate on it, else the flags."""
+    for c in ds.coords:
+        if ds[c].dims == (dim,) and np.asarray(ds[c].values).dtype.kind in "OUS":
+            return [str(v) for v in ds[c].values]
+    if dim in ds.coords and np.asarray(ds[dim].values).dtype.kind in "iu":
+        flags = _flags(ds["regime"], _DEFAULT_REGIMES) if "regime" in ds.data_vars else dict(enumerate(_DEFAULT_REGIMES))
+        return [flags.get(int(v), f"regime {int(v)}") for v in ds[dim].values]
+    return list(_DEFAULT_REGIMES + ("transient", "intermittent"))[:n]
+
+
+def _code_of(flags: dict[int, str], name: str) -> int:
+    return next((c for c, n in flags.items() if n == name), -99)
+
+
+def fraction_plot(ds, what: str = "regime", ax=None) -> Figure:
+    """Fractions of the ensemble versus the sweep's one axis: stacked areas above, each share with its
+    Wilson 95 % band below.
+
+    Arguments:
+        ds: a 1-D ensemble sweep (``regime_fraction`` or per-member ``regime``; ``attractor_fraction``).
+        what: "regime" (shares of the regimes) or "attractor" (shares of the identified attractors).
+        ax: unused unless given as a pair ``(top, bottom)`` of axes to draw into.
+    """
+    axes = _require_axes(ds, 1, "fraction_plot")
+    x = np.asarray(ds[axes[0]].values, float)
+    if what == "regime":
+        frac, low, high, names = _regime_fractions(ds)
+        colours = [_regime_colour(n, i) for i, n in enumerate(names)]
+        labels = [_regime_label(n) for n in names]
+    elif what == "attractor":
+        if "attractor_fraction" not in ds:
+            raise ValueError("fraction_plot(what='attractor') needs an 'attractor_fraction' variable")
+        frac, low, high = (np.asarray(ds[v].transpose(axes[0], "attractor_id").values, float)
+                           for v in ("attractor_fraction", "attractor_fraction_low", "attractor_fraction_high"))
+        ids = [int(v) for v in ds["attractor_id"].values] if "attractor_id" in ds.coords else list(range(frac.shape[1]))
+        reg = _flags(ds["attractor_regime"], _DEFAULT_REGIMES) if "attractor_regime" in ds else {}
+        codes = (np.asarray(ds["attractor_regime"].values).astype(int).tolist() if "attractor_regime" in ds
+                 else [None] * len(ids))
+        labels = [f"#{i}" + (f" ({_regime_label(reg.get(c, str(c)))})" if c is not None else "")
+                  for i, c in zip(ids, codes)]
+        colours = [_ATTRACTOR_COLOURS[i % len(_ATTRACTOR_COLOURS)] for i in range(len(ids))]
+        names = labels
+    else:
+        raise ValueError(f"what must be 'regime' or 'attractor', got {what!r}")
+    present = [i for i in range(frac.shape[1]) if np.nanmax(np.nan_to_num(frac[:, i], nan=0.0)) > 0]
+    if ax is None:
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(8.6, 6.4), sharex=True, layout="constrained",
+                                          height_ratios=(1.2, 1.0))
+    else:
+        top, bottom = ax
+        fig = top.figure
+    f0 = np.nan_to_num(frac[:, present], nan=0.0)
+    top.stackplot(x, f0.T, colors=[colours[i] for i in present], labels=[labels[i] for i in present],
+                  edgecolor="white", linewidth=0.4)
+    top.set_ylim(0, 1)
+    top.set_ylabel("share of the members")
+    if x.size <= 60:
+        top.plot(x, np.full(x.shape, 1.0), linestyle="none", marker="v", markersize=3, color="k", clip_on=False)
+    for i in present:
+        bottom.fill_between(x, low[:, i], high[:, i], color=colours[i], alpha=0.25, linewidth=0)
+        bottom.plot(x, frac[:, i], color=colours[i], marker="o" if x.size <= 60 else None, markersize=2.5,
+                    linewidth=1.2)
+    bottom.axhline(0.5, color="0.4", linewidth=0.6, linestyle=":")
+    bottom.set_ylim(-0.02, 1.02)
+    bottom.set_ylabel("share, with its Wilson 95 % interval")
+    bottom.set_xlabel(_coord_label(ds, axes[0]))
+    m = ds.sizes.get("member")
+    top.set_title(_title(ds, f"{'Regime' if what == 'regime' else 'Attractor'} fractions"
+                         + (f" over {m} members" if m else "")))
+    handles = [Patch(facecolor=colours[i], edgecolor="0.3", linewidth=0.5, label=labels[i]) for i in present]
+    handles.append(Line2D([], [], color="0.4", linewidth=0.6, linestyle=":", label="1/2: the verdict threshold"))
+    _legend(top, handles, "regime" if what == "regime" else "attractor")
+    return fig
+
+
+def fraction_map(ds, regime: str = "chaotic", ax=None) -> Figure:
+    """Map of the share of members in ``regime`` (2-D ensemble sweep); a dot marks each cell whose
+    Wilson 95 % interval contains 1/2 (the report's "mixed")."""
+    axes = _require_axes(ds, 2, "fraction_map")
+    frac, low, high, names = _regime_fractions(ds)
+    if regime not in names:
+        raise ValueError(f"no regime {regime!r} among {names}")
+    i = names.index(regime)
+    p, lo, hi = frac[..., i], low[..., i], high[..., i]
+    fig, ax = _new_figure(ax, (8.6, 6.0))
+    xv, yv = ds[axes[0]].values, ds[axes[1]].values
+    xe, ye = _edges(xv), _edges(yv)
+    cmap = plt.get_cmap("Reds").with_extremes(bad=NOT_COMPUTED_COLOUR)
+    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(p).T, cmap=cmap, vmin=0.0, vmax=1.0, shading="flat",
+                         rasterized=True)
+    fig.colorbar(mesh, ax=ax, label=f"share of members {_regime_label(regime)}")
+    mixed = np.isfinite(p) & (lo <= 0.5) & (hi >= 0.5)
+    handles = []
+    if mixed.any():
+        gx, gy = np.meshgrid(xv, yv, indexing="ij")
+        ax.plot(gx[mixed], gy[mixed], linestyle="none", marker="o", markersize=3, markerfacecolor="white",
+                markeredgecolor="k", markeredgewidth=0.6)
+        handles.append(Line2D([], [], linestyle="none", marker="o", markersize=3, markerfacecolor="white",
+                              markeredgecolor="k", label="95 % interval contains 1/2"))
+    ax.set_xlim(xe.min(), xe.max())
+    ax.set_ylim(ye.min(), ye.max())
+    ax.set_xlabel(_coord_label(ds, axes[0]))
+    ax.set_ylabel(_coord_label(ds, axes[1]))
+    m = ds.sizes.get("member")
+    ax.set_title(_title(ds, f"Share {_regime_label(regime)}" + (f" over {m} members" if m else "")))
+    if handles:
+        _legend(ax, handles)
+    return fig
+
+
+def n_attractors_map(ds, ax=None) -> Figure:
+    """Map of the number of distinct attractors the members of each point reached (``n_attractors``)."""
+    if "n_attractors" not in ds:
+        raise ValueError("n_attractors_map needs an 'n_attractors' variable")
+    axes = _require_axes(ds, 2, "n_attractors_map")
+    n = np.asarray(ds["n_attractors"].transpose(*axes).values, float)
+    n = np.where(n < 0, np.nan, n)
+    top = int(np.nanmax(n)) if np.isfinite(n).any() else 1
+    fig, ax = _new_figure(ax, (8.6, 6.0))
+    xe, ye = _edges(ds[axes[0]].values), _edges(ds[axes[1]].values)
+    cmap = plt.get_cmap("viridis", top + 1).with_extremes(bad=NOT_COMPUTED_COLOUR)
+    norm = BoundaryNorm(np.arange(top + 2) - 0.5, top + 1)
+    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(n).T, cmap=cmap, norm=norm, shading="flat", rasterized=True)
+    cb = fig.colorbar(mesh, ax=ax, label="attractors found")
+    cb.set_ticks(np.arange(top + 1))
+    ax.set_xlabel(_coord_label(ds, axes[0]))
+    ax.set_ylabel(_coord_label(ds, axes[1]))
+    m = ds.sizes.get("member")
+    ax.set_title(_title(ds, "Number of attractors" + (f" ({m} members per point)" if m else "")))
+    return fig
+
+
+def _ensemble_jobs(ds, axes: list[str], suffix: str) -> list[tuple[str, Any]]:
+    """The figures of an ensemble sweep (a ``member`` dimension)."""
+    jobs = []
+    one = ds.isel(member=0)  # one orbit per point, as a plain sweep would show it
+    if len(axes) == 1:
+        jobs.append(("fractions", lambda: fraction_plot(ds)))
+        if "attractor_fraction" in ds:
+            jobs.append(("attractor_fractions", lambda: fraction_plot(ds, "attractor")))
+        if "lyapunov" in ds:
+            jobs.append(("spectrum_member0", lambda: spectrum_plot(
+                one, exponents=[e for e in (1, 2) if e in ds["exponent"].values.tolist()])))
+    elif len(axes) == 2:
+        jobs.append((f"chaotic_fraction_map{suffix}", lambda: fraction_map(ds)))
+        if "n_attractors" in ds:
+            jobs.append((f"n_attractors_map{suffix}", lambda: n_attractors_map(ds)))
+        if "regime" in ds:
+            jobs.append((f"regime_map_member0{suffix}", lambda: regime_map(one)))
+    return jobs
+
+
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "run"
 
@@ -713,6 +891,8 @@ def _jobs(ds) -> list[tuple[str, Any]]:
         ds = ds.isel({axes[2]: i})
         suffix = f"_{_safe(axes[2])}{i}"
         axes = axes[:2]
+    if "member" in ds.dims:
+        return _ensemble_jobs(ds, axes, suffix)
     jobs = []
     if len(axes) == 1:
         if "lyapunov" in ds:

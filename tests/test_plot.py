@@ -302,3 +302,100 @@ def test_into_callers_axes_and_three_axes(tmp_path):
     assert names(plot.plot_file(three)) == ["three_lyapunov_map_I_z2.png", "three_regime_map_I_z2.png"]
     with pytest.raises(ValueError, match=r"isel\(I_z=0\)"):
         plot.regime_map(hj.load(three))
+
+
+# --- ensembles: fractions with Wilson bounds, maps of the chaotic share and of n_attractors ---------
+
+
+def ensemble_dataset(axes, counts, members=16, fraction_var=True):
+    """An xarray ensemble sweep: per point ``counts`` = {regime code: members}, the rest sink; per-member
+    ``regime`` (*axes, member) and, with ``fraction_var``, ``regime_fraction`` over a named category axis."""
+    import xarray as xr
+
+    from helijax._stats import fractions
+
+    shape = tuple(len(v) for _, v in axes)
+    reg = np.zeros((*shape, members), np.int8)
+    for idx in np.ndindex(shape):
+        k = 0
+        for code, n in counts(idx).items():
+            reg[idx][k:k + n] = code
+            k += n
+    dims = [n for n, _ in axes]
+    ds = xr.Dataset({"regime": ((*dims, "member"), reg, {"flag_values": list(range(9)),
+                                                          "flag_meanings": REGIMES + " transient intermittent"})},
+                    coords={**{n: (n, np.asarray(v, float), {"units": "kg m^2"}) for n, v in axes},
+                            "member": np.arange(members)}, attrs={"sweep_name": "ens"})
+    if fraction_var:
+        valid = reg != 5
+        f, lo, hi, _ = fractions(np.where(valid, reg, 0), 9, axis=-1, valid=valid)
+        names = (REGIMES + " transient intermittent").split()
+        for name, v in (("regime_fraction", f), ("regime_fraction_low", lo), ("regime_fraction_high", hi)):
+            ds[name] = ((*dims, "regime_class"), v)
+        ds = ds.assign_coords(regime_name=("regime_class", names))
+    return ds
+
+
+def test_fraction_plot_stacks_the_shares_and_draws_wilson_bands():
+    x = np.linspace(0.22, 0.25, 5)
+    # chaotic 16, 12, 8, 4, 0 of 16; at the second point 4 more members diverged (left out).
+    ds = ensemble_dataset([("I_z", x)], lambda i: {3: 16 - 4 * i[0]} if i[0] != 1 else {3: 12, 5: 4})
+    for d in (ds, ds.drop_vars(["regime_fraction", "regime_fraction_low", "regime_fraction_high"])):
+        fig = plot.fraction_plot(d)
+        try:
+            top, bottom = fig.axes[:2]
+            polys = [c for c in top.collections if c.get_paths()]
+            assert len(polys) == 2  # chaotic and sink: the regimes present
+            # The stack's upper edge is 1 everywhere: the shares of the counted members sum to one.
+            ymax = max(p.get_paths()[0].vertices[:, 1].max() for p in polys)
+            assert ymax == pytest.approx(1.0)
+            lines = {tuple(np.round(ln.get_ydata(), 6)) for ln in bottom.lines if len(ln.get_ydata()) == 5}
+            assert (1.0, 1.0, 0.5, 0.25, 0.0) in lines  # 12 of 12 counted members chaotic at the second point
+            bands = [c for c in bottom.collections if c.get_paths()]
+            from helijax._stats import wilson
+
+            lo, hi = wilson(8, 16)
+            ys = np.concatenate([b.get_paths()[0].vertices for b in bands])
+            at = ys[np.isclose(ys[:, 0], x[2])][:, 1]
+            assert np.any(np.isclose(at, lo)) and np.any(np.isclose(at, hi))
+        finally:
+            plt.close(fig)
+
+
+def test_fraction_map_marks_the_cells_whose_interval_holds_one_half():
+    iy, iz = np.linspace(0.2, 0.3, 4), np.linspace(0.2, 0.3, 3)
+    chaotic = np.array([[16, 8, 0], [12, 9, 7], [1, 16, 15], [0, 0, 3]])
+    ds = ensemble_dataset([("I_y", iy), ("I_z", iz)], lambda i: {3: int(chaotic[i])})
+    fig = plot.fraction_map(ds)
+    try:
+        mesh = fig.axes[0].collections[0]
+        assert np.allclose(np.asarray(mesh.get_array()).reshape(3, 4), (chaotic / 16).T)
+        from helijax._stats import wilson
+
+        lo, hi = wilson(chaotic, 16)
+        dots = [ln for ln in fig.axes[0].lines if ln.get_marker() == "o"][0]
+        assert len(dots.get_xdata()) == int(np.sum((lo <= 0.5) & (hi >= 0.5))) == 3  # 8, 9, 7 of 16 (12 of 16: [0.505, 0.898])
+    finally:
+        plt.close(fig)
+    with pytest.raises(ValueError, match="no regime 'torus'"):
+        plot.fraction_map(ds, "torus")
+
+
+def test_n_attractors_map_and_the_ensemble_jobs():
+    iy, iz = np.linspace(0.2, 0.3, 3), np.linspace(0.2, 0.3, 2)
+    ds = ensemble_dataset([("I_y", iy), ("I_z", iz)], lambda i: {3: 8})
+    ds["n_attractors"] = (("I_y", "I_z"), np.array([[1, 2], [3, 1], [-1, 2]], np.int16))
+    fig = plot.n_attractors_map(ds)
+    try:
+        cb = fig.axes[1]
+        assert [t for t in cb.get_yticks()] == [0, 1, 2, 3]
+        arr = np.ma.asarray(fig.axes[0].collections[0].get_array()).reshape(2, 3)  # (I_z, I_y)
+        assert arr.mask[0, 2] and not arr.mask.ravel()[[0, 1, 3, 4, 5]].any()  # -1 at (0.3, 0.2): not computed
+    finally:
+        plt.close(fig)
+    names = [s for s, _ in plot._jobs(ds)]
+    assert names == ["chaotic_fraction_map", "n_attractors_map", "regime_map_member0"]
+    one = ensemble_dataset([("I_z", iy)], lambda i: {3: 8})
+    assert [s for s, _ in plot._jobs(one)] == ["fractions"]
+    with pytest.raises(ValueError, match="needs a 1-D sweep"):
+        plot.fraction_plot(ds)
