@@ -33,6 +33,8 @@ from ._regimes import Regime, zero_band
 from ._store import load
 from ._errors import SweepError
 from ._scripts import load_sweep_script, run_spec
+from . import _fraction_report as FR
+from . import _verdicts as V
 
 #: Per-figure jobs: sweep script, resolution in quick mode (None: the script's default = full).
 JOBS: tuple[tuple[str, int | None], ...] = (
@@ -46,6 +48,11 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig6d_points.py", 20001),
     ("fig7_control.py", 20001),
     ("fig7_switch_on.py", 8),
+    # Ensembles (issue 10): the window, region and control claims as probabilities.
+    ("fig6a_fractions.py", 13),
+    ("fig6b_fractions.py", 8),
+    ("fig6c_fractions.py", 8),
+    ("fig7_control_probability.py", 4),
 )
 #: Measured cost of a point-step of the native backend on this machine class
 #: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
@@ -72,7 +79,7 @@ class Row:
     paper: str
     helijax: str
     settings: str
-    verdict: str  # "agrees" | "differs"
+    verdict: str  # "agrees" | "differs" | "mixed" (an ensemble's interval straddles the threshold) | "unresolved"
     reason: str = ""
 
 
@@ -307,6 +314,8 @@ def sweep_settings(ds) -> str:
     c = file_config(ds)
     n = [len(c["axes"][a]) for a in c["axis_order"]]
     grid = f"{n[0]} points" if len(n) == 1 else "x".join(map(str, n)) + " grid"
+    if c.get("ensemble"):
+        grid += f" x {FR.ensemble_text(ds)}"
     return (f"{grid}, RK4 dt={c['dt']:g}, {c['t_transient']:g} s transient, {c['t_measure']:g} s measured, "
             f"{c['n_blocks']} blocks{_backend_note(c)}")
 
@@ -418,11 +427,17 @@ def shorten(spec):
     if isinstance(spec, RunsSpec):
         return dataclasses.replace(spec, t1=10.0, n_save=201,
                                    lyapunov=Benettin(dt=1e-3, t_transient=2.0, t_measure=4.0))
-    return dataclasses.replace(spec, dt=1e-3, t_transient=2.0, t_measure=4.0)
+    ens = getattr(spec, "ensemble", None)
+    ens = None if ens is None else dataclasses.replace(ens, n=min(ens.n, SMOKE_MEMBERS))
+    return dataclasses.replace(spec, dt=1e-3, t_transient=2.0, t_measure=4.0,
+                               **({"ensemble": ens} if ens is not None else {}))
 
 
 SMOKE_RESOLUTION = {"fig4_basin.py": 3, "fig6a_Iz.py": 4, "fig6b_Iy.py": 4, "fig6c_inertia_map.py": 3,
-                    "fig7_switch_on.py": 2}
+                    "fig7_switch_on.py": 2, "fig6a_fractions.py": 3, "fig6b_fractions.py": 2,
+                    "fig6c_fractions.py": 2, "fig7_control_probability.py": 2}
+#: Members of an ensemble in smoke mode.
+SMOKE_MEMBERS = 4
 
 
 def _run_jobs(ctx: Context, specs: dict[str, Any]) -> dict[str, str]:
@@ -618,14 +633,28 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         ds = load(paths[key])
         x = ds[label].values
         sets = sweep_settings(ds)
+        fkey = key.split("_")[0] + "_fractions"
+        fr = load(paths[fkey]) if fkey in paths else None
+        if fr is not None:
+            fx, (codes, valid), fsets = fr[label].values, FR.outcomes(fr), sweep_settings(fr)
         for printed, names, claim in claim_sets:
-            rows.append(interval_row(claim, printed, x, ds.regime.values, names, sets))
+            if fr is not None and V.inside(fx, [printed]).any():  # the ensemble covers it: a probability
+                rows.append(FR.window_row(Row, claim, printed, fx, codes, valid,
+                                          [R[n.upper()] for n in sorted(names)], fsets, label))
+            else:  # one orbit per point, where no ensemble grid point lies in the window
+                rows.append(interval_row(claim, printed, x, ds.regime.values, names, sets))
         rows.append(stable_claim_row(f"{label} outside those intervals (Sect. 4)", x, ds.regime.values,
                                      ds.omega_growth.values, [c[0] for c in claim_sets], sets))
+        if fr is not None:
+            rows.append(FR.outside_row(Row, f"{label} outside those intervals, near them (Sect. 4; ensembles)",
+                                       fx, codes, valid, [c[0] for c in claim_sets], fsets))
         iv = regime_intervals(x, ds.regime.values)
         ctx.sections.append((f"Fig. 6{'a' if label == 'I_z' else 'b'}: spectrum versus {label}",
-                             "Regime intervals: " + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv),
-                             _plots(ctx, paths[key])))
+                             "Regime intervals (one orbit per point): "
+                             + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv)
+                             + ("" if fr is None else f". With ensembles ({FR.ensemble_text(fr)}): the share of "
+                                "each regime per point, with its Wilson 95 % band."),
+                             _plots(ctx, paths[key]) + ([] if fr is None else _plots(ctx, paths[fkey]))))
 
     # Fig. 6c/6d.
     mp = load(paths["fig6c_inertia_map"])
@@ -639,7 +668,19 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                     "differs" if n_unb > 0 else "agrees",
                     f"{100 * n_unb:.0f}% of the map is an unbounded yaw spin-up, a regime the paper does not name "
                     "(its L1 is ~0 or slightly negative)" if n_unb > 0 else ""))
+    fm = load(paths["fig6c_fractions"]) if "fig6c_fractions" in paths else None
+    if fm is not None:
+        codes, valid = FR.outcomes(fm)
+        fsets = sweep_settings(fm)
+        rows.append(FR.region_row(Row, "Fig. 6c map (ensembles): orbits end in the paper's regimes",
+                                  "chaotic, periodic/quasi-periodic or stable everywhere", codes, valid,
+                                  FR.PAPER_REGIMES, fsets))
     for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
+        if fm is not None:
+            rows.append(FR.cell_row(Row, f"Fig. 6c map at ({iy}, {iz}) (ensembles)", claim,
+                                    (fm.I_y.values, fm.I_z.values), (iy, iz), codes, valid, [R[claim.upper()]],
+                                    fsets))
+            continue
         i = int(np.argmin(np.abs(mp.I_y.values - iy)))
         j = int(np.argmin(np.abs(mp.I_z.values - iz)))
         code = int(reg[i, j])
@@ -649,8 +690,13 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                         "the map's settings", "agrees" if got == claim else "differs",
                         "" if got == claim else "see the Fig. 6d row at the exact point"))
     ctx.sections.append(("Fig. 6c: the (I_y, I_z) map at I_x = 0.29",
-                         "Share of the map: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items()),
-                         _plots(ctx, paths["fig6c_inertia_map"])))
+                         "Share of the map (one orbit per point): "
+                         + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items())
+                         + ("" if fm is None else f". With ensembles ({FR.ensemble_text(fm)}): the chaotic share "
+                            "per cell (dots: cells whose 95 % interval contains 1/2) and, where the file has it, "
+                            "the number of attractors found."),
+                         _plots(ctx, paths["fig6c_inertia_map"])
+                         + ([] if fm is None else _plots(ctx, paths["fig6c_fractions"]))))
     from ._bifurcation_report import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
     add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row)
@@ -699,25 +745,45 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     labels = sw.equilibrium.attrs.get("flag_meanings", "").split()[1:]
     states = json.loads(sw.attrs.get("equilibrium_states_json", "{}"))
     e3_label = min(states, key=lambda k: np.linalg.norm(np.asarray(states[k]) - E3)) if states else None
+    switch_text = []  # one orbit per switch-on time: described, not judged (the outcome flips with rounding)
     for ki, kval in enumerate(sw.k.values):
         reg = sw.regime.values[ki]
         att = sw.equilibrium.values[ki]
         parts = [f"{R(c).name.lower()} {np.sum(reg == c)}" for c in np.unique(reg)]
-        extra = ""
-        if e3_label is not None:
-            extra = f"; reach E3: {int(np.sum(att == labels.index(e3_label)))}/{len(att)}"
-        claim = paper.CONTROL_K7 if kval == 7 else paper.CONTROL_K18
-        if kval == 7:
-            ok = np.all(reg == R.PERIODIC)
-        else:
-            ok = e3_label is not None and np.all(att == labels.index(e3_label))
-        rows.append(Row(f"control k = {kval:g}: outcome over t_on in [200, 210] s", f"{claim} (single run)",
-                        ", ".join(parts) + extra + f" of {len(reg)}", f"sweep over switch-on time: {sweep_settings(sw)}",
-                        "agrees" if ok else "differs",
-                        "" if ok else "the outcome depends on the chaotic state at switch-on: not a property of k"))
+        extra = f"; reach E3: {int(np.sum(att == labels.index(e3_label)))}" if e3_label is not None else ""
+        switch_text.append(f"k = {kval:g}: " + ", ".join(parts) + extra + f" of {len(reg)}")
+    prob_text = []
+    if "fig7_control_probability" in paths:
+        cp = load(paths["fig7_control_probability"])
+        codes, valid = FR.outcomes(cp)
+        idx, names = FR.equilibrium_hits(cp)
+        cstates = json.loads(cp.attrs.get("equilibrium_states_json", "{}"))
+        ks = [float(k) for k in cp.k.values]
+        n_t = cp.sizes["t_on"]
+        csets = f"over t_on in [{cp.t_on.values.min():g}, {cp.t_on.values.max():g}] s: {sweep_settings(cp)}"
+        for kval, claim in ((7.0, paper.CONTROL_K7), (18.0, paper.CONTROL_K18)):
+            if kval not in ks:
+                continue
+            ki = ks.index(kval)
+            if claim == "E3":
+                own = [n for n in cstates if n.startswith(f"k{kval:g}_")]
+                near = min(own, key=lambda n: np.linalg.norm(np.asarray(cstates[n]) - E3)) if own else None
+                hit = (idx[ki] == names[near]) if near is not None and np.linalg.norm(
+                    np.asarray(cstates[near]) - E3) < 1e-3 else np.zeros(idx[ki].shape, bool)
+            else:
+                hit = codes[ki] == R[claim.upper()]
+            rows.append(FR.control_row(Row, f"control k = {kval:g}: P({claim}) over switch-on times and members",
+                                       f"{claim} (single run)", hit, valid[ki], csets, n_t))
+        prob_text = FR.outcome_table(cp, codes, valid)
     ctx.sections.append(("Fig. 7: the single tanh feedback of Eq. 19",
-                         "Trajectories with the control switched on at 200 s, and the outcome over switch-on times.",
-                         _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])))
+                         "Trajectories with the control switched on at 200 s, and the outcome over switch-on times "
+                         "(one orbit each: " + "; ".join(switch_text) + ")."
+                         + ("" if not prob_text else " The chance of each outcome (a known stable equilibrium "
+                            "reached, else the regime), over switch-on times and members, with 95 % intervals: "
+                            + "; ".join(prob_text) + "."),
+                         _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])
+                         + ([] if "fig7_control_probability" not in paths
+                            else _plots(ctx, paths["fig7_control_probability"]))))
 
 
 def render(ctx: Context) -> str:
@@ -726,6 +792,7 @@ def render(ctx: Context) -> str:
     prov = provenance()
     n_ok = sum(r.verdict == "agrees" for r in ctx.rows)
     n_un = sum(r.verdict == "unresolved" for r in ctx.rows)
+    n_mx = sum(r.verdict == "mixed" for r in ctx.rows)
     lines = [
         "# helijax reproduction report",
         "",
@@ -734,10 +801,13 @@ def render(ctx: Context) -> str:
         f"{prov['device_count']} {prov['device_kind']} device(s). helijax {prov['helijax_version']} "
         f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s.",
         "",
-        f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un} differ"
+        f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un - n_mx} differ"
+        + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold)" if n_mx else "")
         + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run; "
-        "uncertainties are one standard error (block means, see README). A verdict is a rule applied to these "
-        "numbers (see helijax/_report.py), never a judgement made to match the paper.",
+        "uncertainties are one standard error (block means, see README); p [low, high] is a probability over an "
+        "ensemble of M initial states with its Wilson 95 % interval. A verdict is a rule applied to these "
+        "numbers (see helijax/_report.py and helijax/_verdicts.py; README, \"Verdict rules\"), never a judgement "
+        "made to match the paper.",
         "",
         "| claim | paper | helijax | settings | verdict | reason |",
         "|---|---|---|---|---|---|",

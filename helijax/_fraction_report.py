@@ -1,0 +1,158 @@
+"""The report's rows on windows, regions and control outcomes, from ensembles of initial states.
+
+Each claim becomes a probability over the members of the grid points it is
+about, with its Wilson 95 % interval and a verdict by the rules of
+:mod:`helijax._verdicts` (three-way against theta = 1/2). A member's outcome
+is its ``settled_regime`` where the file has one (the regime after the
+settle time: where the orbit ends up, not its transient), else its
+``regime``. Members that diverged numerically, or were not computed, are
+left out of M; undetermined ones count in M as not doing the claimed thing.
+Every setting printed is read from the file's stored config.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from . import _verdicts as V
+from ._regimes import Regime as R
+
+#: The regimes the paper names in Fig. 6c (its colours): the rest (unbounded, ...) it does not.
+PAPER_REGIMES = (R.SINK, R.PERIODIC, R.QUASI_PERIODIC, R.CHAOTIC)
+
+
+def outcomes(ds) -> tuple[np.ndarray, np.ndarray]:
+    """Per (*grid, member): the Regime code of each member's outcome, and whether it counts (see module)."""
+    var = "settled_regime" if "settled_regime" in ds else "regime"
+    if "member" not in ds[var].dims:
+        raise ValueError(f"{var} has no member dimension: not an ensemble sweep")
+    v = np.asarray(ds[var].transpose(..., "member").values)
+    codes = np.where(np.isfinite(v), v, -1).astype(np.int64) if v.dtype.kind == "f" else v.astype(np.int64)
+    return codes, (codes >= 0) & (codes != R.DIVERGED)
+
+
+def ensemble_text(ds) -> str:
+    """The ensemble of a file, from its config: e.g. "32 members within 0.001 of the origin, seed 0"."""
+    c = json.loads(ds.attrs["config_json"])
+    e = c.get("ensemble")
+    if not e:
+        return "one orbit per point"
+    if e.get("lo") is not None:
+        return f"{e['n']} members in the box {e['lo']}..{e['hi']} ({e['sampler']}), seed {e['seed']}"
+    centre = e.get("around") or c.get("y0")
+    at = "the origin" if centre is not None and not any(centre) else f"{list(centre)}"
+    return f"{e['n']} members within {e['scale']:g} of {at}, seed {e['seed']}"
+
+
+def _names(codes: Iterable[int]) -> str:
+    return "/".join(R(int(c)).name.lower() for c in codes)
+
+
+def _shares(codes: np.ndarray, valid: np.ndarray, top: int = 3) -> str:
+    """The most frequent outcomes over every counted member, each with its interval."""
+    n = int(valid.sum())
+    if n == 0:
+        return "no member counted"
+    found = np.unique(codes[valid])
+    counts = sorted(((int(np.sum(valid & (codes == c))), int(c)) for c in found), reverse=True)[:top]
+    parts = []
+    for cnt, c in counts:
+        v = V.share_verdict(cnt, n)
+        parts.append(f"{R(c).name.lower()} {v.p:.2f} [{v.low:.2f}, {v.high:.2f}]")
+    return ", ".join(parts)
+
+
+def window_row(Row: Callable[..., Any], claim: str, printed: tuple[float, float], x, codes, valid,
+               claimed: Sequence[int], settings: str, axis: str):
+    """A claimed window of a 1-D ensemble sweep: inside it, the claimed regimes are the majority outcome.
+
+    The members of every grid point inside ``printed`` are pooled; the helijax
+    column gives p [low, high], M, the per-point verdicts, and the span of the
+    points where the claimed regimes are the majority on their own.
+    """
+    x = np.asarray(x, float)
+    lo, hi = printed
+    m = V.inside(x, [printed])
+    if not m.any():
+        return Row(claim, f"[{lo}, {hi}]", "no grid point inside", settings, V.UNRESOLVED,
+                   "the ensemble grid has no point in this interval")
+    hit = np.isin(codes, list(claimed))
+    pv = V.pooled_verdict(hit[m], valid[m])
+    ext = V.dominant_extent(x, [v.verdict for v in V.point_verdicts(hit, valid)])
+    where = (f"{_names(claimed)} the majority at {axis} in [{ext[0]:.4f}, {ext[1]:.4f}] of the grid"
+             if ext else f"{_names(claimed)} the majority at no grid point")
+    return Row(claim, f"[{lo}, {hi}]: {_names(claimed)}", f"{pv.text()}; {where}",
+               settings, pv.pooled.verdict,
+               f"{pv.pooled.rule()}; inside, the members end {_shares(codes[m], valid[m])}")
+
+
+def outside_row(Row: Callable[..., Any], claim: str, x, codes, valid, excluded: Sequence[tuple[float, float]],
+                settings: str, claimed: Sequence[int] = (R.SINK,)):
+    """The paper's "outside those windows, L1 < 0: a sink": sinks the majority over the points outside."""
+    out = ~V.inside(x, excluded)
+    if not out.any():
+        return Row(claim, "L1 < 0: sink (stable)", "no grid point outside the windows", settings, V.UNRESOLVED,
+                   "the ensemble grid lies inside the windows")
+    hit = np.isin(codes, list(claimed))
+    pv = V.pooled_verdict(hit[out], valid[out])
+    return Row(claim, "L1 < 0: sink (stable)", pv.text(), settings, pv.pooled.verdict,
+               f"{pv.pooled.rule()}; outside, the members end {_shares(codes[out], valid[out])}")
+
+
+def region_row(Row: Callable[..., Any], claim: str, paper: str, codes, valid, claimed: Sequence[int],
+               settings: str):
+    """A claim about a whole map: every cell's members pooled."""
+    hit = np.isin(codes, list(claimed)).reshape(-1, codes.shape[-1])
+    pv = V.pooled_verdict(hit, valid.reshape(hit.shape))
+    return Row(claim, paper, f"{pv.text()}; the members end {_shares(codes, valid, top=4)}", settings,
+               pv.pooled.verdict, f"{pv.pooled.rule()} (p: the share ending {_names(claimed)})")
+
+
+def cell_row(Row: Callable[..., Any], claim: str, paper: str, coords: tuple[np.ndarray, np.ndarray],
+             point: tuple[float, float], codes, valid, claimed: Sequence[int], settings: str):
+    """A claimed regime at a point of a 2-D map: its nearest cell's members."""
+    i = int(np.argmin(np.abs(np.asarray(coords[0]) - point[0])))
+    j = int(np.argmin(np.abs(np.asarray(coords[1]) - point[1])))
+    hit, ok = np.isin(codes[i, j], list(claimed)), valid[i, j]
+    v = V.share_verdict(int(np.sum(hit & ok)), int(ok.sum()))
+    return Row(claim, paper, f"{v.text()} at the nearest cell ({coords[0][i]:.3f}, {coords[1][j]:.3f}); "
+               f"{_shares(codes[i, j], ok)}", settings, v.verdict, v.rule())
+
+
+def equilibrium_hits(ds) -> tuple[np.ndarray, dict[str, int]]:
+    """The stored known-equilibrium index per (*grid, member) and name -> index (from the flags)."""
+    da = ds["equilibrium"].transpose(..., "member")
+    v = np.asarray(da.values)
+    idx = np.where(np.isfinite(v), v, -1).astype(np.int64) if v.dtype.kind == "f" else v.astype(np.int64)
+    meanings = str(da.attrs.get("flag_meanings", "")).split()
+    values = np.atleast_1d(np.asarray(da.attrs.get("flag_values", list(range(-1, len(meanings) - 1))))).tolist()
+    return idx, {m: int(c) for c, m in zip(values, meanings) if int(c) >= 0}
+
+
+def control_row(Row: Callable[..., Any], claim: str, paper: str, hit_k, valid_k, settings: str, n_t_on: int):
+    """A claimed outcome of the control at one gain, over switch-on times (rows) and members (columns)."""
+    pv = V.pooled_verdict(hit_k, valid_k)
+    return Row(claim, paper, pv.text().replace(" points", " switch-on times").replace(" point ", " switch-on time "),
+               settings, pv.pooled.verdict, pv.pooled.rule())
+
+
+def outcome_table(ds, codes, valid) -> list[str]:
+    """Per gain k: the share of every outcome (a known equilibrium reached, else the regime), with intervals."""
+    idx, names = equilibrium_hits(ds) if "equilibrium" in ds else (np.full(codes.shape, -1), {})
+    inv = {c: n for n, c in names.items()}
+    label = np.where(idx >= 0, idx + 100, codes)  # equilibria and regimes in one code space
+    lines = []
+    for ki, k in enumerate(np.asarray(ds["k"].values)):
+        lab, ok = label[ki], valid[ki]
+        n = int(ok.sum())
+        parts = []
+        for c in np.unique(lab[ok]):
+            v = V.share_verdict(int(np.sum(ok & (lab == c))), n)
+            name = inv[int(c) - 100] if c >= 100 else R(int(c)).name.lower()
+            parts.append(f"{name} {v.p:.2f} [{v.low:.2f}, {v.high:.2f}]")
+        lines.append(f"k = {k:g} (M = {n}): " + (", ".join(parts) if parts else "no member counted"))
+    return lines

@@ -1,0 +1,37 @@
+"""Fig. 6c as probabilities: a coarse (I_y, I_z) map over [0.01, 1]^2 (I_x = 0.29) with an ensemble per cell.
+
+Each cell runs 16 members within 1e-3 of the origin (seed 0) with the
+settings of sweeps/fig6c_inertia_map.py: the regime shares per cell (the
+chaotic share is the map helijax plot draws), the number of attractors the
+members found, and the shares of the paper's regions. 16 members, not 32,
+keep a map affordable; a cell's interval is then about +-0.2 wide.
+
+    python sweeps/fig6c_fractions.py --out fig6c_fractions.h5 [--resolution N] [--resume]
+"""
+
+import helijax as hj
+from helijax._paper import FIG6_IX
+
+DEFAULT_RESOLUTION = 24
+MEMBERS = 16
+
+
+def build(resolution: int | None = None) -> hj.SweepSpec:
+    """Fig. 6c: regime fractions on a coarse (I_y, I_z) map."""
+    n = resolution or DEFAULT_RESOLUTION
+    return hj.SweepSpec(
+        name="fig6c_fractions",
+        description=__doc__,
+        axes=(hj.Axis.linspace("I_y", 0.01, 1.0, n), hj.Axis.linspace("I_z", 0.01, 1.0, n)),
+        params={"I_x": FIG6_IX},
+        y0=(0.0, 0.0, 0.0, 0.0, 0.0),
+        ensemble=hj.Ensemble(n=MEMBERS, scale=1e-3, seed=0),
+        k=3,
+        dt=2e-3,
+        t_transient=500.0,
+        t_measure=500.0,
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(hj.sweep_main(build, script=__file__))
