@@ -635,19 +635,14 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         sets = sweep_settings(ds)
         fkey = key.split("_")[0] + "_fractions"
         fr = load(paths[fkey]) if fkey in paths else None
-        if fr is not None:
-            fx, (codes, valid), fsets = fr[label].values, FR.outcomes(fr), sweep_settings(fr)
+        covered = window_fraction_rows(fr, claim_sets, label) if fr is not None else {}
         for printed, names, claim in claim_sets:
-            if fr is not None and V.inside(fx, [printed]).any():  # the ensemble covers it: a probability
-                rows.append(FR.window_row(Row, claim, printed, fx, codes, valid,
-                                          [R[n.upper()] for n in sorted(names)], fsets, label))
-            else:  # one orbit per point, where no ensemble grid point lies in the window
-                rows.append(interval_row(claim, printed, x, ds.regime.values, names, sets))
+            # One orbit per point only where no ensemble grid point lies in the window.
+            rows.append(covered.get(claim) or interval_row(claim, printed, x, ds.regime.values, names, sets))
         rows.append(stable_claim_row(f"{label} outside those intervals (Sect. 4)", x, ds.regime.values,
                                      ds.omega_growth.values, [c[0] for c in claim_sets], sets))
-        if fr is not None:
-            rows.append(FR.outside_row(Row, f"{label} outside those intervals, near them (Sect. 4; ensembles)",
-                                       fx, codes, valid, [c[0] for c in claim_sets], fsets))
+        if "outside" in covered:
+            rows.append(covered["outside"])
         iv = regime_intervals(x, ds.regime.values)
         ctx.sections.append((f"Fig. 6{'a' if label == 'I_z' else 'b'}: spectrum versus {label}",
                              "Regime intervals (one orbit per point): "
@@ -670,17 +665,10 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                     "(its L1 is ~0 or slightly negative)" if n_unb > 0 else ""))
     fm = load(paths["fig6c_fractions"]) if "fig6c_fractions" in paths else None
     if fm is not None:
-        codes, valid = FR.outcomes(fm)
-        fsets = sweep_settings(fm)
-        rows.append(FR.region_row(Row, "Fig. 6c map (ensembles): orbits end in the paper's regimes",
-                                  "chaotic, periodic/quasi-periodic or stable everywhere", codes, valid,
-                                  FR.PAPER_REGIMES, fsets))
+        rows += map_fraction_rows(fm)
     for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
         if fm is not None:
-            rows.append(FR.cell_row(Row, f"Fig. 6c map at ({iy}, {iz}) (ensembles)", claim,
-                                    (fm.I_y.values, fm.I_z.values), (iy, iz), codes, valid, [R[claim.upper()]],
-                                    fsets))
-            continue
+            continue  # the ensemble map's cell rows replace them
         i = int(np.argmin(np.abs(mp.I_y.values - iy)))
         j = int(np.argmin(np.abs(mp.I_z.values - iz)))
         code = int(reg[i, j])
@@ -755,26 +743,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     prob_text = []
     if "fig7_control_probability" in paths:
         cp = load(paths["fig7_control_probability"])
-        codes, valid = FR.outcomes(cp)
-        idx, names = FR.equilibrium_hits(cp)
-        cstates = json.loads(cp.attrs.get("equilibrium_states_json", "{}"))
-        ks = [float(k) for k in cp.k.values]
-        n_t = cp.sizes["t_on"]
-        csets = f"over t_on in [{cp.t_on.values.min():g}, {cp.t_on.values.max():g}] s: {sweep_settings(cp)}"
-        for kval, claim in ((7.0, paper.CONTROL_K7), (18.0, paper.CONTROL_K18)):
-            if kval not in ks:
-                continue
-            ki = ks.index(kval)
-            if claim == "E3":
-                own = [n for n in cstates if n.startswith(f"k{kval:g}_")]
-                near = min(own, key=lambda n: np.linalg.norm(np.asarray(cstates[n]) - E3)) if own else None
-                hit = (idx[ki] == names[near]) if near is not None and np.linalg.norm(
-                    np.asarray(cstates[near]) - E3) < 1e-3 else np.zeros(idx[ki].shape, bool)
-            else:
-                hit = codes[ki] == R[claim.upper()]
-            rows.append(FR.control_row(Row, f"control k = {kval:g}: P({claim}) over switch-on times and members",
-                                       f"{claim} (single run)", hit, valid[ki], csets, n_t))
-        prob_text = FR.outcome_table(cp, codes, valid)
+        r, prob_text = control_fraction_rows(cp, E3)
+        rows += r
     ctx.sections.append(("Fig. 7: the single tanh feedback of Eq. 19",
                          "Trajectories with the control switched on at 200 s, and the outcome over switch-on times "
                          "(one orbit each: " + "; ".join(switch_text) + ")."
@@ -784,6 +754,61 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])
                          + ([] if "fig7_control_probability" not in paths
                             else _plots(ctx, paths["fig7_control_probability"]))))
+
+
+# --- the ensemble rows (issue 10): windows, regions and control outcomes as probabilities ----------
+
+
+def window_fraction_rows(fr, claim_sets, label: str) -> dict[str, Row]:
+    """Rows of a 1-D ensemble sweep: each claimed window its grid covers (by claim), and "outside" them."""
+    fx, (codes, valid), fsets = fr[label].values, FR.outcomes(fr), sweep_settings(fr)
+    out = {}
+    for printed, names, claim in claim_sets:
+        if V.inside(fx, [printed]).any():
+            out[claim] = FR.window_row(Row, claim, printed, fx, codes, valid, [R[n.upper()] for n in sorted(names)],
+                                       fsets, label)
+    out["outside"] = FR.outside_row(Row, f"{label} outside those intervals, near them (Sect. 4; ensembles)", fx,
+                                    codes, valid, [c[0] for c in claim_sets], fsets)
+    return out
+
+
+def map_fraction_rows(fm) -> list[Row]:
+    """Rows of the ensemble map: the paper's regimes over the whole map, and its four marked points."""
+    codes, valid = FR.outcomes(fm)
+    fsets = sweep_settings(fm)
+    rows = [FR.region_row(Row, "Fig. 6c map (ensembles): orbits end in the paper's regimes",
+                          "chaotic, periodic/quasi-periodic or stable everywhere", codes, valid, FR.PAPER_REGIMES,
+                          fsets)]
+    for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
+        rows.append(FR.cell_row(Row, f"Fig. 6c map at ({iy}, {iz}) (ensembles)", claim,
+                                (fm.I_y.values, fm.I_z.values), (iy, iz), codes, valid, [R[claim.upper()]], fsets))
+    return rows
+
+
+def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
+    """Rows of the control's ensemble sweep (k x t_on x member): P(claimed outcome) at the paper's gains,
+    and the share of every outcome at every gain (for the section's text)."""
+    codes, valid = FR.outcomes(cp)
+    idx, names = FR.equilibrium_hits(cp)
+    cstates = json.loads(cp.attrs.get("equilibrium_states_json", "{}"))
+    ks = [float(k) for k in cp.k.values]
+    csets = f"over t_on in [{cp.t_on.values.min():g}, {cp.t_on.values.max():g}] s: {sweep_settings(cp)}"
+    rows = []
+    for kval, claim in ((7.0, paper.CONTROL_K7), (18.0, paper.CONTROL_K18)):
+        if kval not in ks:
+            continue
+        ki = ks.index(kval)
+        if claim == "E3":
+            # The stable equilibrium the search found at this gain that is the computed E3 (not the printed one).
+            own = [n for n in cstates if n.startswith(f"k{kval:g}_")]
+            near = min(own, key=lambda n: np.linalg.norm(np.asarray(cstates[n]) - E3)) if own else None
+            ok = near is not None and np.linalg.norm(np.asarray(cstates[near]) - E3) < 1e-3
+            hit = idx[ki] == names[near] if ok else np.zeros(idx[ki].shape, bool)
+        else:
+            hit = codes[ki] == R[claim.upper()]
+        rows.append(FR.control_row(Row, f"control k = {kval:g}: P({claim}) over switch-on times and members",
+                                   f"{claim} (single run)", hit, valid[ki], csets, cp.sizes["t_on"]))
+    return rows, FR.outcome_table(cp, codes, valid)
 
 
 def render(ctx: Context) -> str:

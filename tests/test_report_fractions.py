@@ -1,0 +1,131 @@
+"""The report's ensemble rows: windows, regions and control outcomes as probabilities with Wilson intervals,
+and the same verdicts from the native and the XLA backend."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import helijax as hj
+from helijax import _fraction_report as FR
+from helijax import _report as rep
+from helijax._regimes import Regime as R
+from helijax._scripts import load_sweep_script
+
+SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
+ENSEMBLE_SCRIPTS = ("fig6a_fractions.py", "fig6b_fractions.py", "fig6c_fractions.py", "fig7_control_probability.py")
+
+
+def member_ds(axes, codes, extra=None, ensemble=None):
+    dims = [n for n, _ in axes]
+    cfg = {"ensemble": ensemble or {"n": codes.shape[-1], "scale": 1e-3, "seed": 0, "around": None, "lo": None},
+           "y0": [0.0] * 5}
+    ds = xr.Dataset({"regime": ((*dims, "member"), np.asarray(codes, np.int8))},
+                    coords={n: np.asarray(v, float) for n, v in axes}, attrs={"config_json": json.dumps(cfg)})
+    for k, v in (extra or {}).items():
+        ds[k] = v
+    return ds
+
+
+def test_a_window_pools_its_points_and_a_patchy_window_shows():
+    x = np.round(np.linspace(0.22, 0.25, 7), 4)  # 0.22 0.225 ... 0.25
+    chaotic = np.array([0, 30, 31, 6, 30, 29, 0])  # of 32; 0.235 mostly periodic
+    codes = np.full((7, 32), int(R.PERIODIC))
+    for i, c in enumerate(chaotic):
+        codes[i, :c] = R.CHAOTIC
+    codes[2, -1] = R.DIVERGED  # a numerical failure: left out of M
+    ds = member_ds([("I_z", x)], codes)
+    c, v = FR.outcomes(ds)
+    row = FR.window_row(rep.Row, "w", (0.231, 0.245), x, c, v, [R.CHAOTIC], "s", "I_z")
+    # Inside: 0.235, 0.24, 0.245 -> 6 + 30 + 29 chaotic of 32 + 32 + 32 members.
+    assert row.verdict == "agrees" and "M = 96 over 3 points (agrees 2, differs 1)" in row.helijax
+    assert "p 0.68 [0.58, 0.76]" in row.helijax
+    assert "chaotic the majority at I_z in [0.2250, 0.2450]" in row.helijax
+    # The claim that the window is periodic: the same members, the other verdict.
+    assert FR.window_row(rep.Row, "w", (0.231, 0.245), x, c, v, [R.PERIODIC], "s", "I_z").verdict == "differs"
+    # A window only over the patchy point: the interval straddles 1/2 -> mixed, never a coin flip of agree/differ.
+    mixed = FR.window_row(rep.Row, "w", (0.2325, 0.2375), x, np.where(c == R.CHAOTIC, c, R.CHAOTIC * (
+        np.arange(32) < 16)), v, [R.CHAOTIC], "s", "I_z")
+    assert mixed.verdict == "mixed" and "M = 32" in mixed.helijax
+    assert FR.window_row(rep.Row, "w", (0.3, 0.4), x, c, v, [R.CHAOTIC], "s", "I_z").verdict == "unresolved"
+    out = FR.outside_row(rep.Row, "o", x, c, v, [(0.231, 0.245)], "s")
+    assert out.verdict == "differs" and "M = 127 over 4 points" in out.helijax  # 0.22 0.225 0.23 0.25: 66 periodic, 61 chaotic
+    assert "periodic 0.52 [0.43, 0.60], chaotic 0.48 [0.40, 0.57]" in out.reason and "1 failed members left out" in out.helijax
+
+
+def test_settled_regime_is_the_outcome_and_the_ensemble_is_read_from_the_config():
+    codes = np.full((2, 8), int(R.TRANSIENT))
+    settled = np.full((2, 8), int(R.PERIODIC))
+    ds = member_ds([("I_z", [0.23, 0.24])], codes,
+                   {"settled_regime": (("I_z", "member"), settled.astype(np.int8))})
+    c, v = FR.outcomes(ds)
+    assert np.all(c == R.PERIODIC) and v.all()
+    assert FR.ensemble_text(ds) == "8 members within 0.001 of the origin, seed 0"
+    plain = xr.Dataset({"regime": (("I_z",), np.zeros(2, np.int8))})
+    with pytest.raises(ValueError, match="no member dimension"):
+        FR.outcomes(plain)
+
+
+def test_cell_and_control_rows():
+    iy, iz = np.array([0.1, 0.24, 0.5]), np.array([0.1, 0.24, 0.5])
+    codes = np.full((3, 3, 16), int(R.UNBOUNDED))
+    codes[1, 1, :13] = R.CHAOTIC
+    ds = member_ds([("I_y", iy), ("I_z", iz)], codes)
+    c, v = FR.outcomes(ds)
+    row = FR.cell_row(rep.Row, "cell", "chaotic", (iy, iz), (0.239, 0.238), c, v, [R.CHAOTIC], "s")
+    assert row.verdict == "agrees" and "at the nearest cell (0.240, 0.240)" in row.helijax and "M = 16" in row.helijax
+    reg = FR.region_row(rep.Row, "map", "p", c, v, FR.PAPER_REGIMES, "s")
+    assert reg.verdict == "differs" and "M = 144 over 9 points" in reg.helijax
+    # Control: k x t_on x member with known equilibria; the E3 row counts the one equilibrium at k = 18 that is E3.
+    E3 = np.array([-62.84, -0.05, -0.30, 0.03, 6.30])
+    states = {"k7_S0": [1.0, 0, 0, 0, 0], "k18_S0": [62.6, 0.05, -0.3, -0.03, -6.28], "k18_S1": E3.tolist()}
+    eq = np.full((2, 4, 8), -1)
+    eq[1, :, :6] = 2  # k18_S1 = E3 in 24 of 32 members
+    eq[1, :, 6:] = 1  # its mirror image in the rest
+    reg = np.full((2, 4, 8), int(R.SINK))
+    reg[0, :, :2] = R.PERIODIC
+    cp = member_ds([("k", [7.0, 18.0]), ("t_on", np.linspace(200, 210, 4))], reg,
+                   {"equilibrium": (("k", "t_on", "member"), eq.astype(np.int8),
+                                    {"flag_values": [-1, 0, 1, 2], "flag_meanings": "none k7_S0 k18_S0 k18_S1"})})
+    cp.attrs["equilibrium_states_json"] = json.dumps(states)
+    cp.attrs["config_json"] = json.dumps({**json.loads(cp.attrs["config_json"]), "axes": {
+        "k": [7.0, 18.0], "t_on": list(np.linspace(200, 210, 4))}, "axis_order": ["k", "t_on"], "dt": 1e-3,
+        "t_transient": 400.0, "t_measure": 200.0, "n_blocks": 20, "backend": "native"})
+    rows, text = rep.control_fraction_rows(cp, E3)
+    k7, k18 = rows
+    assert k7.verdict == "differs" and "p 0.25 [0.13, 0.42], M = 32 over 4 switch-on times (mixed 4)" in k7.helijax  # pooled: definite
+    assert k18.verdict == "agrees" and "p 0.75 [0.58, 0.87], M = 32" in k18.helijax
+    assert "native" in k18.settings and "8 members" in k18.settings
+    assert text[1] == "k = 18 (M = 32): k18_S0 0.25 [0.13, 0.42], k18_S1 0.75 [0.58, 0.87]"
+
+
+def _ensemble_rows(paths):
+    rows = []
+    for key, claim_sets, label in (("fig6a_fractions", ((rep.paper.IZ_CHAOS, {"chaotic"}, "cz"),), "I_z"),
+                                   ("fig6b_fractions", ((rep.paper.IY_CHAOS, {"chaotic"}, "cy"),
+                                                        (rep.paper.IY_PERIODIC, {"periodic", "quasi_periodic"}, "py")),
+                                    "I_y")):
+        rows += list(rep.window_fraction_rows(hj.load(paths[key]), claim_sets, label).values())
+    rows += rep.map_fraction_rows(hj.load(paths["fig6c_fractions"]))
+    rows += rep.control_fraction_rows(hj.load(paths["fig7_control_probability"]), np.asarray(rep.paper.E3))[0]
+    return rows
+
+
+def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path):
+    # The quick reproduction's comparison is benchmarks/backend_verdicts.py; this is its smoke-scale twin.
+    specs = {s: rep.shorten(load_sweep_script(str(SWEEPS / s))(rep.SMOKE_RESOLUTION[s])) for s in ENSEMBLE_SCRIPTS}
+    verdicts = {}
+    for backend in ("native", "xla"):
+        paths = {}
+        for script, spec in specs.items():
+            out = str(tmp_path / f"{backend}_{script[:-3]}.h5")
+            assert hj.run_spec(dataclasses.replace(spec, backend=backend), out, progress=False)["complete"]
+            paths[script[:-3]] = out
+        rows = _ensemble_rows(paths)
+        assert all(f", {backend}" in r.settings for r in rows)
+        verdicts[backend] = [(r.claim, r.verdict) for r in rows]
+    assert len(verdicts["native"]) == 2 + 2 + 5 + 2  # at smoke resolution no 6b grid point is in (0.22, 0.236]
+    assert verdicts["native"] == verdicts["xla"]
