@@ -49,10 +49,10 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig7_control.py", 20001),
     ("fig7_switch_on.py", 8),
     # Ensembles (issue 10): the window, region and control claims as probabilities.
-    ("fig6a_fractions.py", 13),
-    ("fig6b_fractions.py", 8),
-    ("fig6c_fractions.py", 8),
-    ("fig7_control_probability.py", 4),
+    ("fig6a_fractions.py", 31),
+    ("fig6b_fractions.py", 12),
+    ("fig6c_fractions.py", 10),
+    ("fig7_control_probability.py", 8),
 )
 #: Measured cost of a point-step of the native backend on this machine class
 #: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
