@@ -34,11 +34,17 @@ def test_sweep_script_on_a_tiny_grid(script, tmp_path):
     ds = hj.load(out)
     assert ds.attrs["config_text"] == script.read_text()
     if isinstance(spec, hj.SweepSpec):
-        assert tuple(ds.regime.dims) == tuple(a.name for a in spec.axes)
+        members = ("member",) if spec.ensemble is not None else ()
+        assert tuple(ds.regime.dims) == tuple(a.name for a in spec.axes) + members
         assert np.all(ds.regime.values >= 0) and np.all(ds.tile_done.values == 1)
         assert ds.lyapunov.shape[-1] == spec.k
         # The script's real settings: long enough for the ~165 s spin-up phase.
         assert full.t_transient >= 200.0 and full.t_measure >= 200.0
+        if script.stem.endswith(("_fractions", "_probability")):  # issue 10: ensembles near the origin
+            assert full.ensemble.n >= (32 if script.stem in ("fig6a_fractions", "fig6b_fractions") else 8)
+            states = full.member_states()
+            assert np.max(np.abs(states)) <= 1e-3 and np.unique(states, axis=0).shape[0] == full.ensemble.n
+            assert ds.regime_fraction.dims == (*(a.name for a in spec.axes), "regime_class")
     else:
         assert list(ds.run.values) == [r.name for r in spec.runs]
         assert ds.trajectory.shape == (len(spec.runs), spec.n_save, 8)
@@ -122,3 +128,20 @@ def test_plot_cli_writes_the_figures(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "helijax.cli", "plot", str(tmp_path / "none.h5")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "no such file" in bad.stderr
+
+
+def test_fig6a_fractions_is_the_issues_sweep():
+    spec = load_sweep_script(str(SWEEPS[0].parent / "fig6a_fractions.py"))(7)
+    (axis,) = spec.axes
+    assert axis.name == "I_z" and len(axis.values) == 7 and (axis.values[0], axis.values[-1]) == (0.22, 0.25)
+    assert spec.params["I_x"] == 0.29 and spec.params["I_y"] == 0.233 and spec.ensemble.n >= 32
+    assert spec.ensemble.scale == 1e-3 and not any(spec.y0)
+
+
+def test_reproduce_refuses_an_unknown_backend_before_computing(tmp_path):
+    with pytest.raises(hj.SweepError, match="backend must be one of"):
+        rep.reproduce("smoke", str(tmp_path / "r"), backend="gpu")
+    assert not (tmp_path / "r").exists()
+    r = subprocess.run([sys.executable, "-m", "helijax.cli", "reproduce", "--quick", "--backend", "tpu", "--out",
+                        str(tmp_path / "r")], capture_output=True, text=True)
+    assert r.returncode == 2 and "invalid choice: 'tpu'" in r.stderr
