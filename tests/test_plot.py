@@ -399,3 +399,18 @@ def test_n_attractors_map_and_the_ensemble_jobs():
     assert [s for s, _ in plot._jobs(one)] == ["fractions"]
     with pytest.raises(ValueError, match="needs a 1-D sweep"):
         plot.fraction_plot(ds)
+
+
+def test_plot_file_on_real_ensemble_sweeps(tmp_path):
+    ens = hj.Ensemble(n=3, scale=1e-3, seed=0)
+    one = hj.SweepSpec("e1", axes=(hj.Axis.linspace("I_z", 0.22, 0.25, 3),), params={"I_x": 0.29, "I_y": 0.233},
+                       ensemble=ens, k=2, t_transient=1.0, t_measure=2.0)
+    two = hj.SweepSpec("e2", axes=(hj.Axis.linspace("I_y", 0.2, 0.3, 2), hj.Axis.linspace("I_z", 0.2, 0.3, 2)),
+                       params={"I_x": 0.29}, ensemble=ens, k=2, t_transient=1.0, t_measure=2.0)
+    for spec, want in ((one, {"e1_fractions.png", "e1_spectrum_member0.png"}),
+                       (two, {"e2_chaotic_fraction_map.png", "e2_regime_map_member0.png"})):
+        path = str(tmp_path / f"{spec.name}.h5")
+        hj.run_sweep(spec, path, progress=False)
+        written = plot.plot_file(path, tmp_path / "figs")
+        assert {os.path.basename(w) for w in written} >= want
+        assert all(os.path.getsize(w) > 10_000 for w in written)
