@@ -7,6 +7,8 @@ table of the rows (the differing ones first) and writes JSON.
 
     python benchmarks/backend_verdicts.py [--mode quick|smoke] [--out DIR] [--json FILE]
     python benchmarks/backend_verdicts.py --compare A/report.md B/report.md   # two reports already written
+    python benchmarks/backend_verdicts.py --only-ensembles [fig7_control_probability ...]
+        # only the ensemble sweeps (all four, or those named) at the quick resolution, and their rows
 """
 
 from __future__ import annotations
@@ -49,14 +51,56 @@ def compare(a: list[dict], b: list[dict]) -> list[dict]:
     return rows
 
 
+def only_ensembles(args) -> int:
+    """The ensemble sweeps alone, both backends, at the mode's resolution: their rows' verdicts compared."""
+    import dataclasses
+
+    import helijax as hj
+    from helijax._scripts import load_sweep_script
+
+    stems = args.only_ensembles or list(rep.ENSEMBLE_JOBS)
+    res = dict(rep.JOBS)
+    verdicts, walls = {}, {}
+    for backend in ("native", "xla"):
+        paths, t0 = {}, time.perf_counter()
+        for stem in stems:
+            spec = load_sweep_script(str(rep.sweeps_dir() / f"{stem}.py"))(
+                res[f"{stem}.py"] if args.mode == "quick" else rep.SMOKE_RESOLUTION[f"{stem}.py"])
+            spec = rep.shorten(spec) if args.mode == "smoke" else spec
+            out = os.path.join(args.out, f"{backend}_{stem}.h5")
+            os.makedirs(args.out, exist_ok=True)
+            if os.path.exists(out):
+                os.remove(out)
+            hj.run_spec(dataclasses.replace(spec, backend=backend), out, progress=False)
+            paths[stem] = out
+        walls[backend] = time.perf_counter() - t0
+        verdicts[backend] = [{"claim": r.claim, "verdict": r.verdict, "helijax": r.helijax}
+                             for r in rep.ensemble_rows(paths)]
+        print(f"{backend}: {len(verdicts[backend])} rows in {walls[backend]:.0f} s", flush=True)
+    rows = compare(verdicts["native"], verdicts["xla"])
+    n_same = sum(r["same"] for r in rows)
+    print(f"\n{n_same} of {len(rows)} ensemble rows have the same verdict with both backends "
+          f"(wall: native {walls['native']:.0f} s, xla {walls['xla']:.0f} s)")
+    print("\n| claim | native | xla | native value | xla value |\n|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['claim']} | {r['native']} | {r['xla']} | {r['native_value'][:80]} | {r['xla_value'][:80]} |")
+    finish({"benchmark": "backend_verdicts", "mode": args.mode, "only_ensembles": stems, "wall_s": walls,
+            "rows": rows, "same": n_same, "total": len(rows), "load_average_at_end": os.getloadavg()}, args.json)
+    return 0 if n_same == len(rows) else 1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mode", default="quick", choices=("quick", "smoke"))
     ap.add_argument("--out", default="backend_verdicts", help="directory for the two reproductions")
     ap.add_argument("--compare", nargs=2, metavar=("NATIVE_REPORT", "XLA_REPORT"), default=None)
+    ap.add_argument("--only-ensembles", nargs="*", default=None, metavar="STEM",
+                    help="run only these ensemble sweeps (default: all four) and compare their rows")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     walls = {}
+    if args.only_ensembles is not None:
+        return only_ensembles(args)
     if args.compare:
         reports = dict(zip(("native", "xla"), args.compare))
     else:

@@ -811,6 +811,33 @@ def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
     return rows, FR.outcome_table(cp, codes, valid)
 
 
+#: The claims the 1-D ensemble sweeps check, by file stem: (printed window, regimes, claim), axis name.
+WINDOW_CLAIMS = {
+    "fig6a_fractions": (((paper.IZ_CHAOS, {"chaotic"}, "chaotic I_z interval (Fig. 6a)"),
+                         (paper.IZ_ZERO_L1, {"periodic", "quasi_periodic"}, "L1 = 0 I_z interval (Fig. 6a)")), "I_z"),
+    "fig6b_fractions": (((paper.IY_CHAOS, {"chaotic"}, "chaotic I_y interval (Fig. 6b)"),
+                         (paper.IY_PERIODIC, {"periodic", "quasi_periodic"}, "periodic I_y interval (Fig. 6b)")),
+                        "I_y"),
+}
+#: The ensemble sweeps of the report (issue 10), in JOBS.
+ENSEMBLE_JOBS = ("fig6a_fractions", "fig6b_fractions", "fig6c_fractions", "fig7_control_probability")
+
+
+def ensemble_rows(paths: dict[str, str]) -> list[Row]:
+    """Every row the ensemble files among ``paths`` (stem -> file) give, in report order (the backend check)."""
+    rows = []
+    for key, (claim_sets, label) in WINDOW_CLAIMS.items():
+        if key in paths:
+            rows += list(window_fraction_rows(load(paths[key]), claim_sets, label).values())
+    if "fig6c_fractions" in paths:
+        rows += map_fraction_rows(load(paths["fig6c_fractions"]))
+    if "fig7_control_probability" in paths:
+        E3 = find_equilibria(HeliParams(**paper.SEC34, k=18.0, beta=paper.CONTROL_BETA), t=float("inf"))
+        E3 = np.asarray(E3.states[E3.nearest(np.asarray(paper.E3))])
+        rows += control_fraction_rows(load(paths["fig7_control_probability"]), E3)[0]
+    return rows
+
+
 def render(ctx: Context) -> str:
     from ._provenance import provenance
 

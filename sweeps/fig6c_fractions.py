@@ -9,8 +9,10 @@ keep a map affordable; a cell's interval is then about +-0.2 wide.
     python sweeps/fig6c_fractions.py --out fig6c_fractions.h5 [--resolution N] [--resume]
 """
 
+import dataclasses
+
 import helijax as hj
-from helijax._paper import FIG6_IX
+from helijax.sweeps import fig6c_inertia_map
 
 DEFAULT_RESOLUTION = 24
 MEMBERS = 16
@@ -18,19 +20,9 @@ MEMBERS = 16
 
 def build(resolution: int | None = None) -> hj.SweepSpec:
     """Fig. 6c: regime fractions on a coarse (I_y, I_z) map."""
-    n = resolution or DEFAULT_RESOLUTION
-    return hj.SweepSpec(
-        name="fig6c_fractions",
-        description=__doc__,
-        axes=(hj.Axis.linspace("I_y", 0.01, 1.0, n), hj.Axis.linspace("I_z", 0.01, 1.0, n)),
-        params={"I_x": FIG6_IX},
-        y0=(0.0, 0.0, 0.0, 0.0, 0.0),
-        ensemble=hj.Ensemble(n=MEMBERS, scale=1e-3, seed=0),
-        k=3,
-        dt=2e-3,
-        t_transient=500.0,
-        t_measure=500.0,
-    )
+    # The map's own settings (sweeps/fig6c_inertia_map.py), with an ensemble per cell.
+    return dataclasses.replace(fig6c_inertia_map.build(resolution or DEFAULT_RESOLUTION), name="fig6c_fractions",
+                               description=__doc__, ensemble=hj.Ensemble(n=MEMBERS, scale=1e-3, seed=0))
 
 
 if __name__ == "__main__":

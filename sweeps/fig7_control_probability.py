@@ -12,24 +12,14 @@ among the k values.
     python sweeps/fig7_control_probability.py --out fig7_prob.h5 [--resolution N_T_ON] [--resume]
 """
 
-import numpy as np
-
 import helijax as hj
 from helijax._paper import CONTROL_BETA, CONTROL_GAINS, CONTROL_T_ON, SEC34
+from helijax.sweeps.fig7_switch_on import stable_equilibria
 
 DEFAULT_RESOLUTION = 16
 MEMBERS = 8
 #: The gains: the paper's two and four around them.
 GAINS = tuple(sorted({*CONTROL_GAINS, 4.0, 10.0, 14.0, 22.0}))
-
-
-def stable_equilibria(gains=GAINS) -> dict[str, tuple[float, ...]]:
-    """The stable equilibria of the controlled system at each gain, named ``k<k>_S<i>``."""
-    out = {}
-    for k in gains:
-        for i, s in enumerate(np.asarray(hj.find_equilibria(hj.HeliParams(**SEC34, k=k, beta=CONTROL_BETA)).stable())):
-            out[f"k{k:g}_S{i}"] = tuple(float(v) for v in s)
-    return out
 
 
 def build(resolution: int | None = None) -> hj.SweepSpec:
@@ -38,7 +28,7 @@ def build(resolution: int | None = None) -> hj.SweepSpec:
     return hj.SweepSpec(name="fig7_control_probability", description=__doc__,
                         axes=(hj.Axis.of("k", GAINS), hj.Axis.linspace("t_on", CONTROL_T_ON, CONTROL_T_ON + 10.0, n)),
                         params={**SEC34, "beta": CONTROL_BETA}, y0=(0.0, 0.0, 0.0, 0.0, 0.0),
-                        ensemble=hj.Ensemble(n=MEMBERS, scale=1e-3, seed=0), equilibria=stable_equilibria(), k=3,
+                        ensemble=hj.Ensemble(n=MEMBERS, scale=1e-3, seed=0), equilibria=stable_equilibria(GAINS), k=3,
                         t_transient=400.0, t_measure=200.0)
 
 

@@ -16,9 +16,10 @@ from helijax._paper import CONTROL_BETA, CONTROL_GAINS, CONTROL_T_ON, SEC34
 DEFAULT_RESOLUTION = 64
 
 
-def stable_equilibria() -> dict[str, tuple[float, ...]]:
+def stable_equilibria(gains=CONTROL_GAINS) -> dict[str, tuple[float, ...]]:
+    """The stable equilibria of the controlled system at each gain, named ``k<k>_S<i>``."""
     out = {}
-    for k in CONTROL_GAINS:
+    for k in gains:
         for i, s in enumerate(np.asarray(hj.find_equilibria(hj.HeliParams(**SEC34, k=k, beta=CONTROL_BETA)).stable())):
             out[f"k{int(k)}_S{i}"] = tuple(float(v) for v in s)
     return out

@@ -102,18 +102,6 @@ def test_cell_and_control_rows():
     assert text[1] == "k = 18 (M = 32): k18_S0 0.25 [0.13, 0.42], k18_S1 0.75 [0.58, 0.87]"
 
 
-def _ensemble_rows(paths):
-    rows = []
-    for key, claim_sets, label in (("fig6a_fractions", ((rep.paper.IZ_CHAOS, {"chaotic"}, "cz"),), "I_z"),
-                                   ("fig6b_fractions", ((rep.paper.IY_CHAOS, {"chaotic"}, "cy"),
-                                                        (rep.paper.IY_PERIODIC, {"periodic", "quasi_periodic"}, "py")),
-                                    "I_y")):
-        rows += list(rep.window_fraction_rows(hj.load(paths[key]), claim_sets, label).values())
-    rows += rep.map_fraction_rows(hj.load(paths["fig6c_fractions"]))
-    rows += rep.control_fraction_rows(hj.load(paths["fig7_control_probability"]), np.asarray(rep.paper.E3))[0]
-    return rows
-
-
 def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path):
     # The quick reproduction's comparison is benchmarks/backend_verdicts.py; this is its smoke-scale twin.
     specs = {s: rep.shorten(load_sweep_script(str(SWEEPS / s))(rep.SMOKE_RESOLUTION[s])) for s in ENSEMBLE_SCRIPTS}
@@ -124,7 +112,7 @@ def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path)
             out = str(tmp_path / f"{backend}_{script[:-3]}.h5")
             assert hj.run_spec(dataclasses.replace(spec, backend=backend), out, progress=False)["complete"]
             paths[script[:-3]] = out
-        rows = _ensemble_rows(paths)
+        rows = rep.ensemble_rows(paths)
         assert all(f", {backend}" in r.settings for r in rows)
         verdicts[backend] = [(r.claim, r.verdict) for r in rows]
     assert len(verdicts["native"]) == 2 + 2 + 5 + 2  # at smoke resolution no 6b grid point is in (0.22, 0.236]
