@@ -413,7 +413,7 @@ def point_steps(spec) -> float:
     if isinstance(spec, RunsSpec):
         ly = spec.lyapunov
         return 0.0 if ly is None else len(spec.runs) * (ly.t_transient + ly.t_measure) / ly.dt
-    return spec.n_points * (spec.t_transient + spec.t_measure) / spec.dt
+    return spec.n_lanes * (spec.t_transient + spec.t_measure) / spec.dt  # every member of every point
 
 
 def shorten(spec):
