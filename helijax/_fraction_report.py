@@ -156,3 +156,16 @@ def outcome_table(ds, codes, valid) -> list[str]:
             parts.append(f"{name} {v.p:.2f} [{v.low:.2f}, {v.high:.2f}]")
         lines.append(f"k = {k:g} (M = {n}): " + (", ".join(parts) if parts else "no member counted"))
     return lines
+
+
+def attractor_text(ds) -> str:
+    """How many attractors the members of the points found (``n_attractors``), e.g. "1 at 20 points, 2 at 11"."""
+    if "n_attractors" not in ds:
+        return ""
+    n = np.asarray(ds["n_attractors"].values).ravel()
+    n = n[n >= 0]
+    if n.size == 0:
+        return ""
+    vals, cnt = np.unique(n, return_counts=True)
+    return ("attractors found among a point's members (bounded ones, escapes not counted): "
+            + ", ".join(f"{v} at {c} point{'s' if c != 1 else ''}" for v, c in zip(vals, cnt)))

@@ -648,7 +648,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                              "Regime intervals (one orbit per point): "
                              + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv)
                              + ("" if fr is None else f". With ensembles ({FR.ensemble_text(fr)}): the share of "
-                                "each regime per point, with its Wilson 95 % band."),
+                                "each regime per point, with its Wilson 95 % band"
+                                + (f"; {FR.attractor_text(fr)}" if FR.attractor_text(fr) else "") + "."),
                              _plots(ctx, paths[key]) + ([] if fr is None else _plots(ctx, paths[fkey]))))
 
     # Fig. 6c/6d.
@@ -682,7 +683,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items())
                          + ("" if fm is None else f". With ensembles ({FR.ensemble_text(fm)}): the chaotic share "
                             "per cell (dots: cells whose 95 % interval contains 1/2) and, where the file has it, "
-                            "the number of attractors found."),
+                            "the number of attractors found"
+                            + (f" ({FR.attractor_text(fm)})" if FR.attractor_text(fm) else "") + "."),
                          _plots(ctx, paths["fig6c_inertia_map"])
                          + ([] if fm is None else _plots(ctx, paths["fig6c_fractions"]))))
     from ._bifurcation_report import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region

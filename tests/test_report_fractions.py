@@ -117,3 +117,9 @@ def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path)
         verdicts[backend] = [(r.claim, r.verdict) for r in rows]
     assert len(verdicts["native"]) == 2 + 2 + 5 + 2  # at smoke resolution no 6b grid point is in (0.22, 0.236]
     assert verdicts["native"] == verdicts["xla"]
+
+
+def test_attractor_counts_for_the_sections():
+    ds = xr.Dataset({"n_attractors": (("I_z",), np.array([1, 2, 2, -1], np.int16))})
+    assert FR.attractor_text(ds).endswith(": 1 at 1 point, 2 at 2 points")
+    assert FR.attractor_text(xr.Dataset()) == ""
