@@ -52,7 +52,7 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig6a_fractions.py", 31),
     ("fig6b_fractions.py", 12),
     ("fig6c_fractions.py", 10),
-    ("fig7_control_probability.py", 8),
+    ("fig7_control_probability.py", 2),
 )
 #: Measured cost of a point-step of the native backend on this machine class
 #: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits

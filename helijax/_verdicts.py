@@ -67,12 +67,15 @@ class ShareVerdict:
     high: float
     threshold: float
     side: str
+    n_effective: float = float("nan")  # the effective size the interval used (= n for independent trials)
 
     def text(self, digits: int = 2) -> str:
-        """``p 0.41 [0.33, 0.50], M = 256`` (``p -, M = 0`` where nothing counted)."""
+        """``p 0.41 [0.33, 0.50], M = 256`` (``..., M = 256, effective 40`` for clustered members)."""
         if self.n == 0:
             return "p -, M = 0"
-        return f"p {self.p:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}], M = {self.n}"
+        eff = (f", effective {self.n_effective:.0f}" if np.isfinite(self.n_effective)
+               and self.n_effective < self.n - 0.5 else "")
+        return f"p {self.p:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}], M = {self.n}{eff}"
 
     def rule(self) -> str:
         """The rule applied, for a row's reason: e.g. ``claim p > 0.5; 95 % interval above it``."""
@@ -81,7 +84,8 @@ class ShareVerdict:
         return f"claim p {'>' if self.side == 'above' else '<'} {self.threshold:g}; 95 % interval {where} it"
 
 
-def share_verdict(count: int, n: int, threshold: float = TYPICAL, side: str = "above") -> ShareVerdict:
+def share_verdict(count: int, n: int, threshold: float = TYPICAL, side: str = "above",
+                  n_effective: float | None = None) -> ShareVerdict:
     """The three-way verdict on a claimed probability from ``count`` successes of ``n`` members.
 
     Arguments:
@@ -89,6 +93,8 @@ def share_verdict(count: int, n: int, threshold: float = TYPICAL, side: str = "a
         n: members that count (numerically failed ones excluded by the caller).
         threshold: theta of the claim, in (0, 1).
         side: "above" (the claim is p > theta) or "below" (p < theta).
+        n_effective: the effective number of independent trials where the n are clustered
+            (:func:`effective_size`); None: n independent trials.
     """
     if side not in ("above", "below"):
         raise ValueError(f"side must be 'above' or 'below', got {side!r}")
@@ -99,14 +105,16 @@ def share_verdict(count: int, n: int, threshold: float = TYPICAL, side: str = "a
         raise ValueError(f"need 0 <= count <= n, got count={count}, n={n}")
     if n == 0:
         return ShareVerdict(UNRESOLVED, 0, 0, float("nan"), 0.0, 1.0, threshold, side)
-    lo, hi = (float(v) for v in wilson(count, n))
+    n_eff = n if n_effective is None else float(min(max(n_effective, 1.0), n))
+    # With clustered members the interval is Wilson's at the effective size, at the same p.
+    lo, hi = (float(v) for v in wilson(count / n * n_eff, n_eff))
     if lo > threshold:
         v = AGREES if side == "above" else DIFFERS
     elif hi < threshold:
         v = DIFFERS if side == "above" else AGREES
     else:
         v = MIXED
-    return ShareVerdict(v, count, n, count / n, lo, hi, threshold, side)
+    return ShareVerdict(v, count, n, count / n, lo, hi, threshold, side, n_eff)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,7 +136,7 @@ class PooledVerdict:
 
 
 def pooled_verdict(hit: Bool[ArrayLike, "points member"], valid: Bool[ArrayLike, "points member"] | None = None,
-                   threshold: float = TYPICAL, side: str = "above") -> PooledVerdict:
+                   threshold: float = TYPICAL, side: str = "above", clustered: bool = True) -> PooledVerdict:
     """Pool the members of the grid points of a window or region and judge the claim over all of them.
 
     Arguments:
@@ -136,13 +144,48 @@ def pooled_verdict(hit: Bool[ArrayLike, "points member"], valid: Bool[ArrayLike,
         valid: the members that count (default all); invalid ones are left out of the counts.
         threshold: theta of the claim.
         side: "above" or "below" (see :func:`share_verdict`).
+        clustered: each member's runs (a column) are one cluster: the interval uses
+            :func:`effective_size`; False: every run independent.
     """
     per = point_verdicts(hit, valid, threshold, side)
     names = [v.verdict for v in per]
     tally = {v: names.count(v) for v in VERDICTS if names.count(v)}
     count, n = sum(v.count for v in per), sum(v.n for v in per)
-    return PooledVerdict(share_verdict(count, n, threshold, side), len(per), tally,
+    n_eff = effective_size(hit, valid) if clustered else None
+    return PooledVerdict(share_verdict(count, n, threshold, side, n_eff), len(per), tally,
                          int(np.asarray(hit).size) - n)
+
+
+def effective_size(hit: Bool[ArrayLike, "points member"], valid: Bool[ArrayLike, "points member"] | None = None
+                   ) -> float:
+    """Kish's effective number of independent trials when each member (column) is a cluster of runs.
+
+    A member's runs at several grid points or switch-on times are not independent draws: they share
+    its initial state (and, for the control, its whole orbit before switch-on). With rho the one-way
+    ANOVA intraclass correlation of the hits within members (clipped to [0, 1]; unbalanced clusters
+    through the usual m0), the design effect is 1 + (m - 1) rho at the mean cluster size m, and the
+    effective size N / (1 + (m - 1) rho) lies between the number of members and N (Kish, Survey
+    Sampling, 1965, Sect. 5.4; Donner, Int. Stat. Rev. 54, 67 (1986) for binary outcomes).
+    """
+    h = np.asarray(hit, bool)
+    ok = np.ones_like(h) if valid is None else np.broadcast_to(np.asarray(valid, bool), h.shape)
+    m_j = ok.sum(axis=0).astype(float)
+    keep = m_j > 0
+    m_j, y_j = m_j[keep], (h & ok).sum(axis=0)[keep].astype(float)
+    n_total, k = float(m_j.sum()), int(keep.sum())
+    if k == 0:
+        return 0.0
+    if n_total <= k:  # one run per member: independent
+        return n_total
+    if k == 1:
+        return 1.0  # one member: one independent draw, however many runs
+    p_j, p = y_j / m_j, y_j.sum() / n_total
+    msb = float(np.sum(m_j * (p_j - p) ** 2) / (k - 1))
+    msw = float(np.sum(m_j * p_j * (1 - p_j)) / (n_total - k))
+    m0 = (n_total - float(np.sum(m_j ** 2)) / n_total) / (k - 1)
+    denom = msb + (m0 - 1) * msw
+    rho = 0.0 if denom <= 0 else float(np.clip((msb - msw) / denom, 0.0, 1.0))
+    return n_total / (1.0 + (n_total / k - 1.0) * rho)
 
 
 def inside(x: ArrayLike, intervals: Sequence[tuple[float, float]]) -> np.ndarray:

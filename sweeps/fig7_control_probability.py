@@ -2,7 +2,7 @@
 
 Sect. 3.4 inertias. The control acts on a chaotic orbit, so where it lands
 depends on the chaotic state at switch-on: here each k runs t_on over
-200..210 s and, at each t_on, 8 members within 1e-3 of the origin (seed 0),
+200..210 s and, at each t_on, 32 members within 1e-3 of the origin (seed 0),
 so that an outcome's share is over switch-on times and members. The stable
 equilibria of the controlled system at every k are found by the equilibrium
 search (none copied from the paper) and given as known equilibria, so the
@@ -16,8 +16,10 @@ import helijax as hj
 from helijax._paper import CONTROL_BETA, CONTROL_GAINS, CONTROL_T_ON, SEC34
 from helijax.sweeps.fig7_switch_on import stable_equilibria
 
-DEFAULT_RESOLUTION = 16
-MEMBERS = 8
+DEFAULT_RESOLUTION = 8
+#: Members are the independent draws: a member's runs at the switch-on times share its orbit up to 200 s
+#: and, measured, nearly always its outcome (the report's interval counts them as clusters).
+MEMBERS = 32
 #: The gains: the paper's two and four around them.
 GAINS = tuple(sorted({*CONTROL_GAINS, 4.0, 10.0, 14.0, 22.0}))
 

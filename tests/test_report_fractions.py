@@ -83,10 +83,10 @@ def test_cell_and_control_rows():
     E3 = np.array([-62.84, -0.05, -0.30, 0.03, 6.30])
     states = {"k7_S0": [1.0, 0, 0, 0, 0], "k18_S0": [62.6, 0.05, -0.3, -0.03, -6.28], "k18_S1": E3.tolist()}
     eq = np.full((2, 4, 8), -1)
-    eq[1, :, :6] = 2  # k18_S1 = E3 in 24 of 32 members
-    eq[1, :, 6:] = 1  # its mirror image in the rest
+    i, j = np.meshgrid(np.arange(4), np.arange(8), indexing="ij")
+    eq[1] = np.where((i + j) % 4 != 0, 2, 1)  # E3 (k18_S1) in 24 of 32 runs, 3 of 4 of every member's
     reg = np.full((2, 4, 8), int(R.SINK))
-    reg[0, :, :2] = R.PERIODIC
+    reg[0, :, :2] = R.PERIODIC  # periodic: 8 of 32 runs, but the same 2 members at every switch-on time
     cp = member_ds([("k", [7.0, 18.0]), ("t_on", np.linspace(200, 210, 4))], reg,
                    {"equilibrium": (("k", "t_on", "member"), eq.astype(np.int8),
                                     {"flag_values": [-1, 0, 1, 2], "flag_meanings": "none k7_S0 k18_S0 k18_S1"})})
@@ -96,10 +96,15 @@ def test_cell_and_control_rows():
         "t_transient": 400.0, "t_measure": 200.0, "n_blocks": 20, "backend": "native"})
     rows, text = rep.control_fraction_rows(cp, E3)
     k7, k18 = rows
-    assert k7.verdict == "differs" and "p 0.25 [0.13, 0.42], M = 32 over 4 switch-on times (mixed 4)" in k7.helijax  # pooled: definite
-    assert k18.verdict == "agrees" and "p 0.75 [0.58, 0.87], M = 32" in k18.helijax
+    # Clustered: the 8 runs are 2 members' -> Wilson at the effective size 8: [0.07, 0.59], not [0.13, 0.42].
+    assert k7.verdict == "mixed" and "p 0.25 [0.07, 0.59], M = 32, effective 8 over 4 switch-on times" in k7.helijax
+    # Spread over the members (no member effect): 32 independent runs.
+    assert k18.verdict == "agrees" and "p 0.75 [0.58, 0.87], M = 32 over" in k18.helijax
     assert "native" in k18.settings and "8 members" in k18.settings
     assert text[1] == "k = 18 (M = 32): k18_S0 0.25 [0.13, 0.42], k18_S1 0.75 [0.58, 0.87]"
+    spread = np.zeros((4, 8), bool)
+    spread[i % 4 == j % 4] = True  # 8 of 32 again, two per member
+    assert FR.control_row(rep.Row, "c", "p", spread, np.ones_like(spread), "s", 4).verdict == "differs"
 
 
 def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path):

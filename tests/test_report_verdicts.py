@@ -82,3 +82,27 @@ def test_pooled_window_counts_every_member_of_every_point_inside():
     assert V.dominant_extent(x, [v.verdict for v in V.point_verdicts(hit, valid)]) == (x[0], x[4])
     assert V.dominant_extent(x, [V.MIXED] * 6) is None
     assert list(V.inside(x, [(0.2329, 0.2361), (0.2449, 0.3)])) == [False, True, True, False, False, True]
+
+
+def test_effective_size_of_members_as_clusters():
+    # Every member's runs agree (rho = 1): as many independent draws as members.
+    same = np.repeat(np.array([[1, 1, 0, 0, 1, 0, 1, 0]], bool), 6, axis=0)  # 6 runs (rows) x 8 members
+    assert V.effective_size(same) == pytest.approx(8.0)
+    # Hits spread evenly over the members (no member effect, rho clipped at 0): every run counts.
+    i, j = np.meshgrid(np.arange(6), np.arange(8), indexing="ij")
+    even = (i + j) % 2 == 0
+    assert V.effective_size(even) == pytest.approx(48.0)
+    # Balanced one-way ANOVA by hand: 4 members x 4 runs with hits 4, 3, 1, 0: p_j = 1, .75, .25, 0, p = .5;
+    # MSB = 4 (.25 + .0625 + .0625 + .25) / 3 = 5/6, MSW = 4 (0 + .1875 + .1875 + 0) / 12 = 1/8,
+    # rho = (5/6 - 1/8) / (5/6 + 3/8) = 17/29, deff = 1 + 3 rho, n_eff = 16 / deff.
+    h = np.zeros((4, 4), bool)
+    for member, c in enumerate((4, 3, 1, 0)):
+        h[:c, member] = True
+    assert V.effective_size(h) == pytest.approx(16 / (1 + 3 * 17 / 29))
+    # One run per member, or one member: nothing to correct / a single draw.
+    assert V.effective_size(np.ones((1, 5), bool)) == 5 and V.effective_size(np.ones((7, 1), bool)) == 1
+    # Invalid runs leave the clusters smaller; the pooled verdict uses the effective size.
+    pv = V.pooled_verdict(same, np.ones_like(same))
+    assert pv.pooled.n == 48 and "effective 8" in pv.text() and pv.pooled.verdict == V.MIXED  # 4 of 8 members
+    assert V.pooled_verdict(same, clustered=False).pooled.verdict == V.MIXED
+    assert V.pooled_verdict(even[:, :7] | True).pooled.verdict == V.AGREES
