@@ -32,7 +32,10 @@ p is then the chance that an orbit started at a parameter drawn uniformly
 from the window's grid points does the claimed thing. Wilson's interval on
 the pooled count is conservative for it (a sum of independent Bernoulli
 trials with unequal p has at most the binomial variance). The per-point
-verdicts are counted beside it, so a patchy window shows as such.
+verdicts are counted beside it, so a patchy window shows as such. The
+members are the independent draws: a member's runs at several points or
+switch-on times form a cluster, and the interval uses Kish's effective size
+(:func:`effective_size`).
 
 Pure functions on NumPy arrays; nothing here reads files.
 """
