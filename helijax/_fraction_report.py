@@ -133,7 +133,7 @@ def equilibrium_hits(ds) -> tuple[np.ndarray, dict[str, int]]:
     return idx, {m: int(c) for c, m in zip(values, meanings) if int(c) >= 0}
 
 
-def control_row(Row: Callable[..., Any], claim: str, paper: str, hit_k, valid_k, settings: str, n_t_on: int):
+def control_row(Row: Callable[..., Any], claim: str, paper: str, hit_k, valid_k, settings: str):
     """A claimed outcome of the control at one gain, over switch-on times (rows) and members (columns)."""
     pv = V.pooled_verdict(hit_k, valid_k)
     return Row(claim, paper, pv.text().replace(" points", " switch-on times").replace(" point ", " switch-on time "),

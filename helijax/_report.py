@@ -809,7 +809,7 @@ def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
         else:
             hit = codes[ki] == R[claim.upper()]
         rows.append(FR.control_row(Row, f"control k = {kval:g}: P({claim}) over switch-on times and members",
-                                   f"{claim} (single run)", hit, valid[ki], csets, cp.sizes["t_on"]))
+                                   f"{claim} (single run)", hit, valid[ki], csets))
     return rows, FR.outcome_table(cp, codes, valid)
 
 

@@ -104,7 +104,7 @@ def test_cell_and_control_rows():
     assert text[1] == "k = 18 (M = 32): k18_S0 0.25 [0.13, 0.42], k18_S1 0.75 [0.58, 0.87]"
     spread = np.zeros((4, 8), bool)
     spread[i % 4 == j % 4] = True  # 8 of 32 again, two per member
-    assert FR.control_row(rep.Row, "c", "p", spread, np.ones_like(spread), "s", 4).verdict == "differs"
+    assert FR.control_row(rep.Row, "c", "p", spread, np.ones_like(spread), "s").verdict == "differs"
 
 
 def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path):
