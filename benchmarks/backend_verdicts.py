@@ -14,6 +14,7 @@ table of the rows (the differing ones first) and writes JSON.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -69,9 +70,15 @@ def only_ensembles(args) -> int:
             spec = rep.shorten(spec) if args.mode == "smoke" else spec
             out = os.path.join(args.out, f"{backend}_{stem}.h5")
             os.makedirs(args.out, exist_ok=True)
+            spec = dataclasses.replace(spec, backend=backend)
+            if args.reuse and os.path.exists(out):  # a complete file of this very config: its rows again
+                ds = hj.load(out)
+                if int(ds.attrs.get("complete", 0)) and rep.file_config(ds) == json.loads(json.dumps(spec.config())):
+                    paths[stem] = out
+                    continue
             if os.path.exists(out):
                 os.remove(out)
-            hj.run_spec(dataclasses.replace(spec, backend=backend), out, progress=False)
+            hj.run_spec(spec, out, progress=False)
             paths[stem] = out
         walls[backend] = time.perf_counter() - t0
         verdicts[backend] = [{"claim": r.claim, "verdict": r.verdict, "helijax": r.helijax}
@@ -96,6 +103,8 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", nargs=2, metavar=("NATIVE_REPORT", "XLA_REPORT"), default=None)
     ap.add_argument("--only-ensembles", nargs="*", default=None, metavar="STEM",
                     help="run only these ensemble sweeps (default: all four) and compare their rows")
+    ap.add_argument("--reuse", action="store_true",
+                    help="--only-ensembles: take the files already in --out (their rows are recomputed)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     walls = {}
