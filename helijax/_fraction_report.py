@@ -141,7 +141,8 @@ def control_row(Row: Callable[..., Any], claim: str, paper: str, hit_k, valid_k,
 
 
 def outcome_table(ds, codes, valid) -> list[str]:
-    """Per gain k: the share of every outcome (a known equilibrium reached, else the regime), with intervals."""
+    """Per gain k: the share of every outcome (a known equilibrium reached, else the regime), with intervals
+    (members as clusters, see :func:`helijax._verdicts.effective_size`)."""
     idx, names = equilibrium_hits(ds) if "equilibrium" in ds else (np.full(codes.shape, -1), {})
     inv = {c: n for n, c in names.items()}
     label = np.where(idx >= 0, idx + 100, codes)  # equilibria and regimes in one code space
@@ -151,7 +152,7 @@ def outcome_table(ds, codes, valid) -> list[str]:
         n = int(ok.sum())
         parts = []
         for c in np.unique(lab[ok]):
-            v = V.share_verdict(int(np.sum(ok & (lab == c))), n)
+            v = V.pooled_verdict(lab == c, ok).pooled  # a member's switch-on times are one cluster
             name = inv[int(c) - 100] if c >= 100 else R(int(c)).name.lower()
             parts.append(f"{name} {v.p:.2f} [{v.low:.2f}, {v.high:.2f}]")
         lines.append(f"k = {k:g} (M = {n}): " + (", ".join(parts) if parts else "no member counted"))
