@@ -189,10 +189,6 @@ class LyapunovResult(eqx.Module):
     max_abs: Float[Array, "*batch"]  # max |y|_inf over the measured run
     block_exponents: Float[Array, "*batch blocks k"]
     block_norm: Float[Array, "*batch blocks"]  # per-block mean of |y[:norm_dims]| at the QR times
-    #: Per-block means of y and of |y| (componentwise) at the QR times, the
-    #: features that tell attractors apart (issue 10); NaN where block_norm is.
-    block_state_mean: Float[Array, "*batch blocks n"]
-    block_abs_mean: Float[Array, "*batch blocks n"]
     #: How the lane ended: 0 ran to t_measure; 1 converged to an equilibrium
     #: (exponents are the Jacobian's eigenvalues there); 2 unbounded growth
     #: detected after ``blocks_used`` blocks. Only the batch engine exits early.
@@ -200,6 +196,11 @@ class LyapunovResult(eqx.Module):
     blocks_used: Int[Array, "*batch"]  # blocks the statistics are over
     #: The settings the run used (times as rounded, with their ``note``).
     benettin: Benettin = eqx.field(static=True)
+    #: Per-block means of y and of |y| (componentwise) at the QR times, the
+    #: features that tell attractors apart (issue 10); NaN where block_norm is.
+    #: Both kernels fill them; None only in results built by hand without them.
+    block_state_mean: Float[Array, "*batch blocks n"] | None = None
+    block_abs_mean: Float[Array, "*batch blocks n"] | None = None
 
     @property
     def t_block(self) -> float:
@@ -366,7 +367,7 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
     i0 = spec.transient_steps
 
     def renorm(carry, _):
-        y, Q, i, status, vmax = carry
+        (y, Q, i, status, vmax), (ysum, asum) = carry
 
         def step(j, s):
             return rk4_step(g, t0 + (i + j) * dt, s, args, dt)
@@ -390,12 +391,17 @@ def _benettin(f, spec: Benettin, k: int, y0, args, t0) -> LyapunovResult:
         vmax = jnp.where(keep, jnp.maximum(vmax, vabs), vmax)
         logs = jnp.where(keep, logs, 0.0)
         vnorm = jnp.where(keep, vnorm, jnp.nan)
+        # Running sums in the carry (as the native kernel, in the same order), not stacked samples.
         ysamp = jnp.where(keep, y_new, jnp.nan)
-        return (y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), (logs, vnorm, ysamp)
+        sums = (ysum + ysamp, asum + jnp.abs(ysamp))
+        return ((y_out, Q_out, i + spec.steps_per_renorm, new_status, vmax), sums), (logs, vnorm)
 
     def block(carry, _):
-        carry, (logs, vnorm, ys) = jax.lax.scan(renorm, carry, None, length=spec.renorms_per_block)
-        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm), jnp.mean(ys, axis=0), jnp.mean(jnp.abs(ys), axis=0))
+        zero = jnp.zeros_like(carry[0])
+        (carry, (ysum, asum)), (logs, vnorm) = jax.lax.scan(renorm, (carry, (zero, zero)), None,
+                                                             length=spec.renorms_per_block)
+        rpb = spec.renorms_per_block
+        return carry, (jnp.sum(logs, axis=0), jnp.mean(vnorm), ysum / rpb, asum / rpb)
 
     Q0 = jnp.asarray(initial_tangents(y0.shape[0], k, dtype))
     status0 = jnp.where(

@@ -36,7 +36,7 @@ import socket
 import struct
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import h5py
@@ -289,6 +289,8 @@ _DIRTY = "dirty"
 #: The journal record of the datasets computed from the whole sweep at its end (fractions, attractors).
 _DERIVED = "derived.rec"
 _DERIVED_MAGIC = b"HJDERIV1\n"
+#: Marker: the sweep is finished only once its derived record exists (the journal is kept until then).
+_DERIVED_REQUIRED = "derived.required"
 
 
 def journal_path(path: str | os.PathLike) -> str:
@@ -365,35 +367,54 @@ def _record_name(tile: int) -> str:
     return f"tile-{tile:09d}.rec"
 
 
-def _encode_tile(tile: int, arrays: Mapping[str, np.ndarray]) -> list[bytes | memoryview]:
-    """A tile record: magic, header length, JSON header, raw C-order arrays, sha256 of all before."""
-    header = json.dumps({"tile": tile, "vars": [[n, a.dtype.str, list(a.shape)] for n, a in arrays.items()]}).encode()
-    parts: list[bytes | memoryview] = [_REC_MAGIC, struct.pack("<Q", len(header)), header]
-    parts += [memoryview(a).cast("B") for a in arrays.values()]
+def _frame(magic: bytes, header: dict, arrays: Sequence[np.ndarray]) -> list[bytes | memoryview]:
+    """A journal record: magic, header length, JSON header, raw C-order arrays, sha256 of all before."""
+    head = json.dumps(header).encode()
+    parts: list[bytes | memoryview] = [magic, struct.pack("<Q", len(head)), head]
+    parts += [memoryview(a).cast("B") if a.size else b"" for a in arrays]
     h = hashlib.sha256()
     for p in parts:
         h.update(p)
     return [*parts, h.digest()]
 
 
-def _decode_tile(raw: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
-    """The tile and arrays of a record, or None if it is damaged (bad checksum, truncated)."""
-    if len(raw) < len(_REC_MAGIC) + 8 + 32 or not raw.startswith(_REC_MAGIC):
+def _unframe(raw: bytes, magic: bytes, arrays: Callable[[dict], Sequence[tuple[str, list[int]]]]
+             ) -> tuple[dict, list[np.ndarray]] | None:
+    """The header and arrays of a :func:`_frame` record, or None if it is damaged (bad checksum,
+    truncated); ``arrays(header)`` lists the (dtype, shape) of the arrays in order."""
+    if len(raw) < len(magic) + 8 + 32 or not raw.startswith(magic):
         return None
     if hashlib.sha256(memoryview(raw)[:-32]).digest() != raw[-32:]:
         return None
-    (n,) = struct.unpack_from("<Q", raw, len(_REC_MAGIC))
-    pos = len(_REC_MAGIC) + 8
+    (n,) = struct.unpack_from("<Q", raw, len(magic))
+    pos = len(magic) + 8
     try:
         header = json.loads(raw[pos:pos + n])
         pos += n
-        arrays = {}
-        for name, dt, shape in header["vars"]:
-            dtype = np.dtype(dt)
-            size = math.prod(shape) * dtype.itemsize
-            arrays[name] = np.frombuffer(raw, dtype, math.prod(shape), pos).reshape(shape)
-            pos += size
-        return int(header["tile"]), arrays
+        out = []
+        for dt, shape in arrays(header):
+            dtype, count = np.dtype(dt), math.prod(shape)
+            out.append(np.frombuffer(raw, dtype, count, pos).reshape(shape))
+            pos += count * dtype.itemsize
+        return header, out
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _encode_tile(tile: int, arrays: Mapping[str, np.ndarray]) -> list[bytes | memoryview]:
+    """A tile record (:func:`_frame`): the header names each variable's dtype and shape."""
+    return _frame(_REC_MAGIC, {"tile": tile, "vars": [[n, a.dtype.str, list(a.shape)] for n, a in arrays.items()]},
+                  list(arrays.values()))
+
+
+def _decode_tile(raw: bytes) -> tuple[int, dict[str, np.ndarray]] | None:
+    """The tile and arrays of a record, or None if it is damaged (bad checksum, truncated)."""
+    got = _unframe(raw, _REC_MAGIC, lambda h: [(dt, shape) for _, dt, shape in h["vars"]])
+    if got is None:
+        return None
+    header, arrays = got
+    try:
+        return int(header["tile"]), {v[0]: a for v, a in zip(header["vars"], arrays)}
     except (ValueError, KeyError, TypeError):
         return None
 
@@ -422,18 +443,13 @@ class Derived:
     coords: dict[str, tuple[Any, str, str]]
 
     def encode(self) -> list[bytes | memoryview]:
-        arrays = {n: np.ascontiguousarray(a) for n, (_, a, _) in self.datasets.items()}
-        header = json.dumps({
+        arrays = {n: np.array(a, order="C") for n, (_, a, _) in self.datasets.items()}  # 0-d stays 0-d
+        header = {
             "datasets": [[n, list(d), arrays[n].dtype.str, list(arrays[n].shape), _jsonable(at)]
                          for n, (d, _, at) in self.datasets.items()],
             "coords": {k: [_jsonable(list(v) if not isinstance(v, np.ndarray) else v), u, ln]
-                       for k, (v, u, ln) in self.coords.items()}}).encode()
-        parts: list[bytes | memoryview] = [_DERIVED_MAGIC, struct.pack("<Q", len(header)), header]
-        parts += [memoryview(a).cast("B") if a.size else b"" for a in arrays.values()]
-        h = hashlib.sha256()
-        for p in parts:
-            h.update(p)
-        return [*parts, h.digest()]
+                       for k, (v, u, ln) in self.coords.items()}}
+        return _frame(_DERIVED_MAGIC, header, list(arrays.values()))
 
     @classmethod
     def read(cls, path: str) -> tuple[Derived, str] | None:
@@ -443,21 +459,13 @@ class Derived:
                 raw = f.read()
         except FileNotFoundError:
             return None
-        if not raw.startswith(_DERIVED_MAGIC) or len(raw) < len(_DERIVED_MAGIC) + 40:
+        got = _unframe(raw, _DERIVED_MAGIC, lambda h: [(d[2], d[3]) for d in h["datasets"]])
+        if got is None:
             return None
-        if hashlib.sha256(memoryview(raw)[:-32]).digest() != raw[-32:]:
-            return None
-        (n,) = struct.unpack_from("<Q", raw, len(_DERIVED_MAGIC))
-        pos = len(_DERIVED_MAGIC) + 8
+        header, arrays = got
         try:
-            header = json.loads(raw[pos:pos + n])
-            pos += n
-            datasets = {}
-            for name, dims, dt, shape, attrs in header["datasets"]:
-                dtype = np.dtype(dt)
-                count = math.prod(shape)
-                datasets[name] = (tuple(dims), np.frombuffer(raw, dtype, count, pos).reshape(shape).copy(), attrs)
-                pos += count * dtype.itemsize
+            datasets = {name: (tuple(dims), a.copy(), attrs)
+                        for (name, dims, _, _, attrs), a in zip(header["datasets"], arrays)}
             coords = {k: (v, u, ln) for k, (v, u, ln) in header["coords"].items()}
         except (ValueError, KeyError, TypeError):
             return None
@@ -613,7 +621,16 @@ class _Journal:
             f["tile_done"][...] = mask
 
     def apply(self, tiles: Mapping[int, Mapping[str, np.ndarray] | None], attrs: Mapping[str, Any]) -> bool:
-        """Update the HDF5 file in place; False if a reader holds it open (nothing written).
+        """Update the HDF5 file in place; False if a reader holds it open (nothing written)."""
+        def write(f):
+            self.write_tiles(f, tiles)
+            for k, v in attrs.items():
+                f.attrs[k] = _attr(v)
+
+        return self._update_in_place(write)
+
+    def _update_in_place(self, write) -> bool:
+        """Run ``write(f)`` on the HDF5 file opened in place; False if a reader holds it (nothing written).
 
         The ``dirty`` marker is made durable before the file is touched and
         removed once it is synced: a crash in between leaves the marker, and
@@ -634,9 +651,7 @@ class _Journal:
                 return False
             raise
         try:
-            self.write_tiles(f, tiles)
-            for k, v in attrs.items():
-                f.attrs[k] = _attr(v)
+            write(f)
         finally:
             f.close()
         _fsync_file(self.path)
@@ -646,33 +661,17 @@ class _Journal:
     def derived(self) -> tuple[Derived, str] | None:
         return Derived.read(os.path.join(self.dir, _DERIVED))
 
+    def finished(self) -> bool:
+        """Every tile done, and the derived record written where the sweep asked for one."""
+        return bool(self.done.all()) and not (os.path.exists(os.path.join(self.dir, _DERIVED_REQUIRED))
+                                              and self.derived() is None)
+
     def apply_derived(self) -> bool:
-        """Write the journal's derived datasets into the file in place, under the ``dirty`` marker
-        (a crash in between: the next open rebuilds the file); False if a reader holds it."""
+        """Write the journal's derived datasets into the file in place (as :meth:`apply`)."""
         got = self.derived()
         if got is None:
             return True
-        marker = os.path.join(self.dir, _DIRTY)
-        fd = os.open(marker, os.O_CREAT | os.O_WRONLY, 0o644)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        _fsync_dir(self.dir)
-        try:
-            f = _h5open(self.path, "r+")
-        except OSError as e:
-            if _is_lock_error(e):
-                os.unlink(marker)
-                return False
-            raise
-        try:
-            _write_derived(f, *got)
-        finally:
-            f.close()
-        _fsync_file(self.path)
-        os.unlink(marker)
-        return True
+        return self._update_in_place(lambda f: _write_derived(f, *got))
 
     def derived_applied(self) -> bool:
         """Whether the file holds the journal's derived record (or there is none)."""
@@ -824,7 +823,6 @@ class SweepStore:
         self._failed = False  # a write failed: the file waits for the next resume
         self._closed = False
         self._derived_pending = False
-        self._derived_required = False
 
     @classmethod
     def create(cls, path: str | os.PathLike, *, axes: Sequence[Axis], variables: Sequence[Variable],
@@ -998,8 +996,10 @@ class SweepStore:
         return out
 
     def require_derived(self) -> None:
-        """Keep the journal at close until :meth:`write_derived` has run (the sweep is not done before)."""
-        self._derived_required = True
+        """Keep the journal (at close, and when a reader loads the file) until :meth:`write_derived`
+        has run: the sweep is not finished before."""
+        if not os.path.exists(os.path.join(self._j.dir, _DERIVED_REQUIRED)):
+            _write_atomic(os.path.join(self._j.dir, _DERIVED_REQUIRED), [b"1\n"])
 
     def write_derived(self, datasets: Mapping[str, tuple[Sequence[str], np.ndarray, dict]],
                       coords: Mapping[str, tuple[Any, str, str]] | None = None) -> None:
@@ -1015,7 +1015,10 @@ class SweepStore:
             coords: the new dimensions, dim -> (values, units, long_name).
         """
         with h5py.File(os.path.join(self._j.dir, _SKELETON), "r") as f:
-            known = {n: f[n].shape[0] for n in f if isinstance(f[n], h5py.Dataset) and f[n].is_scale}
+            # A finished file's copy may hold earlier derived dimensions: those are replaced, not kept.
+            old = json.loads(f.attrs.get("helijax_derived", "{}") or "{}").get("coords", [])
+            known = {n: f[n].shape[0] for n in f
+                     if isinstance(f[n], h5py.Dataset) and f[n].is_scale and n not in old}
         coords = dict(coords or {})
         for n, (dims, arr, _) in datasets.items():
             arr = np.asarray(arr)
@@ -1089,7 +1092,7 @@ class SweepStore:
             if not ok or self._derived_pending:
                 _notice(f"{self.path} is open in a reader: {len(self._unapplied)} finished tiles stay in "
                         f"{self._j.dir} and are merged on the next resume or load")
-            elif self._done.all() and not (self._derived_required and self._j.derived() is None):
+            elif self._j.finished():
                 self._j.drop()
         except StoreError as e:
             _notice(str(e))
@@ -1245,7 +1248,7 @@ def load(path: str | os.PathLike) -> Any:
                     return _snapshot(path, xr)
                 try:
                     jr = _recover(path)
-                    if jr.done.all():  # a writer died after its last tile: finish its work
+                    if jr.finished():  # a writer died after its last tile: finish its work
                         jr.drop()
                 except (StoreError, OSError):
                     return _snapshot(path, xr)

@@ -8,6 +8,7 @@ import helijax as hj
 from helijax._lyapunov import Benettin, summarise
 from helijax._regimes import Regime
 from helijax._status import Exit
+from helijax._attractors import features
 from helijax._transients import ALPHA, settle
 
 SPEC = Benettin(dt=0.1, t_transient=100.0, t_measure=1000.0, t_renorm=1.0, n_blocks=40)  # 40 blocks of 25 s
@@ -76,15 +77,21 @@ def test_spin_up_that_stops_is_transient_and_accelerating_one_is_not():
 def test_batched_shape_and_early_exit_sinks_untouched():
     rng = np.random.default_rng(4)
     l1 = rng.normal(-0.2, 0.01, (6, 40))
-    r = _result(l1, l1 - 0.1, np.ones((6, 40)), blocks_used=np.array([0, 40, 40, 40, 0, 40]),
-                exit=np.array([Exit.EQUILIBRIUM, 0, 0, 0, Exit.EQUILIBRIUM, 0]))
-    r = hj.LyapunovResult(**{f: (getattr(r, f).reshape((2, 3) + getattr(r, f).shape[1:]))
-                             for f in ("exponents", "stderr", "kaplan_yorke", "status", "final_state", "max_abs",
-                                       "block_exponents", "block_norm", "exit", "blocks_used")},
-                          benettin=r.benettin)
+    early = np.array([1, 0, 0, 0, 1, 0], bool)
+    r = _result(l1, l1 - 0.1, np.ones((6, 40)), blocks_used=np.where(early, 0, 40),
+                exit=np.where(early, Exit.EQUILIBRIUM, Exit.FULL_RUN))
+    fields = {f: np.array(getattr(r, f)) for f in ("exponents", "stderr", "kaplan_yorke", "status", "final_state",
+                                                     "max_abs", "block_exponents", "block_norm", "exit",
+                                                     "blocks_used")}
+    # As the engine fills an early exit: the Jacobian's exponents, no blocks.
+    fields["exponents"][early] = [-0.5, -1.0]
+    fields["stderr"][early] = 0.0
+    fields["block_exponents"][early] = np.nan
+    r = hj.LyapunovResult(**{f: a.reshape((2, 3) + a.shape[1:]) for f, a in fields.items()}, benettin=r.benettin)
     s = settle(r)
     assert s["regime"].shape == (2, 3) and s["settle_time"].shape == (2, 3)
-    assert np.all(s["regime"] == np.asarray(hj.classify(r)))
+    # Block exponents of -0.2 +- 0.01, or the early exits' Jacobian exponents: sinks, unchanged.
+    assert np.all(s["regime"] == Regime.SINK) and np.all(s["changes"] == 0)
 
 
 def _lorenz(t, y, args):
@@ -105,3 +112,26 @@ def test_switched_lorenz_transient_and_intermittent():
     assert s["regime"].tolist() == [Regime.CHAOTIC, Regime.TRANSIENT, Regime.INTERMITTENT]
     assert s["settled_regime"][1] == Regime.PERIODIC
     assert abs(s["settle_time"][1] - 70.0) <= spec.t_block
+    # The features average over the settled blocks: the periodic orbit's L1 ~ 0, not the run's mix.
+    F = features(r, s)
+    band = 3 * F.stderr[1, 0] + 3 / F.t_measured[1]
+    assert abs(F.exponents[1, 0]) <= band and r.exponents[1, 0] > 3 * r.stderr[1, 0] + 3 / spec.t_measure
+    assert F.t_measured[1] == spec.t_measure - s["settle_block"][1] * spec.t_block
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blocks", [20, 40])
+def test_false_change_rates_on_stationary_blocks(blocks):
+    """The rates the README quotes: 2000 stationary chaotic lanes, Gaussian and Student-t(5) block noise."""
+    from helijax._transients import best_split
+
+    spec = Benettin(dt=0.1, t_transient=100.0, t_measure=25.0 * blocks, t_renorm=1.0, n_blocks=blocks)
+    rng = np.random.default_rng(5)
+    L = 2000
+    for noise, split_max, change_max in ((lambda s: rng.normal(0, 1, s), ALPHA, 0.002),
+                                         (lambda s: rng.standard_t(5, s) / np.sqrt(5 / 3), 0.04, 0.005)):
+        l1, l2, nm = 0.1 + 0.02 * noise((L, blocks)), 0.01 * noise((L, blocks)), 2 + 0.1 * noise((L, blocks))
+        r = summarise(np.stack([l1, l2], -1) * 25.0, nm, np.zeros(L, int), np.zeros((L, 5)), np.ones(L), spec)
+        _, p = best_split(r.block_exponents[..., 0], r.block_norm, np.ones((L, blocks), bool))
+        assert np.mean(p < ALPHA) <= split_max
+        assert np.mean(settle(r)["changes"] > 0) <= change_max
