@@ -33,6 +33,8 @@ from ._regimes import Regime, zero_band
 from ._store import load
 from ._errors import SweepError
 from ._scripts import load_sweep_script, run_spec
+from . import _fraction_report as FR
+from . import _verdicts as V
 
 #: Per-figure jobs: sweep script, resolution in quick mode (None: the script's default = full).
 JOBS: tuple[tuple[str, int | None], ...] = (
@@ -46,6 +48,11 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig6d_points.py", 20001),
     ("fig7_control.py", 20001),
     ("fig7_switch_on.py", 8),
+    # Ensembles (issue 10): the window, region and control claims as probabilities.
+    ("fig6a_fractions.py", 31),
+    ("fig6b_fractions.py", 12),
+    ("fig6c_fractions.py", 10),
+    ("fig7_control_probability.py", 2),
 )
 #: Measured cost of a point-step of the native backend on this machine class
 #: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
@@ -72,7 +79,7 @@ class Row:
     paper: str
     helijax: str
     settings: str
-    verdict: str  # "agrees" | "differs"
+    verdict: str  # "agrees" | "differs" | "mixed" (an ensemble's interval straddles the threshold) | "unresolved"
     reason: str = ""
 
 
@@ -186,7 +193,8 @@ def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settin
                settings, "agrees" if ok else "differs", reason)
 
 
-def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tuple[float, float, float]:
+def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float,
+                   backend: str = "auto") -> tuple[float, float, float]:
     """Mean L1 over ``members`` starts spread along one chaotic orbit, its s.e., and one run's scatter."""
     from ._integrate import simulate
 
@@ -194,7 +202,7 @@ def chaos_ensemble(params: HeliParams, y0, members: int, t_measure: float) -> tu
                   solver="dopri8")
     t_transient = min(50.0, t_measure)
     r = lyapunov_batch(vector_field, np.asarray(tr.ys), params, k=2,
-                       spec=Benettin(t_transient=t_transient, t_measure=t_measure))
+                       spec=Benettin(t_transient=t_transient, t_measure=t_measure), backend=backend)
     l1 = r.exponents[:, 0]
     l1 = l1[np.isfinite(l1)]
     return float(l1.mean()), float(l1.std(ddof=1) / np.sqrt(len(l1))), float(l1.std(ddof=1))
@@ -306,8 +314,17 @@ def sweep_settings(ds) -> str:
     c = file_config(ds)
     n = [len(c["axes"][a]) for a in c["axis_order"]]
     grid = f"{n[0]} points" if len(n) == 1 else "x".join(map(str, n)) + " grid"
+    if c.get("ensemble"):
+        grid += f" x {FR.ensemble_text(ds)}"
     return (f"{grid}, RK4 dt={c['dt']:g}, {c['t_transient']:g} s transient, {c['t_measure']:g} s measured, "
-            f"{c['n_blocks']} blocks")
+            f"{c['n_blocks']} blocks{_backend_note(c)}")
+
+
+def _backend_note(c: dict[str, Any]) -> str:
+    """", native" / ", xla": the backend a file's Lyapunov runs used (absent from files written before it was
+    recorded for runs)."""
+    b = c.get("backend") or (c.get("lyapunov") or {}).get("backend")
+    return f", {b}" if b else ""
 
 
 def trajectory_settings(ds) -> str:
@@ -323,7 +340,7 @@ def spectrum_settings(ds) -> str:
     start = min(ly["t_transient"], c["t1"])
     tail = "" if start == ly["t_transient"] else f", RK4 on to {ly['t_transient']:g} s"
     return (f"RK4 dt={ly['dt']:g} from the {c['solver'].capitalize()} orbit's state at {start:g} s{tail}, "
-            f"{ly['t_measure']:g} s measured, {ly['n_blocks']} blocks")
+            f"{ly['t_measure']:g} s measured, {ly['n_blocks']} blocks{_backend_note(c)}")
 
 
 def run_params(ds, run: str) -> HeliParams:
@@ -341,21 +358,46 @@ class Context:
     data: Path
     figs: Path
     progress: bool
+    backend: str = "auto"
     rows: list[Row] = dataclasses.field(default_factory=list)
     sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
-def build_specs(mode: str) -> dict[str, Any]:
-    """Every figure's spec for ``mode``, built once (some scripts solve for equilibria first)."""
+def build_specs(mode: str, backend: str = "auto") -> dict[str, Any]:
+    """Every figure's spec for ``mode``, built once (some scripts solve for equilibria first).
+
+    Arguments:
+        mode: "quick", "full" or "smoke" (see :func:`reproduce`).
+        backend: where every Lyapunov run goes ("auto", "native", "xla"); the scripts leave it "auto".
+    """
+    check_backend(backend)
     specs = {}
     for script, quick in JOBS:
         build = load_sweep_script(str(sweeps_dir() / script))
         if mode == "smoke":
-            specs[script] = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
+            spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
         else:
-            specs[script] = build(quick if mode == "quick" else None)
+            spec = build(quick if mode == "quick" else None)
+        specs[script] = with_backend(spec, backend)
     return specs
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` resolved ("auto" -> native on a CPU with numba); a one-line :class:`SweepError` otherwise."""
+    from ._engine import BACKENDS, resolve_backend
+
+    if backend not in BACKENDS:
+        raise SweepError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    try:
+        return resolve_backend(backend)
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def with_backend(spec, backend: str):
+    """``spec`` with its Lyapunov runs on ``backend`` (a sweep, or the spectra of a runs spec)."""
+    return spec if backend == "auto" else dataclasses.replace(spec, backend=backend)
 
 
 def expected_seconds(specs: dict[str, Any]) -> float:
@@ -371,7 +413,7 @@ def point_steps(spec) -> float:
     if isinstance(spec, RunsSpec):
         ly = spec.lyapunov
         return 0.0 if ly is None else len(spec.runs) * (ly.t_transient + ly.t_measure) / ly.dt
-    return spec.n_points * (spec.t_transient + spec.t_measure) / spec.dt
+    return spec.n_lanes * (spec.t_transient + spec.t_measure) / spec.dt  # every member of every point
 
 
 def shorten(spec):
@@ -385,11 +427,17 @@ def shorten(spec):
     if isinstance(spec, RunsSpec):
         return dataclasses.replace(spec, t1=10.0, n_save=201,
                                    lyapunov=Benettin(dt=1e-3, t_transient=2.0, t_measure=4.0))
-    return dataclasses.replace(spec, dt=1e-3, t_transient=2.0, t_measure=4.0)
+    ens = getattr(spec, "ensemble", None)
+    ens = None if ens is None else dataclasses.replace(ens, n=min(ens.n, SMOKE_MEMBERS))
+    return dataclasses.replace(spec, dt=1e-3, t_transient=2.0, t_measure=4.0,
+                               **({"ensemble": ens} if ens is not None else {}))
 
 
 SMOKE_RESOLUTION = {"fig4_basin.py": 3, "fig6a_Iz.py": 4, "fig6b_Iy.py": 4, "fig6c_inertia_map.py": 3,
-                    "fig7_switch_on.py": 2}
+                    "fig7_switch_on.py": 2, "fig6a_fractions.py": 3, "fig6b_fractions.py": 2,
+                    "fig6c_fractions.py": 2, "fig7_control_probability.py": 2}
+#: Members of an ensemble in smoke mode.
+SMOKE_MEMBERS = 4
 
 
 def _run_jobs(ctx: Context, specs: dict[str, Any]) -> dict[str, str]:
@@ -432,7 +480,7 @@ def _prepare_out(out: str) -> Path:
 
 
 def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
-              specs: dict[str, Any] | None = None, announce: bool = False) -> str:
+              specs: dict[str, Any] | None = None, announce: bool = False, backend: str = "auto") -> str:
     """Run the paper's figures and write ``out/report.md``; returns its path.
 
     Arguments:
@@ -442,18 +490,21 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         progress: progress bars and per-job lines on stderr.
         specs: the figures' specs, as :func:`build_specs` returns them (default: built here).
         announce: print the expected wall time to stderr before running.
+        backend: where the Lyapunov runs go: "native" (numba, CPU), "xla", or "auto" (native on a CPU).
+            The verdicts must not depend on it (``benchmarks/backend_verdicts.py`` compares them).
     """
     if mode not in ("quick", "full", "smoke"):
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
+    check_backend(backend)
     outp = _prepare_out(out)  # fail on a bad path before the specs are even built
-    specs = specs if specs is not None else build_specs(mode)
+    specs = specs if specs is not None else build_specs(mode, backend)
     if announce:
         est = expected_seconds(specs)
         print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
               f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
               if mode == "full" else f"helijax reproduce --{mode}: expected about {est / 60:.0f} min",
               file=sys.stderr)
-    ctx = Context(mode, outp, outp / "data", outp / "figures", progress)
+    ctx = Context(mode, outp, outp / "data", outp / "figures", progress, backend)
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
     t0 = time.perf_counter()
@@ -493,11 +544,12 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
     members = {"smoke": 2, "quick": 8}.get(ctx.mode, 32)
-    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure)
+    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure, ctx.backend)
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
     rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
-                    _pm(m, m_se) + f" ({members} runs)", f"{members} starts along the orbit, {t_measure:g} s each",
+                    _pm(m, m_se) + f" ({members} runs)",
+                    f"{members} starts along the orbit, {t_measure:g} s each, {check_backend(ctx.backend)}",
                     "agrees" if abs(m - paper.L1_CHAOS) <= 2 * m_se else "differs",
                     "" if abs(m - paper.L1_CHAOS) <= 2 * m_se else
                     f"the printed value is one finite run: {abs(m - paper.L1_CHAOS) / m_se:.1f} ensemble s.e. "
@@ -581,14 +633,24 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         ds = load(paths[key])
         x = ds[label].values
         sets = sweep_settings(ds)
+        fkey = key.split("_")[0] + "_fractions"
+        fr = load(paths[fkey]) if fkey in paths else None
+        covered = window_fraction_rows(fr, claim_sets, label) if fr is not None else {}
         for printed, names, claim in claim_sets:
-            rows.append(interval_row(claim, printed, x, ds.regime.values, names, sets))
+            # One orbit per point only where no ensemble grid point lies in the window.
+            rows.append(covered.get(claim) or interval_row(claim, printed, x, ds.regime.values, names, sets))
         rows.append(stable_claim_row(f"{label} outside those intervals (Sect. 4)", x, ds.regime.values,
                                      ds.omega_growth.values, [c[0] for c in claim_sets], sets))
+        if "outside" in covered:
+            rows.append(covered["outside"])
         iv = regime_intervals(x, ds.regime.values)
         ctx.sections.append((f"Fig. 6{'a' if label == 'I_z' else 'b'}: spectrum versus {label}",
-                             "Regime intervals: " + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv),
-                             _plots(ctx, paths[key])))
+                             "Regime intervals (one orbit per point): "
+                             + "; ".join(f"{r} [{a:.4f}, {b:.4f}]" for r, a, b, _ in iv)
+                             + ("" if fr is None else f". With ensembles ({FR.ensemble_text(fr)}): the share of "
+                                "each regime per point, with its Wilson 95 % band"
+                                + (f"; {FR.attractor_text(fr)}" if FR.attractor_text(fr) else "") + "."),
+                             _plots(ctx, paths[key]) + ([] if fr is None else _plots(ctx, paths[fkey]))))
 
     # Fig. 6c/6d.
     mp = load(paths["fig6c_inertia_map"])
@@ -602,7 +664,12 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                     "differs" if n_unb > 0 else "agrees",
                     f"{100 * n_unb:.0f}% of the map is an unbounded yaw spin-up, a regime the paper does not name "
                     "(its L1 is ~0 or slightly negative)" if n_unb > 0 else ""))
+    fm = load(paths["fig6c_fractions"]) if "fig6c_fractions" in paths else None
+    if fm is not None:
+        rows += map_fraction_rows(fm)
     for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
+        if fm is not None:
+            continue  # the ensemble map's cell rows replace them
         i = int(np.argmin(np.abs(mp.I_y.values - iy)))
         j = int(np.argmin(np.abs(mp.I_z.values - iz)))
         code = int(reg[i, j])
@@ -612,8 +679,14 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                         "the map's settings", "agrees" if got == claim else "differs",
                         "" if got == claim else "see the Fig. 6d row at the exact point"))
     ctx.sections.append(("Fig. 6c: the (I_y, I_z) map at I_x = 0.29",
-                         "Share of the map: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items()),
-                         _plots(ctx, paths["fig6c_inertia_map"])))
+                         "Share of the map (one orbit per point): "
+                         + ", ".join(f"{k} {100 * v:.1f}%" for k, v in counts.items())
+                         + ("" if fm is None else f". With ensembles ({FR.ensemble_text(fm)}): the chaotic share "
+                            "per cell (dots: cells whose 95 % interval contains 1/2) and, where the file has it, "
+                            "the number of attractors found"
+                            + (f" ({FR.attractor_text(fm)})" if FR.attractor_text(fm) else "") + "."),
+                         _plots(ctx, paths["fig6c_inertia_map"])
+                         + ([] if fm is None else _plots(ctx, paths["fig6c_fractions"]))))
     from ._bifurcation_report import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
     add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row)
@@ -665,25 +738,109 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     labels = sw.equilibrium.attrs.get("flag_meanings", "").split()[1:]
     states = json.loads(sw.attrs.get("equilibrium_states_json", "{}"))
     e3_label = min(states, key=lambda k: np.linalg.norm(np.asarray(states[k]) - E3)) if states else None
+    switch_text = []  # one orbit per switch-on time: described, not judged (the outcome flips with rounding)
     for ki, kval in enumerate(sw.k.values):
         reg = sw.regime.values[ki]
         att = sw.equilibrium.values[ki]
         parts = [f"{R(c).name.lower()} {np.sum(reg == c)}" for c in np.unique(reg)]
-        extra = ""
-        if e3_label is not None:
-            extra = f"; reach E3: {int(np.sum(att == labels.index(e3_label)))}/{len(att)}"
-        claim = paper.CONTROL_K7 if kval == 7 else paper.CONTROL_K18
-        if kval == 7:
-            ok = np.all(reg == R.PERIODIC)
-        else:
-            ok = e3_label is not None and np.all(att == labels.index(e3_label))
-        rows.append(Row(f"control k = {kval:g}: outcome over t_on in [200, 210] s", f"{claim} (single run)",
-                        ", ".join(parts) + extra + f" of {len(reg)}", f"sweep over switch-on time: {sweep_settings(sw)}",
-                        "agrees" if ok else "differs",
-                        "" if ok else "the outcome depends on the chaotic state at switch-on: not a property of k"))
+        extra = f"; reach E3: {int(np.sum(att == labels.index(e3_label)))}" if e3_label is not None else ""
+        switch_text.append(f"k = {kval:g}: " + ", ".join(parts) + extra + f" of {len(reg)}")
+    prob_text = []
+    if "fig7_control_probability" in paths:
+        cp = load(paths["fig7_control_probability"])
+        r, prob_text = control_fraction_rows(cp, E3)
+        rows += r
     ctx.sections.append(("Fig. 7: the single tanh feedback of Eq. 19",
-                         "Trajectories with the control switched on at 200 s, and the outcome over switch-on times.",
-                         _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])))
+                         "Trajectories with the control switched on at 200 s, and the outcome over switch-on times "
+                         "(one orbit each: " + "; ".join(switch_text) + ")."
+                         + ("" if not prob_text else " The chance of each outcome (a known stable equilibrium "
+                            "reached, else the regime), over switch-on times and members, with 95 % intervals: "
+                            + "; ".join(prob_text) + "."),
+                         _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])
+                         + ([] if "fig7_control_probability" not in paths
+                            else _plots(ctx, paths["fig7_control_probability"]))))
+
+
+# --- the ensemble rows (issue 10): windows, regions and control outcomes as probabilities ----------
+
+
+def window_fraction_rows(fr, claim_sets, label: str) -> dict[str, Row]:
+    """Rows of a 1-D ensemble sweep: each claimed window its grid covers (by claim), and "outside" them."""
+    fx, (codes, valid), fsets = fr[label].values, FR.outcomes(fr), sweep_settings(fr)
+    out = {}
+    for printed, names, claim in claim_sets:
+        if V.inside(fx, [printed]).any():
+            out[claim] = FR.window_row(Row, claim, printed, fx, codes, valid, [R[n.upper()] for n in sorted(names)],
+                                       fsets, label)
+    out["outside"] = FR.outside_row(Row, f"{label} outside those intervals, near them (Sect. 4; ensembles)", fx,
+                                    codes, valid, [c[0] for c in claim_sets], fsets)
+    return out
+
+
+def map_fraction_rows(fm) -> list[Row]:
+    """Rows of the ensemble map: the paper's regimes over the whole map, and its four marked points."""
+    codes, valid = FR.outcomes(fm)
+    fsets = sweep_settings(fm)
+    rows = [FR.region_row(Row, "Fig. 6c map (ensembles): orbits end in the paper's regimes",
+                          "chaotic, periodic/quasi-periodic or stable everywhere", codes, valid, FR.PAPER_REGIMES,
+                          fsets)]
+    for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
+        rows.append(FR.cell_row(Row, f"Fig. 6c map at ({iy}, {iz}) (ensembles)", claim,
+                                (fm.I_y.values, fm.I_z.values), (iy, iz), codes, valid, [R[claim.upper()]], fsets))
+    return rows
+
+
+def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
+    """Rows of the control's ensemble sweep (k x t_on x member): P(claimed outcome) at the paper's gains,
+    and the share of every outcome at every gain (for the section's text)."""
+    codes, valid = FR.outcomes(cp)
+    idx, names = FR.equilibrium_hits(cp)
+    cstates = json.loads(cp.attrs.get("equilibrium_states_json", "{}"))
+    ks = [float(k) for k in cp.k.values]
+    csets = f"over t_on in [{cp.t_on.values.min():g}, {cp.t_on.values.max():g}] s: {sweep_settings(cp)}"
+    rows = []
+    for kval, claim in ((7.0, paper.CONTROL_K7), (18.0, paper.CONTROL_K18)):
+        if kval not in ks:
+            continue
+        ki = ks.index(kval)
+        if claim == "E3":
+            # The stable equilibrium the search found at this gain that is the computed E3 (not the printed one).
+            own = [n for n in cstates if n.startswith(f"k{kval:g}_")]
+            near = min(own, key=lambda n: np.linalg.norm(np.asarray(cstates[n]) - E3)) if own else None
+            ok = near is not None and np.linalg.norm(np.asarray(cstates[near]) - E3) < 1e-3
+            hit = idx[ki] == names[near] if ok else np.zeros(idx[ki].shape, bool)
+        else:
+            hit = codes[ki] == R[claim.upper()]
+        rows.append(FR.control_row(Row, f"control k = {kval:g}: P({claim}) over switch-on times and members",
+                                   f"{claim} (single run)", hit, valid[ki], csets))
+    return rows, FR.outcome_table(cp, codes, valid)
+
+
+#: The claims the 1-D ensemble sweeps check, by file stem: (printed window, regimes, claim), axis name.
+WINDOW_CLAIMS = {
+    "fig6a_fractions": (((paper.IZ_CHAOS, {"chaotic"}, "chaotic I_z interval (Fig. 6a)"),
+                         (paper.IZ_ZERO_L1, {"periodic", "quasi_periodic"}, "L1 = 0 I_z interval (Fig. 6a)")), "I_z"),
+    "fig6b_fractions": (((paper.IY_CHAOS, {"chaotic"}, "chaotic I_y interval (Fig. 6b)"),
+                         (paper.IY_PERIODIC, {"periodic", "quasi_periodic"}, "periodic I_y interval (Fig. 6b)")),
+                        "I_y"),
+}
+#: The ensemble sweeps of the report (issue 10), in JOBS.
+ENSEMBLE_JOBS = ("fig6a_fractions", "fig6b_fractions", "fig6c_fractions", "fig7_control_probability")
+
+
+def ensemble_rows(paths: dict[str, str]) -> list[Row]:
+    """Every row the ensemble files among ``paths`` (stem -> file) give, in report order (the backend check)."""
+    rows = []
+    for key, (claim_sets, label) in WINDOW_CLAIMS.items():
+        if key in paths:
+            rows += list(window_fraction_rows(load(paths[key]), claim_sets, label).values())
+    if "fig6c_fractions" in paths:
+        rows += map_fraction_rows(load(paths["fig6c_fractions"]))
+    if "fig7_control_probability" in paths:
+        E3 = find_equilibria(HeliParams(**paper.SEC34, k=18.0, beta=paper.CONTROL_BETA), t=float("inf"))
+        E3 = np.asarray(E3.states[E3.nearest(np.asarray(paper.E3))])
+        rows += control_fraction_rows(load(paths["fig7_control_probability"]), E3)[0]
+    return rows
 
 
 def render(ctx: Context) -> str:
@@ -692,17 +849,22 @@ def render(ctx: Context) -> str:
     prov = provenance()
     n_ok = sum(r.verdict == "agrees" for r in ctx.rows)
     n_un = sum(r.verdict == "unresolved" for r in ctx.rows)
+    n_mx = sum(r.verdict == "mixed" for r in ctx.rows)
     lines = [
         "# helijax reproduction report",
         "",
-        f"Mode: **{ctx.mode}**. Machine: {platform.processor() or platform.machine()}, "
+        f"Mode: **{ctx.mode}**, Lyapunov backend {check_backend(ctx.backend)}"
+        + ("" if ctx.backend != "auto" else " (auto)") + f". Machine: {platform.processor() or platform.machine()}, "
         f"{prov['device_count']} {prov['device_kind']} device(s). helijax {prov['helijax_version']} "
         f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s.",
         "",
-        f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un} differ"
+        f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un - n_mx} differ"
+        + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold)" if n_mx else "")
         + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run; "
-        "uncertainties are one standard error (block means, see README). A verdict is a rule applied to these "
-        "numbers (see helijax/_report.py), never a judgement made to match the paper.",
+        "uncertainties are one standard error (block means, see README); p [low, high] is a probability over an "
+        "ensemble of M initial states with its Wilson 95 % interval. A verdict is a rule applied to these "
+        "numbers (see helijax/_report.py and helijax/_verdicts.py; README, \"Verdict rules\"), never a judgement "
+        "made to match the paper.",
         "",
         "| claim | paper | helijax | settings | verdict | reason |",
         "|---|---|---|---|---|---|",
@@ -722,8 +884,8 @@ def render(ctx: Context) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main_reproduce(mode: str, out: str, progress: bool = True) -> int:
-    print(reproduce(mode, out, progress=progress, announce=True))
+def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto") -> int:
+    print(reproduce(mode, out, progress=progress, announce=True, backend=backend))
     return 0
 
 
