@@ -45,12 +45,7 @@ F = np.{dtype}
 W = {W}
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def prelude(dt, P, lane):
-{load_p}
-{prelude}
-    return ({cols},)
-
+""" + nat.PRELUDE_SOURCE + """
 
 # One chunk of W lanes in lockstep (see helijax._native's drive): n_samples
 # times, ``steps`` RK4 steps of the state, then each lane is checked on its own

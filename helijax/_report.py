@@ -53,6 +53,7 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig6b_fractions.py", 12),
     ("fig6c_fractions.py", 10),
     ("fig7_control_probability.py", 2),
+    ("fig6d_fractions.py", 32),
 )
 #: Measured cost of a point-step of the native backend on this machine class
 #: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
@@ -181,9 +182,13 @@ def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settin
     """
     s = scatter if scatter is not None else se
     if exact is not None:
-        ok = abs(printed - exact) <= 2 * se
+        # The exact limit has no error bar: the printed value may differ by its own rounding (half its last digit).
+        digits = len(f"{printed:g}".split(".")[1]) if "." in f"{printed:g}" else 0
+        tol = max(2 * se, 0.5 * 10.0 ** -digits)
+        ok = abs(printed - exact) <= tol
         reason = "" if ok else (f"the exponents of a sink are the real parts of its eigenvalues, here {exact:.4f}; "
-                                f"{abs(printed - exact) / max(se, 1e-12):.0f} s.e. away (a finite-time value?)")
+                                f"the printed value is {abs(printed - exact):.3f} away, more than its rounding "
+                                f"({tol:g}) (a finite-time value?)")
         return Row(claim, f"{printed:g}", _pm(lam, se) + f" (exact {exact:.4f})", settings,
                    "agrees" if ok else "differs", reason)
     tol = 2 * math.hypot(se, s)
@@ -435,7 +440,8 @@ def shorten(spec):
 
 SMOKE_RESOLUTION = {"fig4_basin.py": 3, "fig6a_Iz.py": 4, "fig6b_Iy.py": 4, "fig6c_inertia_map.py": 3,
                     "fig7_switch_on.py": 2, "fig6a_fractions.py": 3, "fig6b_fractions.py": 2,
-                    "fig6c_fractions.py": 2, "fig7_control_probability.py": 2}
+                    "fig6c_fractions.py": 2, "fig7_control_probability.py": 2,
+                    "fig6d_fractions.py": 4}
 #: Members of an ensemble in smoke mode.
 SMOKE_MEMBERS = 4
 
@@ -696,9 +702,16 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     d6 = load(paths["fig6d_points"])
     sets = spectrum_settings(d6)
     t_measure = file_config(d6)["lyapunov"]["t_measure"]
+    one_orbit = []
+    if "fig6d_fractions" in paths:  # issue 10: the ensemble rows judge the points; one orbit is a sample
+        rows += point_fraction_rows(load(paths["fig6d_fractions"]))
     for name, ((iy, iz), claim, l1p, l2p) in paper.FIG6D.items():
         code = int(d6.regime.sel(run=name).values)
         got = R(code).name.lower() if code >= 0 else "not classified"
+        if "fig6d_fractions" in paths:
+            lam1 = d6.lyapunov.sel(run=name).values
+            one_orbit.append(f"({iy}, {iz}): {got}, L1 {lam1[0]:.3f}, L2 {lam1[1]:.3f}")
+            continue
         lam = d6.lyapunov.sel(run=name).values
         se = d6.lyapunov_stderr.sel(run=name).values
         band = np.asarray(zero_band(jnp.asarray(se), t_measure))
@@ -717,7 +730,12 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
             rows.append(Row(f"Fig. 6d point ({iy}, {iz}) L{i + 1}", f"{pv:g}", _pm(lam[i], se[i]), sets,
                             "agrees" if ok else "differs",
                             "" if ok else f"{abs(lam[i] - pv) / max(se[i], 1e-12):.1f} s.e. away"))
-    ctx.sections.append(("Fig. 6d: the four marked points", "", _plots(ctx, paths["fig6d_points"])))
+    ctx.sections.append(("Fig. 6d: the four marked points",
+                         "" if not one_orbit else "The ensemble rows judge the points. The one Dopri8 orbit from "
+                         "the origin (its RK4 spectrum after 500 s), a sample that can change attractor with the "
+                         "arithmetic: " + "; ".join(one_orbit) + ".",
+                         _plots(ctx, paths["fig6d_points"])
+                         + ([] if "fig6d_fractions" not in paths else _plots(ctx, paths["fig6d_fractions"]))))
 
     # Fig. 7.
     f7 = load(paths["fig7_control"])
@@ -790,6 +808,40 @@ def map_fraction_rows(fm) -> list[Row]:
     return rows
 
 
+def point_fraction_rows(fp) -> list[Row]:
+    """Rows of the Fig. 6d ensemble: per marked point, P(claimed regime) and the exponents of the members
+    that end in it (their mean, its s.e., and one member's scatter: the paper's value is one finite run)."""
+    codes, valid = FR.outcomes(fp)
+    fsets = sweep_settings(fp)
+    var = "lyapunov_settled" if "lyapunov_settled" in fp else "lyapunov"
+    lam_all = np.asarray(fp[var].transpose("I_y", "I_z", "member", ...).values)
+    rows = []
+    for name, ((iy, iz), claim, l1p, l2p) in paper.FIG6D.items():
+        label = f"Fig. 6d point ({iy}, {iz})"
+        rows.append(FR.cell_row(Row, f"{label} regime (ensemble)", claim, (fp.I_y.values, fp.I_z.values),
+                                (iy, iz), codes, valid, [R[claim.upper()]], fsets))
+        i = int(np.argmin(np.abs(fp.I_y.values - iy)))
+        j = int(np.argmin(np.abs(fp.I_z.values - iz)))
+        sel = valid[i, j] & (codes[i, j] == R[claim.upper()])
+        lam = lam_all[i, j][sel]
+        lam = lam[np.all(np.isfinite(lam[:, :2]), axis=1)] if lam.size else lam
+        exact = None
+        if claim == "sink" and sel.any():  # a sink's exponents are the real parts of its eigenvalues
+            y_end = np.asarray(fp.final_state.transpose("I_y", "I_z", "member", ...).values)[i, j][sel][0]
+            exact = exact_exponents(vector_field, y_end, HeliParams(**{**file_config(fp)["params"], "I_y": iy,
+                                                                      "I_z": iz}), tol=1e-6)
+        for k, pv in ((0, l1p), (1, l2p)):
+            c = f"{label} L{k + 1} (ensemble members ending {claim})"
+            if len(lam) < 2:
+                rows.append(Row(c, f"{pv:g}", f"{len(lam)} of {int(valid[i, j].sum())} members end {claim}", fsets,
+                                "unresolved", "too few members in the claimed regime to compare exponents"))
+                continue
+            s = float(np.std(lam[:, k], ddof=1))
+            rows.append(lyapunov_value_row(c, pv, float(np.mean(lam[:, k])), s / math.sqrt(len(lam)), fsets,
+                                           scatter=s, exact=None if exact is None else float(exact[k])))
+    return rows
+
+
 def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
     """Rows of the control's ensemble sweep (k x t_on x member): P(claimed outcome) at the paper's gains,
     and the share of every outcome at every gain (for the section's text)."""
@@ -825,7 +877,8 @@ WINDOW_CLAIMS = {
                         "I_y"),
 }
 #: The ensemble sweeps of the report (issue 10), in JOBS.
-ENSEMBLE_JOBS = ("fig6a_fractions", "fig6b_fractions", "fig6c_fractions", "fig7_control_probability")
+ENSEMBLE_JOBS = ("fig6a_fractions", "fig6b_fractions", "fig6c_fractions", "fig7_control_probability",
+                 "fig6d_fractions")
 
 
 def ensemble_rows(paths: dict[str, str]) -> list[Row]:
@@ -836,6 +889,8 @@ def ensemble_rows(paths: dict[str, str]) -> list[Row]:
             rows += list(window_fraction_rows(load(paths[key]), claim_sets, label).values())
     if "fig6c_fractions" in paths:
         rows += map_fraction_rows(load(paths["fig6c_fractions"]))
+    if "fig6d_fractions" in paths:
+        rows += point_fraction_rows(load(paths["fig6d_fractions"]))
     if "fig7_control_probability" in paths:
         E3 = find_equilibria(HeliParams(**paper.SEC34, k=18.0, beta=paper.CONTROL_BETA), t=float("inf"))
         E3 = np.asarray(E3.states[E3.nearest(np.asarray(paper.E3))])

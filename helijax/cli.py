@@ -386,17 +386,21 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _add_file_command(sub, name: str, func, file_help: str, *, help: str, description: str,
+                      example: str = "fig6c.h5") -> None:
+    """A subcommand whose one argument is a sweep file."""
+    p = sub.add_parser(name, help=help, description=description, epilog=f"example:\n  helijax {name} {example}",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", help=file_help)
+    p.set_defaults(func=func)
+
+
 def _add_status(sub) -> None:
-    p = sub.add_parser(
-        "status",
-        help="progress, ETA and executor of a sweep file, running or not",
-        description="Print how far a sweep file is (tiles and points done), whether a process is writing it, "
-        "its executor, the rate of this run and the ETA. Reads only; safe while the sweep runs.",
-        epilog="example:\n  helijax status fig6c.h5",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("file", help="a helijax sweep .h5 file")
-    p.set_defaults(func=_cmd_status)
+    _add_file_command(sub, "status", _cmd_status, "a helijax sweep .h5 file",
+                      help="progress, ETA and executor of a sweep file, running or not",
+                      description="Print how far a sweep file is (tiles and points done), whether a process is "
+                      "writing it, its executor, the rate of this run and the ETA. Reads only; safe while the "
+                      "sweep runs.")
 
 
 def _cmd_status(args) -> int:
@@ -420,17 +424,13 @@ def _cmd_continue(args) -> int:
 
 
 def _add_attractors(sub) -> None:
-    p = sub.add_parser(
-        "attractors",
-        help="recompute the attractors and regime fractions of a finished ensemble sweep file",
-        description="Recompute the whole-sweep datasets of an ensemble sweep (regime_fraction with its Wilson "
-        "bounds; attractor, n_attractors, attractor_fraction, ... of helijax._attractors) from the members "
-        "stored in FILE, and replace them in place. Crash-safe: a kill keeps every tile; run it again.",
-        epilog="example:\n  helijax attractors fig6a_fractions.h5",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("file", help="a finished helijax ensemble sweep .h5 file")
-    p.set_defaults(func=_cmd_attractors)
+    _add_file_command(sub, "attractors", _cmd_attractors, "a finished helijax ensemble sweep .h5 file",
+                      help="recompute the attractors and regime fractions of a finished ensemble sweep file",
+                      description="Recompute the whole-sweep datasets of an ensemble sweep (regime_fraction "
+                      "with its Wilson bounds; attractor, n_attractors, attractor_fraction, ... of "
+                      "helijax._attractors) from the members stored in FILE, and replace them in place. "
+                      "Crash-safe: a kill keeps every tile; run it again.",
+                      example="fig6a_fractions.h5")
 
 
 def _cmd_attractors(args) -> int:

@@ -128,3 +128,35 @@ def test_attractor_counts_for_the_sections():
     ds = xr.Dataset({"n_attractors": (("I_z",), np.array([1, 2, 2, -1], np.int16))})
     assert FR.attractor_text(ds).endswith(": 1 at 1 point, 2 at 2 points")
     assert FR.attractor_text(xr.Dataset()) == ""
+
+
+def test_fig6d_point_rows_judge_each_point_by_its_members():
+    from helijax._paper import FIG6D
+
+    ys = sorted({p[0] for p, *_ in FIG6D.values()})
+    zs = sorted({p[1] for p, *_ in FIG6D.values()})
+    M = 32
+    codes = np.full((4, 4, M), int(R.PERIODIC))
+    lam = np.zeros((4, 4, M, 3))
+    rng = np.random.default_rng(0)
+    (cy, cz), *_ = FIG6D["d1"]  # claimed chaotic, L1 = 0.19, L2 = 0
+    i, j = ys.index(cy), zs.index(cz)
+    codes[i, j, :24] = R.CHAOTIC  # 24 of 32 chaotic: p 0.75 [0.58, 0.87] -> agrees
+    lam[i, j, :24, 0] = 0.19 + 0.05 * rng.standard_normal(24)  # around the printed L1
+    lam[i, j, :24, 1] = 0.002 * rng.standard_normal(24)
+    lam[i, j, :24, 2] = -0.6
+    cfg = {"ensemble": {"n": M, "scale": 1e-3, "seed": 0, "around": None, "lo": None}, "y0": [0.0] * 5,
+           "axes": {"I_y": ys, "I_z": zs}, "axis_order": ["I_y", "I_z"], "dt": 2e-3, "t_transient": 500.0,
+           "t_measure": 500.0, "n_blocks": 20}
+    ds = xr.Dataset({"settled_regime": (("I_y", "I_z", "member"), codes.astype(np.int8)),
+                     "lyapunov_settled": (("I_y", "I_z", "member", "exponent"), lam)},
+                    coords={"I_y": ys, "I_z": zs}, attrs={"config_json": json.dumps(cfg)})
+    rows = rep.point_fraction_rows(ds)
+    assert len(rows) == 3 * len(FIG6D)
+    chaotic = [r for r in rows if r.claim.startswith(f"Fig. 6d point ({cy}, {cz})")]
+    assert chaotic[0].verdict == "agrees" and "p 0.75" in chaotic[0].helijax
+    assert chaotic[1].verdict == "agrees" and chaotic[2].verdict == "agrees"  # L1 ~ 0.19, L2 ~ 0
+    # A point whose members all end elsewhere: the regime differs, its exponents cannot be compared.
+    (qy, qz), *_ = FIG6D["d2"]  # claimed quasi-periodic; every member here is periodic
+    qp = [r for r in rows if r.claim.startswith(f"Fig. 6d point ({qy}, {qz})")]
+    assert qp[0].verdict == "differs" and all(r.verdict == "unresolved" for r in qp[1:])

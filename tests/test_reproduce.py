@@ -78,6 +78,9 @@ def test_e3_sign_typo_is_reported():
 def test_lyapunov_and_interval_rules():
     sink = rep.lyapunov_value_row("x", -1.2304, -1.287, 0.012, "s", exact=-1.2940)
     assert sink.verdict == "differs" and "real parts of its eigenvalues" in sink.reason
+    # An exact limit: the printed value may be off by its own rounding (-0.45 stands for [-0.455, -0.445]).
+    assert rep.lyapunov_value_row("x", -0.45, -0.4469, 1e-14, "s", exact=-0.4469).verdict == "agrees"
+    assert rep.lyapunov_value_row("x", -0.44, -0.4469, 1e-14, "s", exact=-0.4469).verdict == "differs"
     assert rep.lyapunov_value_row("x", 1.10866, 1.05, 0.11, "s").verdict == "agrees"
     assert rep.lyapunov_value_row("x", 3.992, 0.45, 0.02, "s").verdict == "differs"
     x = np.linspace(0.20, 0.26, 13)

@@ -70,4 +70,4 @@ def test_reproduce_from_an_installed_wheel_outside_the_checkout(installed, tmp_p
     assert "| claim | paper | helijax | settings | verdict | reason |" in text and "| control k = 18" in text
     # Every script ran from the installed copy: the files hold its source.
     scripts = {p.stem for p in (ROOT / "sweeps").glob("fig*.py")}
-    assert len(scripts) == 14 and scripts <= {p.stem for p in (work / "repro" / "data").glob("fig*.h5")}
+    assert len(scripts) == 15 and scripts <= {p.stem for p in (work / "repro" / "data").glob("fig*.h5")}
