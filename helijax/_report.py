@@ -926,7 +926,8 @@ def render(ctx: Context) -> str:
         "",
         f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un - n_mx} differ"
         + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold)" if n_mx else "")
-        + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run; "
+        + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run, except where its settings say it is "
+        "read from a stored re-measure; "
         "uncertainties are one standard error (block means, see README); p [low, high] is a probability over an "
         "ensemble of M initial states with its Wilson 95 % interval. A verdict is a rule applied to these "
         "numbers (see helijax/_report.py and helijax/_verdicts.py; README, \"Verdict rules\"), never a judgement "
