@@ -266,7 +266,9 @@ def _print_point(out: dict[str, Any]) -> None:
                 print(f"  {ev['observable']} spectrum, Hz (amplitude): {fs}")
                 bs = ", ".join(f"{f:.5f}" for f in ev["base_frequencies_hz"]) or "none"
                 print(f"  base frequencies: {bs}  (peaks matched within {ev['frequency_tolerance_hz']:.2g} Hz)")
-                print(f"  0-1 test K = {ev['k01']:.2f} (chaos > 0.5); amplitude "
+                k01 = (f"0-1 test K = {ev['k01']:.2f} (chaos > 0.5)" if np.isfinite(ev["k01"]) else
+                       "0-1 test not run (too few periods of the strongest line in the window)")
+                print(f"  {k01}; amplitude "
                       f"{'still converging' if ev['converging'] else 'settled'}; "
                       f"measured {ev['t_measure_used']:g} s in all")
         conv = ly.get("converged_to_equilibrium")
@@ -309,7 +311,7 @@ def _add_reproduce(sub) -> None:
         help="run every figure of the paper and write DIR/report.md",
         description="Run the sweeps of Figs. 3-7, compare every quantitative claim of the paper with the "
         "computed value, and write DIR/report.md with the figures embedded.",
-        epilog="examples:\n  helijax reproduce --quick --out repro      # coarse grids, ~10 min on 2 cores\n"
+        epilog="examples:\n  helijax reproduce --quick --out repro      # coarse grids, 3-6 min on 2 cores\n"
         "  helijax reproduce --full --out repro-full  # publication resolution, resumable\n"
         "  helijax reproduce --quick --backend xla --out repro-xla   # the same in XLA's arithmetic",
         formatter_class=argparse.RawDescriptionHelpFormatter,
