@@ -745,8 +745,9 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          "" if not one_orbit else "The ensemble rows judge the points. The one Dopri8 orbit from "
                          "the origin (its RK4 spectrum after 500 s), a sample that can change attractor with the "
                          "arithmetic: " + "; ".join(one_orbit) + ".",
-                         _plots(ctx, paths["fig6d_points"])
-                         + ([] if "fig6d_fractions" not in paths else _plots(ctx, paths["fig6d_fractions"]))))
+                         # The ensemble's file is a 4 x 4 product of irregular coordinates: a map of it would
+                         # stretch the marked cells over their neighbours, so its numbers are in the rows only.
+                         _plots(ctx, paths["fig6d_points"])))
 
     # Fig. 7.
     f7 = load(paths["fig7_control"])
