@@ -23,6 +23,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float, Int
 
 from . import _paper as paper
 from ._equilibria import Stability, exact_exponents, find_equilibria, jacobian
@@ -842,16 +843,64 @@ def point_fraction_rows(fp) -> list[Row]:
             y_end = np.asarray(fp.final_state.transpose("I_y", "I_z", "member", ...).values)[i, j][sel][0]
             exact = exact_exponents(vector_field, y_end, HeliParams(**{**file_config(fp)["params"], "I_y": iy,
                                                                       "I_z": iz}), tol=1e-6)
+        aid = (np.asarray(fp["attractor"].transpose("I_y", "I_z", "member").values)[i, j][sel]
+               if "attractor" in fp else np.zeros(int(sel.sum()), int))
+        lam_sel = lam_all[i, j][sel]
         for k, pv in ((0, l1p), (1, l2p)):
             c = f"{label} L{k + 1} (ensemble members ending {claim})"
-            if len(lam) < 2:
-                rows.append(Row(c, f"{pv:g}", f"{len(lam)} of {int(valid[i, j].sum())} members end {claim}", fsets,
-                                "unresolved", "too few members in the claimed regime to compare exponents"))
+            if exact is not None and len(lam) >= 2:
+                s = float(np.std(lam[:, k], ddof=1))
+                rows.append(lyapunov_value_row(c, pv, float(np.mean(lam[:, k])), s / math.sqrt(len(lam)), fsets,
+                                               scatter=s, exact=float(exact[k])))
                 continue
-            s = float(np.std(lam[:, k], ddof=1))
-            rows.append(lyapunov_value_row(c, pv, float(np.mean(lam[:, k])), s / math.sqrt(len(lam)), fsets,
-                                           scatter=s, exact=None if exact is None else float(exact[k])))
+            rows.append(attractor_value_row(c, pv, lam_sel[:, k], aid, claim, fsets))
     return rows
+
+
+#: Members an attractor needs before its exponents are compared: two give a scatter, a third a usable one.
+MIN_ATTRACTOR_MEMBERS = 3
+
+
+def attractor_value_row(claim: str, printed: float, lam: Float[ArrayLike, " m"], attractor: Int[ArrayLike, " m"],
+                        regime: str, settings: str) -> Row:
+    """A printed finite-run exponent against the attractors the ensemble's members end on.
+
+    The printed value is one finite run on one attractor, so it is compared
+    with each attractor of the claimed regime separately, never with a pool
+    of members from several: the pool's mean moves with the attractors'
+    shares, which the arithmetic picks (issue 10: native and XLA pooled the
+    chaotic members of (0.239, 0.238) to 0.40 and 0.31, one each side of a
+    2-s.e. bound, while each attractor's own exponent stayed put). It agrees
+    when it lies in the 95 % prediction interval for one more run on some
+    attractor, mean ± t(0.975, n-1) s sqrt(1 + 1/n) over that attractor's n
+    members (n >= MIN_ATTRACTOR_MEMBERS), and differs when it lies outside
+    every such interval.
+    """
+    from scipy import stats
+
+    lam, attractor = np.asarray(lam, float), np.asarray(attractor)
+    ok = np.isfinite(lam)
+    groups = []
+    for a in np.unique(attractor[ok]):
+        x = lam[ok & (attractor == a)]
+        if len(x) >= MIN_ATTRACTOR_MEMBERS:
+            m, s = float(np.mean(x)), float(np.std(x, ddof=1))
+            half = float(stats.t.ppf(0.975, len(x) - 1)) * s * math.sqrt(1.0 + 1.0 / len(x))
+            groups.append((int(a), len(x), m, s, half))
+    if not groups:
+        return Row(claim, f"{printed:g}", f"{int(ok.sum())} members end {regime}, on no attractor with "
+                   f"{MIN_ATTRACTOR_MEMBERS} or more of them", settings, "unresolved",
+                   "too few members on one attractor to know its run-to-run scatter")
+    groups.sort(key=lambda g: -g[1])
+    text = "; ".join(f"attractor {a}: {_pm(m, s / math.sqrt(n))} ({n} members, one run ± {s:.3f})"
+                     for a, n, m, s, _ in groups)
+    hit = [g for g in groups if abs(printed - g[2]) <= g[4]]
+    if hit:
+        return Row(claim, f"{printed:g}", text, settings, "agrees", "")
+    a, n, m, s, half = min(groups, key=lambda g: abs(printed - g[2]) / max(g[4], 1e-300))
+    return Row(claim, f"{printed:g}", text, settings, "differs",
+               f"outside every attractor's 95 % prediction interval for one run; nearest: attractor {a}, "
+               f"{abs(printed - m):.3f} from its mean, interval half-width {half:.3f}")
 
 
 def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:

@@ -160,3 +160,25 @@ def test_fig6d_point_rows_judge_each_point_by_its_members():
     (qy, qz), *_ = FIG6D["d2"]  # claimed quasi-periodic; every member here is periodic
     qp = [r for r in rows if r.claim.startswith(f"Fig. 6d point ({qy}, {qz})")]
     assert qp[0].verdict == "differs" and all(r.verdict == "unresolved" for r in qp[1:])
+
+
+def test_printed_exponent_is_judged_per_attractor_not_by_the_pool():
+    # Issue 10: two chaotic attractors, L1 0.32 and 0.52, each with a small run-to-run scatter. A printed 0.19
+    # is one finite run on neither. Their pool (mean ~0.4, scatter ~0.1 from the mixture) would have put it
+    # within 2 s.e., and the pool's mean moves with the shares the arithmetic picks.
+    rng = np.random.default_rng(1)
+    for n_a, n_b in ((12, 7), (18, 1), (4, 15)):
+        lam = np.concatenate([0.32 + 0.02 * rng.standard_normal(n_a), 0.52 + 0.015 * rng.standard_normal(n_b)])
+        ids = np.array([10] * n_a + [11] * n_b)
+        row = rep.attractor_value_row("L1", 0.19, lam, ids, "chaotic", "s")
+        assert row.verdict == "differs", (n_a, n_b, row)
+        assert rep.attractor_value_row("L1", 0.33, lam, ids, "chaotic", "s").verdict == "agrees"
+        # Between the two attractors: the pool would agree, no attractor does.
+        assert rep.attractor_value_row("L1", 0.42, lam, ids, "chaotic", "s").verdict == "differs"
+    # One member per attractor gives no scatter to compare with.
+    row = rep.attractor_value_row("L1", 0.3, np.array([0.3, 0.5, np.nan]), np.array([1, 2, 3]), "chaotic", "s")
+    assert row.verdict == "unresolved"
+    # The prediction interval widens with few members (Student t): 3 members at 0.30 +- 0.02 take in 0.37.
+    lam3 = np.array([0.28, 0.30, 0.32])
+    assert rep.attractor_value_row("L1", 0.37, lam3, np.zeros(3, int), "chaotic", "s").verdict == "agrees"
+    assert rep.attractor_value_row("L1", 0.45, lam3, np.zeros(3, int), "chaotic", "s").verdict == "differs"
