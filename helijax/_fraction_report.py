@@ -20,19 +20,19 @@ import numpy as np
 
 from . import _verdicts as V
 from ._regimes import Regime as R
+from ._regimes import member_outcomes
 
 #: The regimes the paper names in Fig. 6c (its colours): the rest (unbounded, ...) it does not.
 PAPER_REGIMES = (R.SINK, R.PERIODIC, R.QUASI_PERIODIC, R.CHAOTIC)
 
 
 def outcomes(ds) -> tuple[np.ndarray, np.ndarray]:
-    """Per (*grid, member): the Regime code of each member's outcome, and whether it counts (see module)."""
+    """Per (*grid, member): the Regime code of each member's outcome, and whether it counts
+    (:func:`helijax._regimes.member_outcomes`)."""
     var = "settled_regime" if "settled_regime" in ds else "regime"
     if "member" not in ds[var].dims:
         raise ValueError(f"{var} has no member dimension: not an ensemble sweep")
-    v = np.asarray(ds[var].transpose(..., "member").values)
-    codes = np.where(np.isfinite(v), v, -1).astype(np.int64) if v.dtype.kind == "f" else v.astype(np.int64)
-    return codes, (codes >= 0) & (codes != R.DIVERGED)
+    return member_outcomes(ds[var].transpose(..., "member").values)
 
 
 def ensemble_text(ds) -> str:

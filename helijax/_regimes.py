@@ -291,3 +291,23 @@ def refine_regime(regime: Int[ArrayLike, "*b"], evidence: Int[ArrayLike, "*b"]):
 
 #: Exponent labels whose orbits get an evidence window (sinks, run-aways and failures do not).
 NEEDS_EVIDENCE = (Regime.PERIODIC, Regime.QUASI_PERIODIC, Regime.CHAOTIC)
+
+
+def member_outcomes(regime: Int[ArrayLike, "*b m"], settled_regime: Int[ArrayLike, "*b m"] | None = None,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """What each ensemble member ends on, and whether it counts in a share (issue 10).
+
+    The outcome is the member's ``settled_regime`` where there is one (the
+    regime after its settle time: where the orbit ends, not its transient),
+    else its ``regime``. Members not computed (negative or NaN codes) and
+    members that diverged numerically do not count: a failed integration says
+    nothing about the dynamics. Undetermined members count, as not doing any
+    one thing. This one rule serves the file's ``regime_fraction``, the
+    report's probabilities and the plots, so that they state the same shares.
+
+    Returns ``(codes, counted)``: int64 codes (-1 where not computed) and a
+    boolean mask, both of the input's shape.
+    """
+    v = np.asarray(regime if settled_regime is None else settled_regime)
+    codes = np.where(np.isfinite(v), v, -1).astype(np.int64) if v.dtype.kind == "f" else v.astype(np.int64)
+    return codes, (codes >= 0) & (codes != Regime.DIVERGED)

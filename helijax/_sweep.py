@@ -36,7 +36,7 @@ from ._model import (
     parse_state,
     vector_field,
 )
-from ._regimes import EQUILIBRIUM_RTOL, MIN_K, Regime, regime_outputs
+from ._regimes import EQUILIBRIUM_RTOL, MIN_K, Regime, member_outcomes, regime_outputs
 from ._errors import SweepError
 from ._provenance import _now, check_output_path, provenance
 from ._status import Exit, Status
@@ -701,9 +701,10 @@ def ensemble_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple]
     """The whole-sweep datasets of a finished ensemble sweep, from its file alone (its config and variables).
 
     * ``regime_fraction`` (+ ``_low``, ``_high``: 95 % Wilson bounds) over the members of each
-      grid point, dims (axes..., ``regime_class``), whose coordinate holds the :class:`Regime`
+      grid point, by where they end (:func:`~helijax._regimes.member_outcomes`, the rule the
+      report uses), dims (axes..., ``regime_class``), whose coordinate holds the :class:`Regime`
       names (``regime`` itself is the per-member variable, so it cannot also be a dimension);
-      ``regime_members`` counts the members that entered;
+      ``regime_members`` counts the members that entered, ``diverged_members`` those left out;
     * the attractors: :func:`helijax._attractors.attractor_outputs` of the members' features,
       with the model's sign symmetries (:func:`~helijax._attractors.find_symmetries` of Eq. 12 at
       the first grid point's parameters, at the end of the run).
@@ -720,8 +721,10 @@ def ensemble_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple]
                     "state_mean", "state_mean_se", "abs_mean", "abs_mean_se", "final_state", "t_settled"])
     reg = v["regime"]
     names = [r.name.lower() for r in Regime]
-    frac, low, high, n = fractions(reg, len(names), axis=-1, valid=reg >= 0)
-    how = f"share of the {ens['n']} ensemble members in each regime; members not computed do not count"
+    codes, counted = member_outcomes(reg, v["settled_regime"])
+    frac, low, high, n = fractions(np.where(counted, codes, 0), len(names), axis=-1, valid=counted)
+    how = (f"share of the {ens['n']} ensemble members in each regime they end in (settled_regime: after a "
+           "transient, its settled regime); members not computed or numerically diverged do not count")
     grid = tuple(order)
     dims = (*grid, "regime_class")
     datasets: dict[str, tuple] = {
@@ -732,6 +735,8 @@ def ensemble_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple]
                                               "long_name": "upper 95 % Wilson bound of regime_fraction"}),
         "regime_members": (grid, n.astype(np.int32), {"units": "1",
                                                       "long_name": "members counted in regime_fraction"}),
+        "diverged_members": (grid, np.sum(codes == Regime.DIVERGED, axis=-1).astype(np.int32),
+                             {"units": "1", "long_name": "members whose integration diverged (not counted)"}),
     }
     valid = (reg >= 0) & (v["status"] == Status.OK)
     # A sink's state_mean is its polished equilibrium (member_features): the state to group sinks by.

@@ -694,10 +694,14 @@ def _regime_fractions(ds):
         return (*out, _category_names(ds, cat, out[0].shape[-1]))
     if "regime" not in ds or "member" not in ds["regime"].dims:
         raise ValueError("no regime_fraction and no per-member regime in this dataset: not an ensemble sweep")
+    from ._regimes import member_outcomes
+
     flags = _flags(ds["regime"], _DEFAULT_REGIMES)
-    codes = _codes(ds["regime"].transpose(*axes, "member"))
+    codes, valid = member_outcomes(ds["regime"].transpose(*axes, "member").values,
+                                   ds["settled_regime"].transpose(*axes, "member").values
+                                   if "settled_regime" in ds else None)
     n_cat = max(flags) + 1
-    valid = (codes >= 0) & (codes < n_cat) & (codes != _code_of(flags, "diverged"))
+    valid &= codes < n_cat
     frac, low, high, _ = fractions(np.where(valid, codes, 0), n_cat, axis=-1, valid=valid)
     return frac, low, high, [flags.get(i, f"regime {i}") for i in range(n_cat)]
 
@@ -711,10 +715,6 @@ def _category_names(ds, dim: str, n: int) -> list[str]:
         flags = _flags(ds["regime"], _DEFAULT_REGIMES) if "regime" in ds.data_vars else dict(enumerate(_DEFAULT_REGIMES))
         return [flags.get(int(v), f"regime {int(v)}") for v in ds[dim].values]
     return list(_DEFAULT_REGIMES + ("transient", "intermittent"))[:n]
-
-
-def _code_of(flags: dict[int, str], name: str) -> int:
-    return next((c for c, n in flags.items() if n == name), -99)
 
 
 def fraction_plot(ds, what: str = "regime", ax=None) -> Figure:

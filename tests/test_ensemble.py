@@ -113,8 +113,11 @@ def test_fractions_stored_readable_and_two_seeds_agree(tmp_path):
     names = [r.name.lower() for r in hj.Regime]
     assert list(ds.regime_class.values) == names
     assert ds.regime_fraction.dims == ("I_z", "regime_class")
-    counts = np.stack([np.sum(ds.regime.values == c, axis=-1) for c in range(len(names))], -1)
-    np.testing.assert_array_equal(ds.regime_fraction.values, counts / 48)
+    # Where each member ends (settled_regime), over the members that did not diverge: the report's rule.
+    end, ok = ds.settled_regime.values, ds.settled_regime.values != hj.Regime.DIVERGED
+    counts = np.stack([np.sum(ok & (end == c), axis=-1) for c in range(len(names))], -1)
+    np.testing.assert_array_equal(ds.regime_members.values + ds.diverged_members.values, 48)
+    np.testing.assert_array_equal(ds.regime_fraction.values, counts / ds.regime_members.values[:, None])
     np.testing.assert_allclose(ds.regime_fraction.sum("regime_class").values, 1.0)
     assert np.all(ds.regime_fraction_low <= ds.regime_fraction) and np.all(ds.regime_fraction <= ds.regime_fraction_high)
     assert (ds.regime_fraction.values > 0).sum(axis=-1).min() >= 2  # bistable: not all one regime
@@ -203,3 +206,16 @@ def test_attractors_command_recomputes_a_finished_file(tmp_path, capsys):
     hj.run_sweep(hj.SweepSpec("p", (hj.Axis.of("I_z", [0.2410]),), **SHORT), plain, progress=False)
     assert main(["attractors", plain]) == 2
     assert "not an ensemble sweep" in capsys.readouterr().err
+
+
+def test_member_outcomes_one_rule_for_file_report_and_plots():
+    from helijax._regimes import member_outcomes
+
+    R = hj.Regime
+    regime = np.array([R.TRANSIENT, R.CHAOTIC, R.DIVERGED, -1, R.UNDETERMINED], np.int8)
+    settled = np.array([R.PERIODIC, R.CHAOTIC, R.DIVERGED, -1, R.UNDETERMINED], np.int8)
+    codes, counted = member_outcomes(regime, settled)
+    assert codes.tolist() == [R.PERIODIC, R.CHAOTIC, R.DIVERGED, -1, R.UNDETERMINED]
+    assert counted.tolist() == [True, True, False, False, True]
+    codes, counted = member_outcomes(np.array([np.nan, float(R.SINK)]))  # a float file: NaN = not computed
+    assert codes.tolist() == [-1, R.SINK] and counted.tolist() == [False, True]
