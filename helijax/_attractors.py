@@ -65,7 +65,7 @@ import numpy as np
 from jaxtyping import Float, Int
 from scipy import stats as _st
 
-from ._basins import DEFAULT_EPS, basin_entropy, basin_entropy_attrs
+from ._basins import basin_entropy, basin_entropy_attrs, default_eps
 from ._lyapunov import LyapunovResult
 from ._regimes import ATTRACTOR_RTOL, C_BIAS, Regime
 from ._stats import fractions
@@ -643,8 +643,7 @@ def attractor_outputs(features: Features, axes: Sequence[tuple[str, str, np.ndar
                                 "units": "1", "symmetries": " ".join("".join("+" if x > 0 else "-" for x in s)
                                                                       for s in sym) or "none"})
     if len(S) == 2:
-        eps = basin_eps if basin_eps is not None else (DEFAULT_EPS if min(ssizes) >= 2 * DEFAULT_EPS
-                                                       else max(1, min(ssizes) // 2))
+        eps = basin_eps if basin_eps is not None else default_eps(ssizes)
         Sb = np.full(nP, np.nan)
         Sbb = np.full(nP, np.nan)
         for p in range(nP):

@@ -62,9 +62,31 @@ def basin_entropy(labels: Int[np.ndarray, "nx ny *m"], eps: int = DEFAULT_EPS,
     return float(S.mean()), float(S[boundary].mean()) if Nb else 0.0, N, Nb
 
 
+def default_eps(sizes) -> int:
+    """The box side for a map of ``sizes`` cells per state axis: Daza et al.'s 5 where the map holds at
+    least two boxes along each axis, else half the shorter side (at least 1)."""
+    return DEFAULT_EPS if min(sizes) >= 2 * DEFAULT_EPS else max(1, min(sizes) // 2)
+
+
+def orbit_outcomes(regime: Int[np.ndarray, "*b"], equilibrium: Int[np.ndarray, "*b"] | None = None
+                   ) -> Int[np.ndarray, "*b"]:
+    """A label per start of a one-orbit-per-cell basin map: the known equilibrium it reached (its index),
+    else ``OUTCOME_REGIME + regime`` (a chaotic, periodic, unbounded ... orbit is an outcome too)."""
+    reg = np.asarray(regime).astype(np.int64)
+    if equilibrium is None:
+        return OUTCOME_REGIME + reg
+    eq = np.asarray(equilibrium).astype(np.int64)
+    return np.where(eq >= 0, eq, OUTCOME_REGIME + reg)
+
+
+#: Offset of the regime labels in :func:`orbit_outcomes` (above any equilibrium index).
+OUTCOME_REGIME = 100
+
+
 def basin_entropy_attrs(which: str, eps: int) -> dict[str, object]:
     """CF attributes of a stored (boundary) basin entropy."""
     long = {"basin_entropy": "basin entropy S_b", "boundary_basin_entropy": "boundary basin entropy S_bb"}[which]
     return {"long_name": f"{long} of the attractor map over the two state axes (Daza et al., Sci. Rep. 6, 31416 "
                          f"(2016)), boxes of {eps} x {eps} cells", "units": "nat",
-            "note": "S_bb > log 2 = 0.693 is a sufficient condition for a fractal basin boundary"}
+            "note": "S_bb > log 2 = 0.693 is a sufficient condition for a fractal basin boundary",
+            "box_cells": int(eps)}

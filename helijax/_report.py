@@ -590,13 +590,9 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         rows.append(Row(f"Fig. 4b start ({wx:g}, {wy:g})", claim, f"{got} (L1 = {l1:.3f})",
                         spectrum_settings(tb), "agrees" if got == claim else "differs",
                         "" if got == claim else "computed regime differs"))
-    from ._basins import DEFAULT_EPS, basin_entropy
-
-    # Outcomes: the known equilibrium reached, else the regime (issue 10: how mixed the basins are).
-    order = [list(bs.equilibrium.dims).index(d) for d in ("omega_x", "omega_y")]
-    outcome = np.where(att >= 0, att, 100 + reg).astype(np.int64).transpose(order)
-    eps = min(DEFAULT_EPS, *outcome.shape)
-    sb, sbb, _, nb = basin_entropy(outcome, eps=eps, valid=reg.transpose(order) >= 0)
+    # Issue 10: how mixed the basins are, stored by the sweep (outcome: the equilibrium reached, else the regime).
+    sb, sbb = float(bs.basin_entropy.values), float(bs.boundary_basin_entropy.values)
+    eps, nb = int(bs.basin_entropy.attrs["box_cells"]), int(bs.basin_boundary_boxes.values)
     fractal = " (> log 2: the boundary is fractal)" if sbb > math.log(2) else \
         " (<= log 2: no proof of a fractal boundary at this resolution)"
     ctx.sections.append(("Fig. 4: basins of E1 and of the hidden chaotic attractor",

@@ -914,6 +914,11 @@ class SweepStore:
             raise IndexError(f"tile {tile} out of range [0, {self.n_tiles})")
         return self._j.tile_range(tile)
 
+    @property
+    def variables(self) -> tuple[str, ...]:
+        """The names of the sweep's per-point variables."""
+        return tuple(self._j.variables)
+
     def done(self) -> np.ndarray:
         return self._done.copy()
 

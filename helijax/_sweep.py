@@ -661,7 +661,7 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
     interrupted = False
     with store, _StopFlag() as flag:
         store.begin_run(executor_name, workers)
-        if spec.ensemble is not None:
+        if _has_derived(config):
             store.require_derived()
         pending = store.pending()
         todo = [(t, np.arange(*store.tile_range(t))) for t in pending]
@@ -689,12 +689,49 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
             left = len(store.pending())
             # Not complete until the whole-sweep datasets are stored (below).
             store.set_attrs(wall_time_s=prev + wall, end_time=_now(),
-                            complete=int(left == 0 and spec.ensemble is None))
-        if left == 0 and spec.ensemble is not None:
-            store.write_derived(*ensemble_outputs(config, store))
+                            complete=int(left == 0 and not _has_derived(config)))
+        if left == 0 and _has_derived(config):
+            store.write_derived(*(ensemble_outputs if spec.ensemble is not None else basin_outputs)(config, store))
             store.set_attrs(complete=1)
     return {"path": out, "points": done_points, "wall_s": wall, "complete": left == 0,
             "interrupted": interrupted, "tiles_left": left, "executor": executor_name, "workers": workers}
+
+
+def _has_derived(config: Mapping[str, Any]) -> bool:
+    """Whether a sweep ends with whole-sweep datasets: an ensemble's shares and attractors, or the basin
+    entropy of a one-orbit map over two state axes."""
+    return config.get("ensemble") is not None or len(
+        [n for n in config["axis_order"] if n in STATE_NAMES]) == 2
+
+
+def basin_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple], dict[str, tuple]]:
+    """The basin entropy and boundary basin entropy (Daza et al., Sci. Rep. 6, 31416 (2016)) of a
+    one-orbit-per-start map over two state axes (e.g. Fig. 4a), one value per point of the other axes.
+
+    A start's outcome is :func:`helijax._basins.orbit_outcomes`: the known equilibrium it reached,
+    else its regime; starts not computed do not count. Returns ``(datasets, {})`` for
+    :meth:`SweepStore.write_derived`.
+    """
+    from ._basins import basin_entropy, basin_entropy_attrs, default_eps, orbit_outcomes
+
+    order = list(config["axis_order"])
+    st = [i for i, n in enumerate(order) if n in STATE_NAMES]
+    rest = [i for i in range(len(order)) if i not in st]
+    v = store.read(["regime", "equilibrium"] if "equilibrium" in store.variables else ["regime"])
+    reg = np.moveaxis(np.asarray(v["regime"]), st, [0, 1])
+    lab = orbit_outcomes(reg, None if "equilibrium" not in v else np.moveaxis(np.asarray(v["equilibrium"]), st, [0, 1]))
+    eps = default_eps(reg.shape[:2])
+    psizes = reg.shape[2:]
+    Sb, Sbb, Nb = np.full(psizes, np.nan), np.full(psizes, np.nan), np.zeros(psizes, np.int32)
+    for q in np.ndindex(*psizes):
+        Sb[q], Sbb[q], _, Nb[q] = basin_entropy(lab[(slice(None), slice(None)) + q], eps,
+                                                valid=reg[(slice(None), slice(None)) + q] >= 0)
+    pd = tuple(order[i] for i in rest)
+    return ({"basin_entropy": (pd, Sb, basin_entropy_attrs("basin_entropy", eps)),
+             "boundary_basin_entropy": (pd, Sbb, basin_entropy_attrs("boundary_basin_entropy", eps)),
+             "basin_boundary_boxes": (pd, Nb, {"long_name": f"boxes of {eps} x {eps} cells holding more than one "
+                                                            "outcome (the boxes S_bb averages over)", "units": "1"})},
+            {})
 
 
 def ensemble_outputs(config: Mapping[str, Any], store) -> tuple[dict[str, tuple], dict[str, tuple]]:

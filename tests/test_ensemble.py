@@ -1,5 +1,6 @@
 """Ensembles of initial states (issue 10): the states, the member dimension, fractions, resume."""
 
+import dataclasses
 import os
 
 import numpy as np
@@ -219,3 +220,21 @@ def test_member_outcomes_one_rule_for_file_report_and_plots():
     assert counted.tolist() == [True, True, False, False, True]
     codes, counted = member_outcomes(np.array([np.nan, float(R.SINK)]))  # a float file: NaN = not computed
     assert codes.tolist() == [-1, R.SINK] and counted.tolist() == [False, True]
+
+
+def test_one_orbit_basin_map_stores_its_basin_entropy(tmp_path):
+    # Issue 10: a map over two state axes (Fig. 4a) ends with S_b and S_bb (Daza et al. 2016) in the file,
+    # from the outcome of each start (equilibrium reached, else regime), the tested basin_entropy's input.
+    from helijax._basins import basin_entropy, orbit_outcomes
+    from helijax.sweeps import fig4_basin
+
+    spec = dataclasses.replace(fig4_basin.build(10), dt=2e-3, t_transient=20.0, t_measure=20.0, tile_size=32)
+    p = str(tmp_path / "b.h5")
+    hj.run_sweep(spec, p, progress=False)
+    ds = hj.load(p)
+    assert ds.attrs["complete"] == 1 and ds.basin_entropy.dims == ()
+    lab = orbit_outcomes(ds.regime.values, ds.equilibrium.values)
+    assert len(np.unique(lab)) >= 2  # E1 and something else: a boundary to measure
+    Sb, Sbb, _, Nb = basin_entropy(lab, 5)
+    assert float(ds.basin_entropy) == Sb and float(ds.boundary_basin_entropy) == Sbb and int(ds.basin_boundary_boxes) == Nb
+    assert ds.basin_entropy.attrs["box_cells"] == 5 and 0 < Sb <= Sbb <= np.log(len(np.unique(lab)))
