@@ -368,6 +368,7 @@ class Context:
     rows: list[Row] = dataclasses.field(default_factory=list)
     sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
+    reused: list[str] = dataclasses.field(default_factory=list)  # files kept from an earlier run (--reuse)
 
 
 def build_specs(mode: str, backend: str = "auto") -> dict[str, Any]:
@@ -447,21 +448,25 @@ SMOKE_RESOLUTION = {"fig4_basin.py": 3, "fig6a_Iz.py": 4, "fig6b_Iy.py": 4, "fig
 SMOKE_MEMBERS = 4
 
 
-def _run_jobs(ctx: Context, specs: dict[str, Any]) -> dict[str, str]:
+def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[str, str]:
     paths = {}
     for script, spec in specs.items():
         stem = script[:-3]
         path = ctx.data / f"{stem}.h5"
-        if ctx.mode != "full" and path.exists():
-            path.unlink()  # quick results are cheap: never reuse a stale file
+        if ctx.mode != "full" and path.exists() and not reuse:
+            path.unlink()  # quick results are cheap: never reuse a stale file unless asked to
         t = time.perf_counter()
         if ctx.progress:
             print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
-        summary = run_spec(spec, str(path), resume=ctx.mode == "full", progress=ctx.progress,
+        # Resuming a file refuses one of another config (one line naming it) and completes a partial one;
+        # a finished one only has its whole-sweep datasets recomputed by this helijax.
+        summary = run_spec(spec, str(path), resume=ctx.mode == "full" or reuse, progress=ctx.progress,
                            config_text=(sweeps_dir() / script).read_text())
         if not summary["complete"]:
             raise KeyboardInterrupt
         ctx.timings[stem] = time.perf_counter() - t
+        if reuse and summary["points"] == 0:
+            ctx.reused.append(stem)
         paths[stem] = str(path)
     return paths
 
@@ -487,7 +492,8 @@ def _prepare_out(out: str) -> Path:
 
 
 def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool = True,
-              specs: dict[str, Any] | None = None, announce: bool = False, backend: str = "auto") -> str:
+              specs: dict[str, Any] | None = None, announce: bool = False, backend: str = "auto",
+              reuse: bool = False) -> str:
     """Run the paper's figures and write ``out/report.md``; returns its path.
 
     Arguments:
@@ -499,6 +505,8 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         announce: print the expected wall time to stderr before running.
         backend: where the Lyapunov runs go: "native" (numba, CPU), "xla", or "auto" (native on a CPU).
             The verdicts must not depend on it (``benchmarks/backend_verdicts.py`` compares them).
+        reuse: keep the result files already in ``out/data`` where their config is this run's (a quick
+            run resumes like a full one): the report is rewritten from them by this helijax's rules.
     """
     if mode not in ("quick", "full", "smoke"):
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
@@ -515,7 +523,7 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    paths = _run_jobs(ctx, specs)
+    paths = _run_jobs(ctx, specs, reuse)
     analyse(ctx, paths)
     ctx.timings["total"] = time.perf_counter() - t0
     text = render(ctx)
@@ -968,7 +976,9 @@ def render(ctx: Context) -> str:
         f"Mode: **{ctx.mode}**, Lyapunov backend {check_backend(ctx.backend)}"
         + ("" if ctx.backend != "auto" else " (auto)") + f". Machine: {platform.processor() or platform.machine()}, "
         f"{prov['device_count']} {prov['device_kind']} device(s). helijax {prov['helijax_version']} "
-        f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s.",
+        f"({prov['git_revision']}), jax {prov['jax_version']}. Total wall time {ctx.timings.get('total', 0):.0f} s"
+        + (f" (the results of {', '.join(ctx.reused)} were computed by an earlier run and reused)."
+           if ctx.reused else "."),
         "",
         f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un - n_mx} differ"
         + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold)" if n_mx else "")
@@ -997,8 +1007,8 @@ def render(ctx: Context) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto") -> int:
-    print(reproduce(mode, out, progress=progress, announce=True, backend=backend))
+def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto", reuse: bool = False) -> int:
+    print(reproduce(mode, out, progress=progress, announce=True, backend=backend, reuse=reuse))
     return 0
 
 

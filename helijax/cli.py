@@ -326,13 +326,17 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--backend", choices=("native", "xla", "auto"), default="auto",
                    help="where the Lyapunov runs go: native (numba threads, CPU), xla (jit + vmap), or auto "
                         "(native on a CPU; default). Orbits may differ between them; verdicts must not")
+    p.add_argument("--reuse", action="store_true",
+                   help="keep the result files in DIR/data whose config matches (a file of another config is "
+                        "refused) and rewrite the report from them: e.g. after an upgrade of helijax's rules")
     p.set_defaults(func=_cmd_reproduce, mode="quick")
 
 
 def _cmd_reproduce(args) -> int:
     from ._report import main_reproduce
 
-    return main_reproduce(args.mode, args.out, progress=not args.no_progress, backend=args.backend)
+    return main_reproduce(args.mode, args.out, progress=not args.no_progress, backend=args.backend,
+                          reuse=args.reuse)
 
 
 def _add_report_table(sub) -> None:

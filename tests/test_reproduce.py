@@ -115,6 +115,11 @@ def test_reproduce_smoke_end_to_end(tmp_path):
     assert len(figs) >= 15
     for f in figs:
         assert (Path(report).parent / f).is_file(), f
+    # --reuse: the files are kept (none recomputed) and the report is rewritten from them, the same rows.
+    again = Path(rep.reproduce("smoke", str(tmp_path / "r"), progress=False, reuse=True)).read_text()
+    assert rep.report_table(again) == rep.report_table(text)
+    reused = again.split("the results of ")[1].split(" were computed by an earlier run")[0].split(", ")
+    assert sorted(reused) == sorted(s[:-3] for s in rep.build_specs("smoke"))
 
 
 def test_plot_cli_writes_the_figures(tmp_path):
