@@ -307,6 +307,49 @@ def onset_time(t: np.ndarray, wx: np.ndarray, wy: np.ndarray, factors=(5.0, 10.0
     return times[1], times[0], times[2]
 
 
+#: Members of the chaos-onset ensemble (Fig. 5) per mode.
+ONSET_MEMBERS = {"smoke": 4, "quick": 32, "full": 64}
+
+
+def onset_ensemble(params: HeliParams, members: int, t1: float = 400.0, dt_save: float = 0.05,
+                   ) -> tuple[np.ndarray, str]:
+    """Chaos onset times of ``members`` orbits started within 1e-3 of the origin (issue 10, Fig. 5).
+
+    The members are ``Ensemble(n=members, scale=1e-3, seed=0)``, the states of the
+    ensemble sweeps; each orbit is Dopri8 (rtol = atol = 1e-10, diffrax, so the same on
+    every backend) sampled every ``dt_save`` s, its onset by :func:`onset_time` (NaN if
+    it never rises). Returns the (members,) onset times and the settings text.
+    """
+    from ._ensemble import Ensemble
+    from ._integrate import simulate
+
+    ens = Ensemble(n=members, scale=1e-3, seed=0)
+    ts = np.linspace(0.0, t1, int(round(t1 / dt_save)) + 1)
+    run = jax.jit(jax.vmap(lambda y: simulate(params, y, t1, saveat=ts, solver="dopri8", rtol=1e-10,
+                                              atol=1e-10).ys[:, :2]))
+    w = np.asarray(run(jnp.asarray(ens.states(np.zeros(5)))))
+    on = np.array([onset_time(ts, wi[:, 0], wi[:, 1])[0] for wi in w])
+    return on, (f"{ens.describe()}, Dopri8 rtol=1e-10, atol=1e-10, {dt_save:g} s samples to {t1:g} s; "
+                "|(omega_x, omega_y)| above 10x its 10-60 s median")
+
+
+def onset_ensemble_row(printed: float, onsets: Float[ArrayLike, " m"], settings: str, about: float = 5.0) -> Row:
+    """The paper's one onset time against the members' (the middle 95 % of them): it agrees when that
+    range comes within ``about`` s of it (the paper says "about"), like the one-orbit row."""
+    on = np.asarray(onsets, float)
+    hit = on[np.isfinite(on)]
+    claim = "chaos onset time, Sect. 3.4, orbits from near the origin (ensemble)"
+    if len(hit) < 2:
+        return Row(claim, f"about {printed:g} s (one run)", f"{len(hit)} of {len(on)} members rise", settings,
+                   "unresolved", "too few members reach the onset threshold")
+    lo, med, hi = np.percentile(hit, [2.5, 50.0, 97.5])
+    ok = lo - about <= printed <= hi + about
+    return Row(claim, f"about {printed:g} s (one run)",
+               f"median {med:.1f} s, middle 95 % [{lo:.1f}, {hi:.1f}] s; {len(hit)} of {len(on)} members rise",
+               settings, "agrees" if ok else "differs",
+               "" if ok else f"the members' middle 95 % is more than {about:g} s from the printed time")
+
+
 # --- settings, read from the files ---------------------------------------------------
 
 
@@ -480,6 +523,18 @@ def _plots(ctx: Context, path: str) -> list[str]:
     return [os.path.relpath(p, ctx.out) for p in plot_file(path, str(ctx.figs))]
 
 
+def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
+    try:
+        from .plot import onset_histogram, plt
+    except ImportError:  # matplotlib missing: said once by _plots
+        return []
+    fig = onset_histogram(onsets, paper.ONSET_TIME)
+    path = ctx.figs / "fig5_onset_ensemble.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [os.path.relpath(path, ctx.out)]
+
+
 def _prepare_out(out: str) -> Path:
     outp = Path(out)
     try:
@@ -622,6 +677,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                     f"{t_on:.1f} s (threshold x5..x20: {lo:.1f}..{hi:.1f} s)",
                     f"{trajectory_settings(f5)}; |(omega_x, omega_y)| above 10x its 10-60 s median",
                     "agrees" if ok else "differs", "" if ok else "onset outside the bracket"))
+    onsets, osets = onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode])
+    rows.append(onset_ensemble_row(paper.ONSET_TIME, onsets, osets))
     wz0 = y[(t > 10) & (t < t_on - 5), comp.index("omega_z")] if np.isfinite(t_on) else y[:, 2]
     tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
     drift = np.polyfit(tt, wz0, 1)[0] if len(tt) > 2 else float("nan")
@@ -642,8 +699,12 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
     ctx.sections.append(("Fig. 5: chaos after a quiet start (I_x=0.29, I_y=0.233, I_z=0.236)",
                          f"Detected onset {t_on:.1f} s. Before it, omega_z drifts at {drift:.3f} rad/s^2 (no yaw "
                          f"damping, l_t T_t != Q_m cos a cos b) while omega_x, omega_y stay small: the slow spin-up "
-                         f"carries the orbit into the region where the near-origin state is unstable.",
-                         _plots(ctx, paths["fig5_onset"])))
+                         f"carries the orbit into the region where the near-origin state is unstable. Over "
+                         f"{len(onsets)} orbits from within 1e-3 of the origin the onset is "
+                         + (f"{np.nanmedian(onsets):.1f} s (median), from {np.nanmin(onsets):.1f} to "
+                            f"{np.nanmax(onsets):.1f} s" if np.isfinite(onsets).any() else "never reached")
+                         + f" ({int(np.isfinite(onsets).sum())} rise): the spin-up, not the start, sets it.",
+                         _plots(ctx, paths["fig5_onset"]) + _onset_figure(ctx, onsets)))
 
     # Fig. 6a/6b.
     for key, claim_sets, label in (("fig6a_Iz", ((paper.IZ_CHAOS, {"chaotic"}, "chaotic I_z interval (Fig. 6a)"),

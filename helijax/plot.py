@@ -717,6 +717,34 @@ def _category_names(ds, dim: str, n: int) -> list[str]:
     return list(_DEFAULT_REGIMES + ("transient", "intermittent"))[:n]
 
 
+def onset_histogram(onsets: Sequence[float], printed: float | None = None, ax=None) -> Figure:
+    """The chaos onset times of an ensemble of orbits (Fig. 5, issue 10) as a histogram, with the
+    paper's one-orbit value marked; members that never rise are counted in the title.
+
+    Arguments:
+        onsets: onset time per member (s; NaN: no onset).
+        printed: the paper's value (s), drawn as a vertical line.
+        ax: an axes to draw into (default: a new figure).
+    """
+    fig, ax = _new_figure(ax, (6.0, 3.6))
+    on = np.asarray(onsets, float)
+    hit = on[np.isfinite(on)]
+    if hit.size:
+        lo, hi = float(hit.min()), float(hit.max())
+        pad = max(0.5, 0.05 * (hi - lo))
+        ax.hist(hit, bins=np.linspace(lo - pad, hi + pad, min(30, max(5, hit.size // 2)) + 1), color="#4c72b0",
+                edgecolor="white", label=f"{hit.size} members")
+    if printed is not None:
+        ax.axvline(printed, color="#c44e52", lw=2, label=f"paper, one orbit ({printed:g} s)")
+    ax.set_xlabel("chaos onset time (s)")
+    ax.set_ylabel("members")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_title(f"Chaos onset over {on.size} orbits from near the origin"
+                 + (f" ({on.size - hit.size} never rise)" if on.size > hit.size else ""))
+    _legend(ax, None)
+    return fig
+
+
 def fraction_plot(ds, what: str = "regime", ax=None) -> Figure:
     """Fractions of the ensemble versus the sweep's one axis: stacked areas above, each share with its
     Wilson 95 % band below.

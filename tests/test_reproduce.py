@@ -153,3 +153,20 @@ def test_reproduce_refuses_an_unknown_backend_before_computing(tmp_path):
     r = subprocess.run([sys.executable, "-m", "helijax.cli", "reproduce", "--quick", "--backend", "tpu", "--out",
                         str(tmp_path / "r")], capture_output=True, text=True)
     assert r.returncode == 2 and "invalid choice: 'tpu'" in r.stderr
+
+
+def test_onset_ensemble_row_reads_about_as_five_seconds_around_the_members():
+    on = np.r_[166.4 + 2.8 * np.linspace(0, 1, 30), np.nan, np.nan]
+    row = rep.onset_ensemble_row(165.0, on, "s")
+    assert row.verdict == "agrees" and "30 of 32 members rise" in row.helijax
+    assert rep.onset_ensemble_row(150.0, on, "s").verdict == "differs"   # 16 s before every member
+    assert rep.onset_ensemble_row(174.0, on, "s").verdict == "agrees"    # within 5 s of the 97.5th percentile
+    assert rep.onset_ensemble_row(174.5, on, "s").verdict == "differs"   # 169.13 + 5 < 174.5
+    assert rep.onset_ensemble_row(165.0, np.array([np.nan, 170.0]), "s").verdict == "unresolved"
+
+
+def test_onset_ensemble_members_rise_together():
+    # Sect. 3.4 from near the origin: the slow yaw spin-up sets the onset, so the members rise within a few s
+    # of the one orbit from the origin (167.7 s with this detector; the paper says about 165 s).
+    on, settings = rep.onset_ensemble(hj.HeliParams(**rep.paper.SEC34), 3)
+    assert np.all(np.isfinite(on)) and np.all((160.0 < on) & (on < 175.0)) and "Dopri8" in settings
