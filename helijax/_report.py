@@ -613,7 +613,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                                    exact=float(exact_exponents(vector_field, E1, p1)[0])))
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
-    members = {"smoke": 2, "quick": 8}.get(ctx.mode, 32)
+    # 32 runs: the mean is then 5 s.e. from the printed value, not 2.2 (8 runs), so the verdict stands on any backend
+    members = {"smoke": 2, "quick": 32}.get(ctx.mode, 64)
     m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure, ctx.backend)
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
