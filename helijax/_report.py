@@ -818,6 +818,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
 
     # Fig. 7.
     f7 = load(paths["fig7_control"])
+    one_orbit7 = []  # with the ensemble, the one orbit per gain is a sample: described, not judged (issue 10)
     for name, claim in (("k7", paper.CONTROL_K7), ("k18", paper.CONTROL_K18)):
         code = int(f7.regime.sel(run=name).values)
         got = R(code).name.lower() if code >= 0 else "not classified"
@@ -828,6 +829,9 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
             ok = got == "sink" and dist < 1e-3
         else:
             got_s, ok = got, got == claim
+        if "fig7_control_probability" in paths:
+            one_orbit7.append(f"k = {name[1:]}: {got_s}")
+            continue
         rows.append(Row(f"control k = {name[1:]}, on at 200 s (Fig. 7)", claim, got_s,
                         f"{trajectory_settings(f7)}; {spectrum_settings(f7)}", "agrees" if ok else "differs",
                         "" if ok else "outcome differs for this switch-on time"))
@@ -848,7 +852,10 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
         r, prob_text = control_fraction_rows(cp, E3)
         rows += r
     ctx.sections.append(("Fig. 7: the single tanh feedback of Eq. 19",
-                         "Trajectories with the control switched on at 200 s, and the outcome over switch-on times "
+                         "Trajectories with the control switched on at 200 s"
+                         + (f" (one orbit per gain, a sample that can change attractor with the arithmetic: "
+                            + "; ".join(one_orbit7) + ")" if one_orbit7 else "")
+                         + ", and the outcome over switch-on times "
                          "(one orbit each: " + "; ".join(switch_text) + ")."
                          + ("" if not prob_text else " The chance of each outcome (a known stable equilibrium "
                             "reached, else the regime), over switch-on times and members, with 95 % intervals: "
