@@ -45,8 +45,10 @@ window*, recording one component (the observable, ω_x by default) every
   spectrum both say regular, and a regular spectrum in the band with K > 0.5
   a conflict. It is computed only on the window whose evidence counts.
 
-The window runs in native code (:mod:`._evidence_native`) where the field can
-be transcribed, else in XLA (:func:`record`); the analysis runs in XLA.
+On the native backend (a CPU with numba) the window and the analysis run in
+native code (:mod:`._evidence_native`; the window falls back to XLA where the
+field cannot be transcribed); on the XLA backend (a GPU) both run in XLA
+(:func:`record`, :func:`analyse`). The two analyses agree to rounding.
 
 The rules that combine this evidence with the exponents are in
 :func:`helijax._regimes.refine_regime` (and the README).
@@ -583,14 +585,24 @@ def window_series(f: Callable, y: np.ndarray, args: Any, t: np.ndarray, dt: floa
     return tuple(np.concatenate(v) for v in zip(*parts))
 
 
-def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec, f1: np.ndarray | None = None):
+def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec, f1: np.ndarray | None = None, *,
+                  backend: str = "xla"):
     """:func:`analyse` without the 0-1 test of every row of ``x`` (b, n_samples); with ``f1`` (the
-    rows' strongest frequencies), the 0-1 test's K alone. At most ``CHUNK_LANES`` rows a call.
+    rows' strongest frequencies), the 0-1 test's K alone.
 
-    The calls are spread over the local JAX devices (round robin, dispatched
-    asynchronously, so on a CPU host with several devices they run on several
-    cores); a row's result does not depend on its device or chunk.
+    ``backend="native"`` runs :mod:`._evidence_native`'s numba transcription
+    (the CPU path: ~5x less CPU time than XLA on CPU, equal to rounding);
+    ``"xla"`` runs :func:`analyse` jitted and vmapped, at most ``CHUNK_LANES``
+    rows a call, spread over the local JAX devices (round robin, dispatched
+    asynchronously); a row's result does not depend on its device or chunk.
     """
+    if backend == "native":
+        from . import _evidence_native
+
+        x = np.asarray(x, float)
+        if f1 is None:
+            return _evidence_native.analyse_spectrum(x, dt_s, spec)
+        return _evidence_native.zero_one(x, np.asarray(f1, float), dt_s, spec)
     fn = _analyse_fn(spec, dt_s, "spectrum" if f1 is None else "k01")
     devs = jax.local_devices()
     pending = []
@@ -617,9 +629,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         in_axes: the batch axes of ``args`` (as for ``jax.vmap``).
         lanes: the lanes that need evidence (default: all); the others get
             NaN frequencies and ``flags = 0``.
-        backend: where the window is integrated: "native" (numba, see
+        backend: where the window is integrated and analysed: "native" (numba, see
             :mod:`._evidence_native`), "xla", or "auto" (as for the Lyapunov
-            run: native on a CPU with numba). The analysis runs in XLA.
+            run: native on a CPU with numba).
 
     An orbit still converging after a window is run on from where it ended,
     up to ``spec.max_windows`` windows; the last window's evidence counts.
@@ -647,7 +659,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     for window in range(spec.max_windows):
         sub = _take(args, in_axes, todo) if in_axes is not None else args
         x, y_new, status = window_series(f, y[todo], sub, t[todo], dt, steps, spec, in_axes=in_axes, backend=backend)
-        ev = analyse_batch(x, steps * dt, spec)
+        ev = analyse_batch(x, steps * dt, spec, backend=backend)
         y[todo] = y_new
         t[todo] += t_win
         out["t_evidence"][todo] += t_win
@@ -656,7 +668,8 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         goes_on = ev["converging"] & ok & (window < spec.max_windows - 1)
         last = np.flatnonzero(~goes_on)
         if last.size:
-            ev["k01"][last] = analyse_batch(x[last], steps * dt, spec, f1=ev["frequency"][last, 0])
+            ev["k01"][last] = analyse_batch(x[last], steps * dt, spec, f1=ev["frequency"][last, 0],
+                                            backend=backend)
         untested = ~goes_on & ok & np.isnan(ev["k01"])
         for k in ("frequency", "amplitude", "base_frequency", "k01"):
             out[k][todo] = ev[k]
@@ -687,7 +700,7 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
         spec: the :class:`EvidenceSpec` (default settings if None).
         in_axes: the batch axes of ``args``.
         t0: the Lyapunov run's initial time.
-        backend: where the evidence window is integrated (see :func:`evidence_batch`).
+        backend: where the evidence window is integrated and analysed (see :func:`evidence_batch`).
 
     Only points whose exponent label is periodic, quasi-periodic or chaotic
     get an evidence window. Returns NumPy arrays per point: ``regime``
