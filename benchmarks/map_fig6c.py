@@ -7,14 +7,18 @@ of its points by brute force (every point run for the full time, no early
 exit) and compares the regime labels point by point.
 
     python benchmarks/map_fig6c.py [--resolution 200] [--sample 400] [--out fig6c_200.h5] [--json out.json]
-    python benchmarks/map_fig6c.py --evidence-cost [--resolution 30] [--full-map fig6c_200.h5] [--json out.json]
+    python benchmarks/map_fig6c.py --evidence-cost [--resolution 30] [--repeats 3] [--full-map fig6c_200.h5]
+                                   [--json out.json]
 
-``--evidence-cost`` (issue 15) instead runs the same map twice in one process,
-without and with the regime evidence (the outputs of ``EVIDENCE_OUTPUTS``),
-after a warm-up of both on a 2 x 2 map (compilation, timed apart), and
-reports the added cost side by side; with ``--full-map`` (a finished
-200 x 200 file without the evidence) it estimates the full map's added cost
-from the measured cost per evidence window (see ``evidence_cost``).
+``--evidence-cost`` (issue 15) instead runs the same map without and with the
+regime evidence (the outputs of ``EVIDENCE_OUTPUTS``) in one process, in
+``--repeats`` interleaved pairs (off-on, on-off, ...), after a warm-up of both
+on a 2 x 2 map, of the analysis and a burn-in run of the whole map
+(compilation, timed apart), and reports
+per pair the added wall and CPU time and the evidence step's own time (timed
+inside the sweep), with their median and spread; with ``--full-map`` (a
+finished 200 x 200 file without the evidence) it estimates the full map's
+added cost from the measured cost per evidence window (see ``evidence_cost``).
 
 The sweep is resumable (``--resume``): a killed run continues where it stopped
 (its wall time is then the sum over the runs, as the file records).
@@ -50,6 +54,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", default=None)
     ap.add_argument("--evidence-cost", action="store_true", help="the evidence's added cost, side by side")
     ap.add_argument("--full-map", default=None, help="with --evidence-cost: a 200 x 200 map to extrapolate to")
+    ap.add_argument("--repeats", type=int, default=3, help="with --evidence-cost: interleaved pairs of runs")
+    ap.add_argument("--analysis", choices=("auto", "xla"), default="auto",
+                    help="with --evidence-cost: 'xla' forces the evidence analysis into XLA (the GPU path; "
+                         "on a CPU the cost before the native analysis)")
     ap.add_argument("--windows-per-point", default=os.path.join(HERE, "results_evidence_fig6c.json"),
                     help="with --full-map: the re-measure whose evidence windows per examined point are used")
     a = ap.parse_args(argv)
@@ -112,64 +120,125 @@ def main(argv=None) -> dict:
 
 
 def evidence_cost(build, a) -> dict:
-    """The same map without and with the evidence, in one process; the added cost, and the full map's estimate."""
+    """The same map without and with the evidence, in one process, repeated; the added cost, and the full map's estimate."""
     import json
     import tempfile
 
+    from helijax._evidence import analyse_batch
     from helijax._regimes import NEEDS_EVIDENCE, EvidenceFlag
     from helijax._sweep import EVIDENCE_OUTPUTS, OUTPUTS
 
-    cpu = {}
+    if a.repeats < 1:
+        raise SystemExit("--repeats must be >= 1")
+    # The evidence step's own time, wall and CPU (the tiles run one after the other in this process).
+    step = {"wall": 0.0, "cpu": 0.0}
+    inner = TileRunner._evidence
+
+    def timed_evidence(self, flat, out):
+        t, c = time.perf_counter(), time.process_time()
+        try:
+            inner(self, flat, out)
+        finally:
+            step["wall"] += time.perf_counter() - t
+            step["cpu"] += time.process_time() - c
+
+    TileRunner._evidence = timed_evidence
+    # And the Lyapunov runs' (the map without the evidence), to see where a wall-time gap comes from.
+    lyap = {"wall": 0.0}
+    inner_run = TileRunner._run
+
+    def timed_run(self, *args, **kw):
+        t = time.perf_counter()
+        try:
+            return inner_run(self, *args, **kw)
+        finally:
+            lyap["wall"] += time.perf_counter() - t
+
+    TileRunner._run = timed_run
+    if a.analysis == "xla":
+        import helijax._evidence as hev
+
+        native_or_xla = hev.analyse_batch
+        hev.analyse_batch = lambda *args, backend="xla", **kw: native_or_xla(*args, backend="xla", **kw)
 
     def timed(spec, path):
         # Wall time, and the process's CPU time (all its threads): on a shared machine the
         # other users' load swings the wall time; the CPU seconds this work needs swing less.
+        step["wall"] = step["cpu"] = lyap["wall"] = 0.0
         t, c = time.perf_counter(), time.process_time()
         hj.run_sweep(spec, path, progress=False)
-        cpu[path] = time.process_time() - c
-        return time.perf_counter() - t
+        return {"wall": time.perf_counter() - t, "cpu": time.process_time() - c, "evidence_wall": step["wall"],
+                "evidence_cpu": step["cpu"], "lyapunov_wall": lyap["wall"]}
 
     base = build(a.resolution)
     ev = dataclasses.replace(base, outputs=OUTPUTS + EVIDENCE_OUTPUTS)
+    backend = resolve_backend(base.backend)
+    analysis = "xla" if a.analysis == "xla" else backend
     tmp = tempfile.mkdtemp(prefix="map_fig6c_evidence_")
-    # Warm-up: both configurations on a 2 x 2 map compile every kernel (numba, XLA) once, and the
-    # evidence's analysis is compiled for each of its batch shapes (8, 16, 32 lanes): a process
-    # compiles them once (and JAX's persistent cache keeps them for the next).
+    # Warm-up, timed apart: both configurations on a 2 x 2 map compile the Lyapunov and evidence
+    # kernels (numba, XLA; the caches on disk may already hold them), and the analysis is run
+    # once at each batch shape it compiles for (XLA: 8, 16, 32 lanes; native: any).
     warm = {name: timed(dataclasses.replace(s, axes=tuple(hj.Axis.of(x.name, x.values[:2]) for x in s.axes)),
-                        os.path.join(tmp, f"warm_{name}.h5")) for name, s in (("off", base), ("on", ev))}
-    from helijax._evidence import CHUNK_LANES, analyse_batch
-
+                        os.path.join(tmp, f"warm_{name}.h5"))["wall"] for name, s in (("off", base), ("on", ev))}
     es = ev.evidence_spec()
     dt_s = es.sample_steps(ev.t_measure, ev.dt) * ev.dt
     t = time.perf_counter()
-    for n in (8, 16, CHUNK_LANES):
-        analyse_batch(np.zeros((n, es.n_samples)), dt_s, es)
-        analyse_batch(np.zeros((n, es.n_samples)), dt_s, es, f1=np.ones(n))
+    for n in ((8, 16, 32) if analysis == "xla" else (8,)):
+        x = np.sin(np.arange(es.n_samples) * dt_s)[None, :] + np.zeros((n, 1))
+        analyse_batch(x, dt_s, es, backend=analysis)
+        analyse_batch(x, dt_s, es, f1=np.ones(n), backend=analysis)
     warm["analysis_shapes"] = time.perf_counter() - t
-    t_off = timed(base, os.path.join(tmp, "off.h5"))
-    t_on = timed(ev, os.path.join(tmp, "on.h5"))
-    c_off, c_on = cpu[os.path.join(tmp, "off.h5")], cpu[os.path.join(tmp, "on.h5")]
-    d = hj.load(os.path.join(tmp, "on.h5"))
+    # A burn-in run of the whole map with the evidence (untimed in the ratios): the first run at
+    # the map's own tile shapes compiles what the 2 x 2 map's shapes did not (XLA's per-shape
+    # programs), which would otherwise land on whichever arm runs first.
+    warm["burn_in_on"] = timed(ev, os.path.join(tmp, "burn_in.h5"))["wall"]
+    # Interleaved pairs, the order alternating (off-on, on-off, ...), so a load that drifts
+    # over the runs weighs on both arms alike.
+    runs = {"off": [], "on": []}
+    for r in range(a.repeats):
+        for name in (("off", "on") if r % 2 == 0 else ("on", "off")):
+            runs[name].append(timed(base if name == "off" else ev, os.path.join(tmp, f"{name}_{r}.h5")))
+            print(f"  run {r + 1} {name}: {runs[name][-1]['wall']:.1f} s wall, {runs[name][-1]['cpu']:.1f} CPU s",
+                  file=sys.stderr, flush=True)
+    d = hj.load(os.path.join(tmp, "on_0.h5"))
     flags = d["regime_evidence"].values.ravel()
     examined = (flags & int(EvidenceFlag.EXAMINED)) != 0
-    t_win = float(ev.evidence_spec().sample_steps(ev.t_measure, ev.dt) * ev.evidence_spec().n_samples * ev.dt)
+    t_win = float(es.sample_steps(ev.t_measure, ev.dt) * es.n_samples * ev.dt)
     used = d["t_measure_used"].values.ravel()
     windows = int(np.round(np.nansum(used[examined] - ev.t_measure) / t_win))
-    added = t_on - t_off
-    print(f"machine: {cpu_model()}, {os.cpu_count()} cores (shared); backend {resolve_backend(base.backend)}")
-    print(f"Fig. 6c map {base.shape[0]}x{base.shape[1]} = {base.n_points} points, same process, warm kernels:")
-    print(f"  {'evidence':>9} {'wall (s)':>9} {'CPU (s)':>9}")
-    print(f"  {'off':>9} {t_off:9.1f} {c_off:9.1f}")
-    print(f"  {'on':>9} {t_on:9.1f} {c_on:9.1f}   added {added:.1f} s = {100 * added / t_off:.1f} % of the map's "
-          f"wall time, {c_on - c_off:.1f} CPU s = {100 * (c_on - c_off) / c_off:.1f} % of its CPU time")
+    off, on = runs["off"], runs["on"]
+    # Per pair: the difference of the two runs (noisy: it carries the map's own swing), and the
+    # evidence step's own time over the map without it (the evidence alone).
+    ratio = {
+        "added_wall": [o["wall"] / f["wall"] - 1 for o, f in zip(on, off)],
+        "added_cpu": [o["cpu"] / f["cpu"] - 1 for o, f in zip(on, off)],
+        "step_wall": [o["evidence_wall"] / f["wall"] for o, f in zip(on, off)],
+        "step_cpu": [o["evidence_cpu"] / f["cpu"] for o, f in zip(on, off)],
+    }
+    med = {k: float(np.median(v)) for k, v in ratio.items()}
+    step_wall = float(np.median([o["evidence_wall"] for o in on]))
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores (shared); backend {backend}, evidence analysis {analysis}")
+    print(f"Fig. 6c map {base.shape[0]}x{base.shape[1]} = {base.n_points} points, same process, warm kernels, "
+          f"{a.repeats} interleaved pairs:")
+    print(f"  {'pair':>4} {'off wall':>9} {'on wall':>9} {'off CPU':>9} {'on CPU':>9} {'evidence wall':>14} "
+          f"{'evidence CPU':>13} {'Lyapunov wall off/on':>21}")
+    for r, (f, o) in enumerate(zip(off, on)):
+        print(f"  {r + 1:>4} {f['wall']:9.1f} {o['wall']:9.1f} {f['cpu']:9.1f} {o['cpu']:9.1f} "
+              f"{o['evidence_wall']:14.2f} {o['evidence_cpu']:13.2f} "
+              f"{f['lyapunov_wall']:10.1f}/{o['lyapunov_wall']:.1f}")
+    for k, what in (("added_wall", "wall time added (on - off) / off"), ("added_cpu", "CPU time added"),
+                    ("step_wall", "the evidence step's wall time / off"), ("step_cpu", "its CPU time / off CPU")):
+        v = 100 * np.asarray(ratio[k])
+        print(f"  {what:>38}: median {np.median(v):+.1f} % (min {v.min():+.1f}, max {v.max():+.1f})")
     print(f"  examined {int(examined.sum())} points ({100 * examined.mean():.1f} %), {windows} evidence windows "
-          f"of {t_win:.0f} s: {added / max(windows, 1) * 1e3:.0f} ms per window")
+          f"of {t_win:.0f} s: {step_wall / max(windows, 1) * 1e3:.0f} ms per window (the step's wall time)")
     print(f"  warm-up (compilation; the caches may have been warm): a 2 x 2 map off {warm['off']:.1f} s, "
-          f"on {warm['on']:.1f} s; the analysis at 8, 16, 32 lanes {warm['analysis_shapes']:.1f} s")
-    out = {"resolution": a.resolution, "points": base.n_points, "wall_off_s": t_off, "wall_on_s": t_on,
-           "cpu_off_s": c_off, "cpu_on_s": c_on, "added_cpu_fraction": (c_on - c_off) / c_off,
-           "added_s": added, "added_fraction": added / t_off, "examined": int(examined.sum()), "windows": windows,
-           "window_s": t_win, "s_per_window": added / max(windows, 1), "warmup_s": warm}
+          f"on {warm['on']:.1f} s; the analysis at its batch shapes {warm['analysis_shapes']:.1f} s; "
+          f"a burn-in run of the whole map with the evidence {warm['burn_in_on']:.1f} s")
+    out = {"resolution": a.resolution, "points": base.n_points, "backend": backend, "analysis": analysis,
+           "repeats": a.repeats,
+           "runs": runs, "ratios": ratio, "median": med, "examined": int(examined.sum()), "windows": windows,
+           "window_s": t_win, "s_per_window": step_wall / max(windows, 1), "warmup_s": warm}
     if a.full_map:
         full = hj.load(a.full_map)
         wall = float(full.attrs["wall_time_s"])
@@ -180,11 +249,10 @@ def evidence_cost(build, a) -> dict:
         rows = json.load(open(a.windows_per_point))["rows"]
         per = float(np.mean([(r["t_measure_used"] - ev.t_measure) / t_win for r in rows
                              if np.isfinite(r["t_measure_used"]) and r["t_measure_used"] > ev.t_measure]))
-        est = need * per * added / max(windows, 1)
+        est = need * per * step_wall / max(windows, 1)
         print(f"  full map {a.full_map}: {wall:.0f} s without the evidence; {need} points to examine x {per:.2f} "
-              f"windows each (from {os.path.basename(a.windows_per_point)}) x {added / max(windows, 1) * 1e3:.0f} ms "
-              f"-> ~{est:.0f} s added = ~{100 * est / wall:.0f} % (+ one compilation, "
-              f"~{warm['on'] - warm['off'] + warm['analysis_shapes']:.0f} s)")
+              f"windows each (from {os.path.basename(a.windows_per_point)}) x {step_wall / max(windows, 1) * 1e3:.0f}"
+              f" ms -> ~{est:.0f} s added = ~{100 * est / wall:.0f} % (+ one compilation)")
         out.update({"full_map_wall_s": wall, "full_map_examined": need, "windows_per_point": per,
                     "full_map_added_estimate_s": est, "full_map_added_fraction": est / wall})
     return finish(out, a.json)

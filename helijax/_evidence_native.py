@@ -1,4 +1,6 @@
-"""The evidence window in native code: a state-only RK4 kernel that records the observable.
+"""The evidence window and its analysis in native code: the CPU path of :mod:`._evidence`.
+
+**The window** is a state-only RK4 kernel that records the observable.
 
 The window of :mod:`._evidence` integrates the state alone over one
 t_measure and keeps every ``sample_steps``-th value of one component. In XLA
@@ -16,6 +18,20 @@ arithmetic is the native kernel's (FMA contraction, vectorised sin/cos/exp),
 so the series equals XLA's to rounding, not bit for bit (a chaotic orbit's
 series therefore parts from XLA's after a while, as two runs of the Lyapunov
 kernel on the two backends do).
+
+**The analysis** (:func:`analyse_spectrum`, :func:`zero_one`) is
+:func:`._evidence.analyse` transcribed by hand into numba kernels that take
+one lane per loop iteration, with the lanes split over threads, and batched
+``scipy.fft`` calls (pocketfft, threaded) between them. It follows the XLA
+version step for step, so it agrees to rounding (tests/test_evidence_native.py):
+the peak search, Newton refinement and weighted least-squares fit (its
+Gram matrix grown a row at a time, solved with partial pivoting) per peak;
+significance, order, the one/two-base structure, the alias guard and the
+amplitude trend per lane; and the 0-1 test, whose FFTs are only as long as
+the decimated series needs (N + N/10, not the whole window), with one inverse
+FFT for the sum of p's and q's autocorrelations (the only sum D_c uses). On
+XLA's CPU backend the same analysis costs ~5x the CPU time (vmapped sin/cos,
+and every lane's 0-1 test at the window's full length).
 """
 
 from __future__ import annotations
@@ -599,9 +615,19 @@ def _finish(lo, hi, x, finite, fs, near, coef, df, dt_s, rel_amplitude, amp_rtol
 
 
 @_njit(**_AJIT)
-def _k01_fill(lo, hi, lanes, x, stride, N, cs, buf, E):
+def _k01_table(cs, n, cos_t, sin_t):
+    """cos(c (j + 1)) and sin(c (j + 1)) for j < n, per c: the same for every lane."""
+    for ci in range(cs.shape[0]):
+        c = cs[ci]
+        for j in range(n):
+            cos_t[ci, j] = _cos(c * (j + 1))
+            sin_t[ci, j] = _sin(c * (j + 1))
+
+
+@_njit(**_AJIT)
+def _k01_fill(lo, hi, lanes, x, stride, N, cos_t, sin_t, buf, E):
     """The 0-1 test's translation variables p_c, q_c (cumulative sums), zero-padded, per lane and c."""
-    nc = cs.shape[0]
+    nc = cos_t.shape[0]
     L = buf.shape[3]
     for g in range(lo, hi):
         i = lanes[g]
@@ -619,18 +645,26 @@ def _k01_fill(lo, hi, lanes, x, stride, N, cs, buf, E):
             s += phi[j]
         E[g] = s / n
         for ci in range(nc):
-            c = cs[ci]
             p = 0.0
             q = 0.0
             for j in range(n):
-                ph = c * (j + 1)
-                p += phi[j] * _cos(ph)
-                q += phi[j] * _sin(ph)
+                p += phi[j] * cos_t[ci, j]
+                q += phi[j] * sin_t[ci, j]
                 buf[g, ci, 0, j] = p
                 buf[g, ci, 1, j] = q
             for j in range(n, L):
                 buf[g, ci, 0, j] = 0.0
                 buf[g, ci, 1, j] = 0.0
+
+
+@_njit(**_AJIT)
+def _k01_power(lo, hi, U, out):
+    """|U_p|^2 + |U_q|^2 per lane, c and frequency: the spectrum of the sum of the two autocorrelations."""
+    for g in range(lo, hi):
+        for ci in range(U.shape[1]):
+            for k in range(U.shape[3]):
+                a, b = U[g, ci, 0, k], U[g, ci, 1, k]
+                out[g, ci, k] = a.real * a.real + a.imag * a.imag + (b.real * b.real + b.imag * b.imag)
 
 
 @_njit(**_AJIT)
@@ -783,6 +817,9 @@ def zero_one(x: np.ndarray, f1: np.ndarray, dt_s: float, spec) -> np.ndarray:
     # lanes with the same FFT length go together, a few at a time (a lane's buffer is 2 n_c rows).
     L = np.array([ev._smooth_at_least(int(n) + max(int(n) // 10, 3)) for n in N])
     todo = np.flatnonzero(testable)
+    n_max = int(N[todo].max()) if todo.size else 0
+    cos_t, sin_t = np.empty((len(cs), n_max)), np.empty((len(cs), n_max))
+    _k01_table(cs, n_max, cos_t, sin_t)
     for Lv in np.unique(L[todo]):
         group = todo[L[todo] == Lv]
         per = max(1, 2 ** 22 // (2 * len(cs) * int(Lv)))  # ~32 MB of buffer
@@ -790,11 +827,12 @@ def zero_one(x: np.ndarray, f1: np.ndarray, dt_s: float, spec) -> np.ndarray:
             g = group[lo:lo + per].astype(np.int64)
             buf = np.empty((len(g), len(cs), 2, int(Lv)))
             E = np.empty(len(g))
-            _threaded(_k01_fill, len(g), g, x, stride[g], N[g], cs, buf, E)
+            _threaded(_k01_fill, len(g), g, x, stride[g], N[g], cos_t, sin_t, buf, E)
             U = scipy.fft.rfft(buf, axis=-1, workers=_fft_workers())
             # Only the sum of p's and q's autocorrelations enters D_c: one inverse FFT for both.
-            ac = scipy.fft.irfft(np.sum(U.real ** 2 + U.imag ** 2, axis=2), int(Lv), axis=-1,
-                                 workers=_fft_workers())
+            power = np.empty(U.shape[:2] + U.shape[3:])
+            _threaded(_k01_power, len(g), U, power)
+            ac = scipy.fft.irfft(power, int(Lv), axis=-1, workers=_fft_workers())
             Kg = np.empty(len(g))
             _threaded(_k01_finish, len(g), buf, ac, N[g], E, cs, Kg)
             K[g] = Kg
