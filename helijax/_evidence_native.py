@@ -41,10 +41,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numba import njit as _njit
 
 from . import _codegen as cg
 from . import _native as nat
 from ._status import Status
+from ._vecmath import cos64 as _cos
+from ._vecmath import sin64 as _sin
 
 _lock = threading.Lock()
 _built: dict[Any, tuple[Any, list[int]]] = {}
@@ -248,12 +251,6 @@ def record(f: Callable, y0: np.ndarray, args, in_axes, t0: np.ndarray, dt: float
 # same pivoting in the fit's solve), so it agrees to rounding; sin and cos are
 # _vecmath's branch-free ones, so the loops over samples vectorise.
 # tests/test_evidence_native.py compares the two on varied series.
-
-import math as _math  # noqa: E402
-
-from numba import njit as _njit  # noqa: E402
-
-from ._vecmath import cos64 as _cos, sin64 as _sin  # noqa: E402
 
 _AJIT = dict(cache=True, nogil=True, error_model="numpy")
 _TWO_PI = 2.0 * np.pi
@@ -748,6 +745,7 @@ SPECTRUM_LANES = 64
 
 def analyse_spectrum(x: np.ndarray, dt_s: float, spec) -> dict[str, np.ndarray]:
     """:func:`helijax._evidence.analyse` (``k01=False``) of every row of ``x`` (b, m), in native code."""
+    nat.wide_vectors()  # before numba's first compilation in this process, as for the kernels
     x = np.asarray(x, np.float64)
     parts = [_spectrum(x[lo:lo + SPECTRUM_LANES], dt_s, spec) for lo in range(0, len(x), SPECTRUM_LANES)]
     if len(parts) == 1:
@@ -805,6 +803,7 @@ def zero_one(x: np.ndarray, f1: np.ndarray, dt_s: float, spec) -> np.ndarray:
 
     from . import _evidence as ev
 
+    nat.wide_vectors()
     x = np.ascontiguousarray(np.asarray(x, np.float64))
     b, m = x.shape
     stride, testable = ev.k01_stride(np.asarray(f1, np.float64), dt_s, m * dt_s, spec)
