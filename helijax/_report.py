@@ -943,7 +943,7 @@ def attractor_value_row(claim: str, printed: float, lam: Float[ArrayLike, " m"],
     of members from several: the pool's mean moves with the attractors'
     shares, which the arithmetic picks (issue 10: native and XLA pooled the
     chaotic members of (0.239, 0.238) to 0.40 and 0.31, one each side of a
-    2-s.e. bound, while each attractor's own exponent stayed put). It agrees
+    2-s.e. bound, while each attractor's own runs scatter by only 0.01-0.03). It agrees
     when it lies in the 95 % prediction interval for one more run on some
     attractor, mean ± t(0.975, n-1) s sqrt(1 + 1/n) over that attractor's n
     members (n >= MIN_ATTRACTOR_MEMBERS), and differs when it lies outside
