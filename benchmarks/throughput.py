@@ -46,6 +46,15 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 
 from helijax._paper import CHAOS_Y0
 
+try:
+    from helijax import _native
+
+    # Before _baselines' @njit decorations set up numba's code generator: HELIJAX_AVX512=1
+    # only takes effect while it does not exist yet (see _native.wide_vectors).
+    _native.wide_vectors()
+except ImportError:  # no numba: the native rows say n/a
+    pass
+
 import _baselines
 
 DT = 1e-3  # s, helijax's default RK4 step

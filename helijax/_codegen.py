@@ -57,14 +57,21 @@ class Unsupported(NotImplementedError):
 class Emitter:
     """Accumulates scalar assignments; names invariant (parameter-only) values once, in a prelude."""
 
-    def __init__(self, functions: dict[str, str] | None = None):
+    def __init__(self, functions: dict[str, str] | None = None, fold_zeros: bool = False):
         #: Per-primitive templates that replace ``_UNARY``'s (e.g. ``"sin": "vsin({0})"``: branch-free math).
         self.functions = dict(functions or {})
+        #: Fold the literal zeros and ones of a forward-mode Jacobian (``jax.jacfwd`` pushes the
+        #: identity through the field): ``x * 0 -> 0``, ``x + 0 -> x``, ``x * 1 -> x``, ``0 / x -> 0``,
+        #: so only the Jacobian's structural non-zeros are computed. ``x * 1`` and ``x - 0`` are exact;
+        #: the zero rules are not IEEE where x is inf or NaN (inf * 0 is NaN) or for the sign of a zero,
+        #: so this is for tangent code only, whose lane stops as non-finite anyway if its state does.
+        self.fold_zeros = fold_zeros
         self.prelude: list[str] = []
         self.body: list[str] = []
         self.invariant: set[str] = set()
         self._pre_cse: dict[str, str] = {}
         self._body_cse: dict[str, str] = {}
+        self._values: dict[str, float] = {}  # name -> value of the named literals
         self._n = 0
 
     def new_block(self) -> list[str]:
@@ -83,9 +90,50 @@ class Emitter:
             text = "F(np.inf)" if v > 0 else "F(-np.inf)"
         else:
             text = f"F({v!r})"
-        return self.assign(text, ())
+        name = self.assign(text, ())
+        self._values[name] = v
+        return name
+
+    def _fold(self, expr: str, operands: tuple[str, ...]) -> str | None:
+        """The name ``expr`` equals by a literal 0 or 1 operand (``fold_zeros``), else None."""
+        val = self._values.get
+        if len(operands) == 1 and expr == f"(-{operands[0]})" and val(operands[0]) == 0.0:
+            return self.const(0.0)
+        if len(operands) != 2:
+            return None
+        a, b = operands
+        va, vb = val(a), val(b)
+        if va is None and vb is None:
+            return None
+        if expr == f"({a} * {b})":
+            if va == 1.0:
+                return b
+            if vb == 1.0:
+                return a
+            if va == 0.0 or vb == 0.0:
+                return self.const(0.0)
+        elif expr in (f"({a} + {b})",):
+            if va == 0.0:
+                return b
+            if vb == 0.0:
+                return a
+        elif expr == f"({a} - {b})":
+            if vb == 0.0:
+                return a
+            if va == 0.0:
+                return self.assign(f"(-{b})", (b,))
+        elif expr == f"({a} / {b})":
+            if va == 0.0:
+                return self.const(0.0)
+            if vb == 1.0:
+                return a
+        return None
 
     def assign(self, expr: str, operands: tuple[str, ...]) -> str:
+        if self.fold_zeros and operands:
+            folded = self._fold(expr, operands)
+            if folded is not None:
+                return folded
         inv = all(o in self.invariant or o in ("True", "False") for o in operands)
         table = self._pre_cse if inv else self._body_cse
         if expr in table:

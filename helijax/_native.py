@@ -133,7 +133,7 @@ def _build(f, n, k, dtype, leaves, tree, axes, lane_ids):
         return x.shape[1:] if axes[i] is not None else x.shape
 
     lane_avals = [jax.ShapeDtypeStruct(lane_shape(i), jdt) for i in lane_ids]
-    g = tangent_field(f)
+    g = jacobian_tangent_field(f, n, dtype)
 
     def state_step(t, dt, y, *lv):
         return rk4_step(f, t, y, with_leaves(lv), dt)
@@ -167,14 +167,18 @@ def _build(f, n, k, dtype, leaves, tree, axes, lane_ids):
     t_sym = np.array("t", dtype=object)
     dt_sym = np.array("dt", dtype=object)
 
-    def block(jp, ins):
+    def block(jp, ins, fold_zeros=False):
         body = em.new_block()
+        em.fold_zeros = fold_zeros
         outs = cg.transcribe(em, jp.jaxpr, jp.consts, ins)
+        em.fold_zeros = False
         return body, outs
 
     b_state, o_state = block(j_state, [t_sym, dt_sym, y_in, *p_arrays])
     state_code = b_state + [_tuple_assign(y_in.ravel(), o_state[0].ravel())]
-    b_tan, o_tan = block(j_tan, [t_sym, dt_sym, y_in, q_in, *p_arrays])
+    # The Jacobian's unit-vector literals folded away in the tangent step only (the state
+    # and field code keep IEEE semantics for literal zeros).
+    b_tan, o_tan = block(j_tan, [t_sym, dt_sym, y_in, q_in, *p_arrays], fold_zeros=True)
     tan_code = b_tan + [_tuple_assign(np.concatenate([y_in.ravel(), q_in.ravel()]),
                                       np.concatenate([o_tan[0].ravel(), o_tan[1].ravel()]))]
     b_field, o_field = block(j_field, [t_sym, y_in, *p_arrays])
@@ -186,6 +190,31 @@ def _build(f, n, k, dtype, leaves, tree, axes, lane_ids):
     src = _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_code)
     kern = _compile(src)
     return kern, lane_ids, autonomous
+
+
+def jacobian_tangent_field(f: Callable, n: int, dtype) -> Callable:
+    """The variational system ``(dy, dQ) = (f(y), J(y) Q)`` with J built once per evaluation.
+
+    ``_lyapunov.tangent_field`` applies ``jax.linearize``'s map to each of the k
+    columns of Q, so every column repeats the chain rule (``Q_m (cos a q_a) cos b``:
+    two products per column). Here J's columns are ``jax.jvp`` along the unit
+    vectors (literal constants, which an Emitter with ``fold_zeros`` folds, leaving
+    the structural non-zeros of J) and the tangents are ``J @ Q``: a column costs one
+    multiply-add per non-zero of J. The same derivatives, summed in another order:
+    agreement with ``tangent_field`` is to rounding.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    eye = np.eye(n, dtype=dtype)
+
+    def g(t, state, args):
+        y, Q = state
+        fy = f(t, y, args)
+        cols = [jax.jvp(lambda u: f(t, u, args), (y,), (eye[i],))[1] for i in range(n)]
+        return fy, jnp.stack(cols, axis=1) @ Q
+
+    return g
 
 
 def _tuple_assign(targets, values) -> str:
@@ -215,7 +244,7 @@ def _compile(src: str):
 
 
 #: Bump when the template's numerics change (the text is part of the cache key anyway).
-TEMPLATE_VERSION = "lanes-2"  # lanes-2: per-block means of y and |y|
+TEMPLATE_VERSION = "lanes-3"  # lanes-2: per-block means of y and |y|; lanes-3: tangents as J @ Q
 
 #: The generated per-lane prelude (shared with ``_evidence_native``'s template).
 PRELUDE_SOURCE = """\
@@ -450,10 +479,12 @@ def wide_vectors() -> bool:
     helijax's first compilation and only if the user set no NUMBA_CPU_FEATURES
     / NUMBA_CPU_NAME) makes the lane loops ~1.4x faster. It is opt-in because
     it changes the last bits of the results (LLVM fuses multiply-adds
-    differently at the two widths), and it only takes effect if numba has
-    compiled nothing yet in the process: a process that compiled numba code
-    first (a Dask worker, say) would get the other width and other bits.
-    Every process of one computation must set it alike.
+    differently at the two widths), and it only takes effect before numba's
+    code generator exists in the process (any ``@njit`` decoration creates it):
+    a process that set up numba first (a Dask worker, say) gets the other
+    width and other bits. The answer is the width numba really compiles to
+    (read from its code generator where it exists; a warning says when the
+    request came too late). Every process of one computation must set it alike.
     """
     if _wide:
         return _wide[0]
@@ -465,12 +496,39 @@ def wide_vectors() -> bool:
         has512 = bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
     except RuntimeError:
         feats, has512 = None, False
-    ok = (has512 and os.environ.get("HELIJAX_AVX512", "0") == "1" and nconfig.CPU_FEATURES is None
-          and nconfig.CPU_NAME is None)
-    if ok:
-        nconfig.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
+    want = has512 and os.environ.get("HELIJAX_AVX512", "0") == "1"
+    existing = _codegen_features()
+    if existing is not None:
+        # numba's code generator exists already (any @njit decoration creates it, e.g. a
+        # numba kernel imported before helijax's first build): the width is what it compiles.
+        ok = has512 and "-prefer-256-bit" in existing
+        if want and not ok:
+            import warnings
+
+            warnings.warn("HELIJAX_AVX512=1 has no effect: numba's code generator was set up before helijax's "
+                          "first kernel (import or decorate numba code after helijax's first build, or call "
+                          "helijax._native.wide_vectors() first); the lane loops compile to 256-bit vectors",
+                          RuntimeWarning, stacklevel=2)
+    elif nconfig.CPU_FEATURES is not None or nconfig.CPU_NAME is not None:
+        ok = has512 and "-prefer-256-bit" in (nconfig.CPU_FEATURES or "")  # the user's own choice
+    else:
+        ok = want
+        if ok:
+            nconfig.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
     _wide.append(ok)
     return ok
+
+
+def _codegen_features() -> str | None:
+    """The CPU features numba's code generator compiles with, or None while it does not exist yet."""
+    from numba.core.registry import cpu_target
+
+    ctx = cpu_target.__dict__.get("_toplevel_target_context")  # a cached property, set on first use
+    if ctx is None:
+        return None
+    codegen = getattr(ctx, "_internal_codegen", None)
+    feats = getattr(codegen, "_tm_features", None)
+    return feats if isinstance(feats, str) else ""
 
 
 def lane_width(dtype: str) -> int:

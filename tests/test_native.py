@@ -275,3 +275,31 @@ def test_kernel_cache_key_follows_template_and_math(monkeypatch):
     monkeypatch.undo()
     monkeypatch.setattr(_native, "TEMPLATE_VERSION", "lanes-test")
     assert source() != base
+
+
+def _width_in_subprocess(code: str) -> tuple[str, str]:
+    import subprocess
+    import sys
+
+    env = {**__import__("os").environ, "HELIJAX_AVX512": "1"}
+    env.pop("NUMBA_CPU_FEATURES", None)
+    env.pop("NUMBA_CPU_NAME", None)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip(), r.stderr
+
+
+_REPORT = ("from numba.core.registry import cpu_target\n"
+           "print(_native.vector_bits(), '-prefer-256-bit' in cpu_target.target_context.codegen()._tm_features)\n")
+
+
+def test_vector_width_reported_is_the_width_numba_compiles():
+    """HELIJAX_AVX512=1 set before numba's code generator exists: 512 bits (on AVX-512) and numba's
+    features say so; set after an @njit decoration made it: 256 bits reported, with a warning."""
+    first, _ = _width_in_subprocess("from helijax import _native\n_native.wide_vectors()\n" + _REPORT)
+    late, err = _width_in_subprocess("import numba\nnumba.njit(lambda x: x)\nfrom helijax import _native\n" + _REPORT)
+    bits, feat = first.split()
+    assert (bits == "512") == (feat == "True")  # what is reported is what numba compiles
+    assert late.split() == ["256", "False"]
+    if bits == "512":  # an AVX-512 machine: the late request is refused loudly
+        assert "HELIJAX_AVX512=1 has no effect" in err
