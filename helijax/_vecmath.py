@@ -18,8 +18,10 @@ instructions (its result does not depend on the lane's place in a vector).
 * log: fdlibm's ``f - hfsq + s (hfsq + R)`` with ``s = f / (2 + f)``, R by
   the series of ``2 atanh``; subnormals rescaled, 0, negatives, inf, NaN as IEEE.
 
-float32 gets its own, shorter polynomials (the trigonometric reduction is done
-in float64: exact enough, and cheap at one multiply-add per part).
+float32 gets its own, shorter polynomials, and its own reduction in float32 (five
+parts of pi/2, the first three exact; sin/cos valid for ``|x| <= 2^17 pi/2`` ≈ 2.06e5,
+NaN beyond: float32 spacing there is already 0.016 rad), so its lanes stay at
+twice float64's per vector.
 Accuracy against numpy: tests/test_vecmath.py (<= 2 ulp).
 """
 
@@ -261,40 +263,58 @@ _INVLN2f = f32(1.4426950408889634)
 _LN2HIf, _LN2LOf = f32(0.693359375), f32(-2.12194440e-4)  # cephes' split: k * HI exact for |k| < 2^15
 _LOGHIf, _LOGLOf = f32(6.9313812256e-01), f32(9.0580006145e-06)  # fdlibm's logf split
 _HALFf, _ONEf, _TWOf = f32(0.5), f32(1.0), f32(2.0)
+_I1, _I2 = np.int32(1), np.int32(2)  # int32 masks: quadrant logic in 32-bit lanes
+
+
+_INVPIO2f = f32(0.6366197723675814)
+# pi/2 in five float32 parts: three of 7 bits (k P1, k P2, k P3 exact for |k| < 2^17, and so are
+# the differences x - k P1 - k P2 - k P3), then 24 + 24 bits; 69 bits of pi/2 in all.
+_PIO2_1f, _PIO2_2f, _PIO2_3f = f32(1.5625), f32(0.0081787109375), f32(0.00011730194091796875)
+_PIO2_4f, _PIO2_5f = f32(3.1391647326017846e-07), f32(5.390302529957765e-15)
+_TRIG_MAXf = f32(205887.4)  # 2^17 pi/2, where the exact parts end
 
 
 @njit(**_JIT)
 def _sincos32(x):
-    """(sin kernel, cos kernel, quadrant, in range) for float32 x; the reduction in float64."""
-    xd = np.float64(x)
-    ok = abs(xd) <= _TRIG_MAX
-    kf = (xd * _INVPIO2 + _MAGIC) - _MAGIC
-    kf = kf if ok else 0.0
-    r = f32((xd - kf * _PIO2_1) - kf * (_PIO2_2 + _PIO2_2T))
+    """(sin kernel, cos kernel, quadrant bits, in range) for float32 x, all in float32.
+
+    Cody-Waite by pi/2 with FMA: three exact steps, one rounded (r), and the last
+    part as a tail ``y`` the kernels add to first order (sin(r + y) = s + y,
+    cos(r + y) = c - r y), so r + y carries ~2^-40 relative error and each result
+    one rounding of the kernels'. The quadrant comes from k's bits (no int64 lanes).
+    """
+    ok = abs(x) <= _TRIG_MAXf
+    kf = (x * _INVPIO2f + _MAGIC32) - _MAGIC32
+    kf = kf if ok else f32(0.0)
+    r = fma(-kf, _PIO2_1f, x)
+    r = fma(-kf, _PIO2_2f, r)
+    r = fma(-kf, _PIO2_3f, r)
+    y = -kf * _PIO2_5f
+    r = fma(-kf, _PIO2_4f, r)
     z = r * r
-    s = fma(r * z, fma(z, fma(z, fma(z, _S4f, _S3f), _S2f), _S1f), r)
+    s = r + fma(r * z, fma(z, fma(z, fma(z, _S4f, _S3f), _S2f), _S1f), y)
     hz = _HALFf * z
     w = _ONEf - hz
-    c = w + (((_ONEf - w) - hz) + z * z * fma(z, fma(z, fma(z, _C4f, _C3f), _C2f), _C1f))
-    return s, c, np.int64(kf), ok
+    c = w + ((((_ONEf - w) - hz) + z * z * fma(z, fma(z, fma(z, _C4f, _C3f), _C2f), _C1f)) - r * y)
+    return s, c, as_int(kf + _MAGIC32), ok  # the low bits of k + 1.5 2^23 are k mod 4
 
 
 @njit(**_JIT)
 def sin32(x):
-    """sin(x), float32, <= 1 ulp for |x| <= 1.6e6 (NaN beyond, and for inf and NaN)."""
+    """sin(x), float32, <= 1 ulp for |x| <= 2.06e5 (NaN beyond, and for inf and NaN)."""
     s, c, q, ok = _sincos32(x)
-    a = c if q & 1 else s
-    a = -a if q & 2 else a
+    a = c if q & _I1 else s
+    a = -a if q & _I2 else a
     a = x if abs(x) < f32(2.44140625e-04) else a
     return a if ok else f32(np.nan)
 
 
 @njit(**_JIT)
 def cos32(x):
-    """cos(x), float32, <= 1 ulp for |x| <= 1.6e6 (NaN beyond, and for inf and NaN)."""
+    """cos(x), float32, <= 1 ulp for |x| <= 2.06e5 (NaN beyond, and for inf and NaN)."""
     s, c, q, ok = _sincos32(x)
-    a = s if q & 1 else c
-    a = -a if (q + 1) & 2 else a
+    a = s if q & _I1 else c
+    a = -a if (q + _I1) & _I2 else a
     return a if ok else f32(np.nan)
 
 

@@ -118,3 +118,20 @@ def test_lane_loop_with_math_vectorises():
     assert not re.search(r"call\w*\s+[^\n]*(sin|cos|exp|log|tanh)", asm)
     np.testing.assert_allclose(S[8:], [np.sin(a) * np.exp(a) + np.log(a + 2.0) * np.cos(a) + np.tanh(a)
                                        for a in S[:8]], rtol=1e-14)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_trig_near_multiples_of_half_pi(dtype):
+    """The floats next to k pi/2, |x| <= 1e5, where x - k pi/2 cancels to a few bits: <= 2 ulp.
+
+    Random arguments almost never land there; a reduction that loses the low parts of
+    pi/2 (or rounds r twice) shows up here as errors of thousands of ulp."""
+    k = np.arange(1, 63662)
+    near = (k * (np.pi / 2)).astype(dtype)
+    x = np.concatenate([near, np.nextafter(near, dtype(0)), np.nextafter(near, dtype(np.inf))])
+    x = np.concatenate([x, -x])
+    suffix = "64" if dtype == np.float64 else "32"
+    for fn in ("sin", "cos"):
+        err = ulps(evaluate(fn + suffix, x), getattr(np, fn)(x.astype(np.float64)))
+        worst = int(np.argmax(err))
+        assert err[worst] <= 2.0, f"{fn}({x[worst]!r}): {err[worst]} ulp"
