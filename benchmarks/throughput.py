@@ -15,6 +15,7 @@ See benchmarks/_baselines.py for the two yardsticks.
     python benchmarks/throughput.py                 # k 1,2,5 x f64,f32 x 1,2 devices, 1024 points: ~3 min
     python benchmarks/throughput.py --full          # also 1e2, 1e4, 1e5 points (~30 min or more)
     python benchmarks/throughput.py --targets          # the issue-11 goals only: k 2,5 x f64,f32, 1024 points, 2 cores
+    python benchmarks/throughput.py --targets --rounds 5 --repeats 1   # the same, interleaved (shared machine)
     python benchmarks/throughput.py --points 4096 --steps 2000 --k 2 --json [--baselines] [--check]
 
 ``--json`` prints one JSON object on stdout (``tangent_steps_per_s`` of the
@@ -338,21 +339,33 @@ TARGETS = (
 )
 
 
+def median_row(rows: list[dict]) -> dict:
+    """The round whose rate is the median (the lower one of an even count), or the first n/a."""
+    ok = sorted((r for r in rows if "na" not in r), key=lambda r: r["tangent_steps_per_s"])
+    return ok[(len(ok) - 1) // 2] if ok else rows[0]
+
+
 def print_targets(rows: list[dict]) -> list[dict]:
-    """The goal ratios from the table rows (2 devices), each with its goal and whether it is met."""
-    by = {(r["k"], r["dtype"]): r["engines"] for r in rows if r["devices"] == 2 and r["points"] == 1024}
+    """The goal ratios (2 devices): per round, then their median and range, each against its goal."""
+    by = {(r["k"], r["dtype"]): r for r in rows if r["devices"] == 2 and r["points"] == 1024}
     out = []
     for what, (k, dt), den, goal in TARGETS:
-        num = by.get((k, dt), {}).get("helijax", {"na": "not run"})
-        d = by.get((k, dt), {}).get(den, {"na": "not run"}) if isinstance(den, str) else \
-            by.get((den[1], den[2]), {}).get(den[0], {"na": "not run"})
-        if "na" in num or "na" in d:
+        num_row = by.get((k, dt))
+        den_row, den_e = (by.get((k, dt)), den) if isinstance(den, str) else (by.get((den[1], den[2])), den[0])
+        per = []
+        if num_row is not None and den_row is not None:
+            for a_, b_ in zip(num_row["rounds"], den_row["rounds"]):
+                if a_.get("helijax") and b_.get(den_e):
+                    per.append(a_["helijax"] / b_[den_e])
+        if not per:
             out.append({"what": what, "goal": goal, "ratio": None})
             print(f"  {what:<34} n/a (goal {goal:g}x)")
             continue
-        ratio = num["tangent_steps_per_s"] / d["tangent_steps_per_s"]
-        out.append({"what": what, "goal": goal, "ratio": ratio, "met": ratio >= goal})
-        print(f"  {what:<34} {ratio:6.2f}x  (goal {goal:g}x: {'met' if ratio >= goal else 'NOT met'})")
+        ratio = float(np.median(per))
+        out.append({"what": what, "goal": goal, "ratio": ratio, "met": ratio >= goal, "rounds": per,
+                    "min": min(per), "max": max(per)})
+        print(f"  {what:<34} {ratio:6.2f}x  (range {min(per):.2f}-{max(per):.2f} over {len(per)} rounds; "
+              f"goal {goal:g}x: {'met' if ratio >= goal else 'NOT met'})")
     return out
 
 
@@ -411,6 +424,9 @@ def main(argv=None):
     ap.add_argument("--targets", action="store_true", help="only the goal rows (k 2, 5 x f64, f32; 1024 points, 2 cores)")
     ap.add_argument("--target-s", type=float, default=1.0, help="approximate seconds per measurement")
     ap.add_argument("--repeats", type=int, default=2, help="timed runs per measurement, best kept")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="table: measure every row and engine this many times in turn; ratios are the median "
+                         "of the per-round ratios (3-5 on a shared machine)")
     ap.add_argument("--json", action="store_true", help="print one JSON object (helijax engine) and nothing else")
     ap.add_argument("--baselines", action="store_true", help="--json: also run the naive and numba engines")
     ap.add_argument("--check", action="store_true", help="--json: also run the correctness check")
@@ -446,7 +462,7 @@ def main(argv=None):
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, ISA {isa()}, {n_dev} JAX CPU devices, jax {jax.__version__}; "
           f"helijax {common['helijax_revision']}; dt = {DT}, QR every {RENORM_STEPS} steps, "
           f"numba {_numba_version()} prange (fastmath)", flush=True)
-    out = {**common, "target_s": a.target_s, "repeats": a.repeats}
+    out = {**common, "target_s": a.target_s, "repeats": a.repeats, "rounds": a.rounds}
     if a.profile:
         for k in a.k or [2]:
             for dt in ("float64", "float32"):
@@ -459,18 +475,27 @@ def main(argv=None):
         c = check(ks=(2, 5) if a.targets else (1, 2, 5))
         print_check(c)
         out["check"] = c
-    rows = []
     t_all = time.perf_counter()
-    for cfg in matrix(a.full, a.points, a.k, a.targets):
-        row = {**cfg, "engines": {}}
-        for e in ENGINES:
-            steps = a.steps or auto_steps(e, cfg["points"], cfg["devices"], a.target_s)
-            row["engines"][e] = measure(e, steps=steps, repeats=a.repeats, **cfg)
-        rows.append(row)
-        print(f"  done {cfg} ({time.perf_counter() - t_all:.0f} s)", file=sys.stderr, flush=True)
+    cfgs = list(matrix(a.full, a.points, a.k, a.targets))
+    # Rounds: every configuration and engine once per round, in turn, so that load from other
+    # processes falls on all of them alike; a ratio is taken within each round, then the median.
+    per: list[list[dict]] = [[] for _ in cfgs]
+    for rnd in range(a.rounds):
+        for ci, cfg in enumerate(cfgs):
+            got = {}
+            for e in ENGINES:
+                steps = a.steps or auto_steps(e, cfg["points"], cfg["devices"], a.target_s)
+                got[e] = measure(e, steps=steps, repeats=a.repeats, **cfg)
+            per[ci].append(got)
+            print(f"  round {rnd + 1}/{a.rounds} done {cfg} ({time.perf_counter() - t_all:.0f} s)", file=sys.stderr,
+                  flush=True)
+    rows = [{**cfg, "engines": {e: median_row([g[e] for g in rs]) for e in ENGINES},
+             "rounds": [{e: g[e].get("tangent_steps_per_s") for e in ENGINES} for g in rs],
+             "other_cpu_rounds": [max(g[e].get("other_cpu", 0.0) for e in ENGINES) for g in rs]}
+            for cfg, rs in zip(cfgs, per)]
     print_table(rows)
     out["rows"] = rows
-    print("goals (side by side in this run):")
+    print(f"goals (side by side in this run, {a.rounds} round(s)):")
     out["targets"] = print_targets(rows)
     finish(out, a.out)
     print(f"wrote {a.out} ({time.perf_counter() - t_all:.0f} s of measurements)")
