@@ -258,8 +258,47 @@ def profile(points: int = 1024, k: int = 2, dtype: str = "float64", threads: int
     mathfn = rows["tangent"] - rows["tangent, math stubbed"]
     split = {"QR (at 1 QR / 100 steps)": qr, "math functions": mathfn,
              "arithmetic + memory (the rest)": rows["tangent"] - qr - mathfn}
+    pairs, per_pair = sincos_alone(dtype, threads, rounds)
     return {"points": points, "k": k, "dtype": dtype, "threads": threads, "steps": steps, "rounds": rounds,
-            "ns_per_point_step": rows, "tangent_split_ns": split}
+            "ns_per_point_step": rows, "tangent_split_ns": split,
+            "sincos_alone": {"pairs_per_step": pairs, "ns_per_pair": per_pair, "ns_per_point_step": pairs * per_pair}}
+
+
+def sincos_alone(dtype: str, threads: int, rounds: int) -> tuple[int, float]:
+    """(sin/cos pairs per RK4 step of the field, ns per pair in a lane loop of the kernel's width).
+
+    The stubbed variant of :func:`profile` bounds the math functions' share from above (the
+    stubs also relieve register pressure and let LLVM merge sin and cos); this is the other
+    side: the pairs a step evaluates (sin and cos of one argument share their reduction
+    once inlined), timed alone in a vectorised loop on one thread, divided by ``threads``.
+    """
+    import numba
+    from helijax import _lyapunov, _vecmath
+
+    jp = jax.make_jaxpr(lambda y: _lyapunov.rk4_step(hj.vector_field, 0.0, y, hj.HeliParams(), DT))(
+        np.asarray(CHAOS_Y0, float))
+    count = {}
+    for eqn in jp.jaxpr.eqns:
+        count[eqn.primitive.name] = count.get(eqn.primitive.name, 0) + 1
+    pairs = max(count.get("sin", 0), count.get("cos", 0))
+    sin_, cos_ = (_vecmath.sin64, _vecmath.cos64) if dtype == "float64" else (_vecmath.sin32, _vecmath.cos32)
+
+    @numba.njit(error_model="numpy", fastmath={"contract"})
+    def loop(X, S, C, reps):
+        for _ in range(reps):
+            for i in range(X.size):
+                S[i] = sin_(X[i])
+                C[i] = cos_(X[i])
+
+    X = np.random.default_rng(0).uniform(-0.5, 0.5, 2048).astype(dtype)  # the angles a, b of a run
+    S, C = np.empty_like(X), np.empty_like(X)
+    loop(X, S, C, 1)
+    best = math.inf
+    for _ in range(rounds):
+        t = time.process_time()
+        loop(X, S, C, 2000)
+        best = min(best, (time.process_time() - t) / (2000 * X.size) * 1e9)
+    return pairs, best / threads
 
 
 def print_profile(pr: dict) -> None:
@@ -270,6 +309,9 @@ def print_profile(pr: dict) -> None:
     tot = pr["ns_per_point_step"]["tangent"]
     for name, v in pr["tangent_split_ns"].items():
         print(f"    {name:<36} {v:7.2f}  ({100 * v / tot:4.0f} % of a tangent step)")
+    sa = pr["sincos_alone"]
+    print(f"    {'math functions timed alone':<36} {sa['ns_per_point_step']:7.2f}  ({100 * sa['ns_per_point_step'] / tot:4.0f} %"
+          f" of a tangent step: {sa['pairs_per_step']} sin/cos pairs x {sa['ns_per_pair']:.2f} ns)")
 
 
 # --- correctness ---------------------------------------------------------------

@@ -107,7 +107,8 @@ _ONE64 = np.int64(0x3FF0000000000000)
 def _reduce64(x):
     """(r, tail, quadrant) with x = k pi/2 + r + tail; garbage where |x| > _TRIG_MAX (masked by callers)."""
     ok = abs(x) <= _TRIG_MAX
-    kf = (x * _INVPIO2 + _MAGIC) - _MAGIC
+    t = x * _INVPIO2 + _MAGIC  # k + 1.5 2^52: its low bits are k mod 4 (no float-to-int conversion)
+    kf = t - _MAGIC
     kf = kf if ok else 0.0
     r1 = x - kf * _PIO2_1  # exact: k P1 has <= 53 bits
     w = kf * _PIO2_2  # exact
@@ -117,7 +118,7 @@ def _reduce64(x):
     tail = e - kf * _PIO2_2T
     r = s + tail
     y = tail - (r - s)
-    return r, y, np.int64(kf)
+    return r, y, as_int(t)
 
 
 @njit(**_JIT)
@@ -140,7 +141,7 @@ def sin64(x):
     r, y, q = _reduce64(x)
     s, c = _sincos_kernel64(r, y)
     a = c if q & 1 else s
-    a = -a if q & 2 else a
+    a = as_float(as_int(a) ^ ((q & 2) << 62))  # minus in quadrants 2, 3: the sign bit flipped, no select
     a = x if abs(x) < 7.450580596923828e-09 else a  # sin x = x to the last bit; keeps -0
     return a if abs(x) <= _TRIG_MAX else np.nan
 
@@ -151,7 +152,7 @@ def cos64(x):
     r, y, q = _reduce64(x)
     s, c = _sincos_kernel64(r, y)
     a = s if q & 1 else c
-    a = -a if (q + 1) & 2 else a
+    a = as_float(as_int(a) ^ (((q + 1) & 2) << 62))  # minus in quadrants 1, 2
     return a if abs(x) <= _TRIG_MAX else np.nan
 
 
