@@ -3,7 +3,8 @@
 XLA:CPU evaluates a vmapped RK4 step as a dozen separate loops over the batch,
 each re-reading the state and recomputing shared subexpressions; a point-step
 then costs several hundred ns. Here JAX still derives everything (the RK4
-step of ``f`` and of its tangent system from ``jax.linearize``), but the
+step of ``f`` and of its tangent system ``J(y) Q``, J's columns by ``jax.jvp``,
+see :func:`jacobian_tangent_field`), but the
 resulting jaxpr is transcribed to straight-line scalar code (:mod:`._codegen`),
 and numba compiles a kernel that runs a chunk of W lanes in lockstep: each
 RK4 step (and each QR step) is one loop over the chunk's lanes, with the

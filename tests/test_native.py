@@ -303,3 +303,41 @@ def test_vector_width_reported_is_the_width_numba_compiles():
     assert late.split() == ["256", "False"]
     if bits == "512":  # an AVX-512 machine: the late request is refused loudly
         assert "HELIJAX_AVX512=1 has no effect" in err
+
+
+def test_jacobian_tangents_multiply_each_column_by_the_nonzeros_of_j_only():
+    """The native tangent field J(y) Q, J's columns by jvp along unit vectors, transcribed with the
+    literal zeros and ones folded: one product per non-zero of J per column (here 4 of 9), and the
+    values of jax.linearize's tangents to rounding."""
+    import re
+
+    from helijax import _codegen as cg
+    from helijax._lyapunov import tangent_field
+
+    def f(t, y, args):
+        return jnp.stack([y[1] * y[2], jnp.sin(y[0]), -args * y[2]])  # J: 4 non-zeros
+
+    n, k = 3, 2
+    g = _native.jacobian_tangent_field(f, n, "float64")
+    sc = jax.ShapeDtypeStruct((), jnp.float64)
+    with jax.ensure_compile_time_eval():
+        jp = jax.make_jaxpr(g)(sc, (jax.ShapeDtypeStruct((n,), jnp.float64),
+                                    jax.ShapeDtypeStruct((n, k), jnp.float64)), sc)
+    em = cg.Emitter(fold_zeros=True)
+    body = em.new_block()
+    y_in, q_in = cg.names("y", (n,)), cg.names("q", (n, k))
+    _, jq = cg.transcribe(em, jp.jaxpr, jp.consts, [np.array("t", dtype=object), y_in, q_in,
+                                                      np.array("c", dtype=object)])
+    products = [ln for ln in body if re.search(r"\* q_\d_\d\)|\(q_\d_\d \*", ln)]
+    assert len(products) == 4 * k, body
+
+    rng = np.random.default_rng(1)
+    y, Q, c = rng.normal(size=n), rng.normal(size=(n, k)), 0.7
+    env = {"np": np, "math": __import__("math"), "F": np.float64, "t": 0.0, "c": c}
+    env.update({f"y_{i}": y[i] for i in range(n)})
+    env.update({f"q_{i}_{j}": Q[i, j] for i in range(n) for j in range(k)})
+    for line in em.prelude + body:
+        exec(line, env)
+    got = np.array([[env[jq[i, j]] for j in range(k)] for i in range(n)])
+    want = tangent_field(f)(0.0, (jnp.asarray(y), jnp.asarray(Q)), c)[1]
+    np.testing.assert_allclose(got, np.asarray(want), rtol=1e-15, atol=1e-15)
