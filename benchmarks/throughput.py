@@ -16,6 +16,7 @@ See benchmarks/_baselines.py for the two yardsticks.
     python benchmarks/throughput.py --full          # also 1e2, 1e4, 1e5 points (~30 min or more)
     python benchmarks/throughput.py --targets          # the issue-11 goals only: k 2,5 x f64,f32, 1024 points, 2 cores
     python benchmarks/throughput.py --targets --rounds 5 --repeats 1   # the same, interleaved (shared machine)
+    python benchmarks/throughput.py --targets --devices 1 --rounds 3   # one thread each (less load-sensitive)
     python benchmarks/throughput.py --points 4096 --steps 2000 --k 2 --json [--baselines] [--check]
 
 ``--json`` prints one JSON object on stdout (``tangent_steps_per_s`` of the
@@ -281,16 +282,24 @@ def sincos_alone(dtype: str, threads: int, rounds: int) -> tuple[int, float]:
     for eqn in jp.jaxpr.eqns:
         count[eqn.primitive.name] = count.get(eqn.primitive.name, 0) + 1
     pairs = max(count.get("sin", 0), count.get("cos", 0))
-    sin_, cos_ = (_vecmath.sin64, _vecmath.cos64) if dtype == "float64" else (_vecmath.sin32, _vecmath.cos32)
+    if dtype == "float64":
+        @numba.njit(error_model="numpy", fastmath={"contract"})
+        def loop(X, S, C, reps):
+            for _ in range(reps):
+                for i in range(X.size):
+                    x = X[i]  # loaded once: after the store to S, LLVM could not merge the two reductions
+                    S[i] = _vecmath.sin64(x)
+                    C[i] = _vecmath.cos64(x)
+    else:
+        @numba.njit(error_model="numpy", fastmath={"contract"})
+        def loop(X, S, C, reps):
+            for _ in range(reps):
+                for i in range(X.size):
+                    x = X[i]  # loaded once: after the store to S, LLVM could not merge the two reductions
+                    S[i] = _vecmath.sin32(x)
+                    C[i] = _vecmath.cos32(x)
 
-    @numba.njit(error_model="numpy", fastmath={"contract"})
-    def loop(X, S, C, reps):
-        for _ in range(reps):
-            for i in range(X.size):
-                S[i] = sin_(X[i])
-                C[i] = cos_(X[i])
-
-    X = np.random.default_rng(0).uniform(-0.5, 0.5, 2048).astype(dtype)  # the angles a, b of a run
+    X = np.random.default_rng(0).uniform(-3.0, 3.0, 2048).astype(dtype)
     S, C = np.empty_like(X), np.empty_like(X)
     loop(X, S, C, 1)
     best = math.inf
@@ -356,11 +365,11 @@ def print_check(c: dict) -> None:
 # --- the table -----------------------------------------------------------------
 
 
-def matrix(full: bool, points: list[int] | None, ks: list[int] | None, targets: bool = False):
+def matrix(full: bool, points: list[int] | None, ks: list[int] | None, targets: bool = False, devices: int = 2):
     if targets:
         for k in ks or [2, 5]:
             for dtype in ("float64", "float32"):
-                yield {"points": 1024, "k": k, "dtype": dtype, "devices": 2}
+                yield {"points": 1024, "k": k, "dtype": dtype, "devices": devices}
         return
     ks = ks or [1, 2, 5]
     pts = points or ([100, 1000, 10000, 100000] if full else [1024])
@@ -389,7 +398,8 @@ def median_row(rows: list[dict]) -> dict:
 
 def print_targets(rows: list[dict]) -> list[dict]:
     """The goal ratios (2 devices): per round, then their median and range, each against its goal."""
-    by = {(r["k"], r["dtype"]): r for r in rows if r["devices"] == 2 and r["points"] == 1024}
+    dev = max((r["devices"] for r in rows if r["points"] == 1024), default=2)  # the goals' rows: 2 cores
+    by = {(r["k"], r["dtype"]): r for r in rows if r["devices"] == dev and r["points"] == 1024}
     out = []
     for what, (k, dt), den, goal in TARGETS:
         num_row = by.get((k, dt))
@@ -460,7 +470,9 @@ def main(argv=None):
                     help=f"RK4 steps per point, a multiple of {RENORM_STEPS} (default: sized to ~--target-s per run)")
     ap.add_argument("--k", type=int, nargs="+", default=None, help="exponents (default 1 2 5)")
     ap.add_argument("--dtype", default="float64", choices=("float64", "float32"), help="--json mode only")
-    ap.add_argument("--devices", type=int, default=None, help="--json mode only (default: all local)")
+    ap.add_argument("--devices", type=int, default=None,
+                    help="--json: default all local; --targets: cores (default 2; 1 compares single threads, "
+                         "which a shared machine distorts less than the 2-thread rows)")
     ap.add_argument("--full", action="store_true", help="batch sizes 1e2, 1e3, 1e4, 1e5")
     ap.add_argument("--profile", action="store_true", help="only the native kernel's per-step profile")
     ap.add_argument("--targets", action="store_true", help="only the goal rows (k 2, 5 x f64, f32; 1024 points, 2 cores)")
@@ -518,7 +530,7 @@ def main(argv=None):
         print_check(c)
         out["check"] = c
     t_all = time.perf_counter()
-    cfgs = list(matrix(a.full, a.points, a.k, a.targets))
+    cfgs = list(matrix(a.full, a.points, a.k, a.targets, a.devices or 2))
     # Rounds: every configuration and engine once per round, in turn, so that load from other
     # processes falls on all of them alike; a ratio is taken within each round, then the median.
     per: list[list[dict]] = [[] for _ in cfgs]
