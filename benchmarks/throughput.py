@@ -282,22 +282,15 @@ def sincos_alone(dtype: str, threads: int, rounds: int) -> tuple[int, float]:
     for eqn in jp.jaxpr.eqns:
         count[eqn.primitive.name] = count.get(eqn.primitive.name, 0) + 1
     pairs = max(count.get("sin", 0), count.get("cos", 0))
-    if dtype == "float64":
-        @numba.njit(error_model="numpy", fastmath={"contract"})
-        def loop(X, S, C, reps):
-            for _ in range(reps):
-                for i in range(X.size):
-                    x = X[i]  # loaded once: after the store to S, LLVM could not merge the two reductions
-                    S[i] = _vecmath.sin64(x)
-                    C[i] = _vecmath.cos64(x)
-    else:
-        @numba.njit(error_model="numpy", fastmath={"contract"})
-        def loop(X, S, C, reps):
-            for _ in range(reps):
-                for i in range(X.size):
-                    x = X[i]  # loaded once: after the store to S, LLVM could not merge the two reductions
-                    S[i] = _vecmath.sin32(x)
-                    C[i] = _vecmath.cos32(x)
+    sin_, cos_ = (_vecmath.sin64, _vecmath.cos64) if dtype == "float64" else (_vecmath.sin32, _vecmath.cos32)
+
+    @numba.njit(error_model="numpy", fastmath={"contract"})
+    def loop(X, S, C, reps):
+        for _ in range(reps):
+            for i in range(X.size):
+                x = X[i]  # loaded once: after the store to S, LLVM could not merge the two reductions
+                S[i] = sin_(x)
+                C[i] = cos_(x)
 
     X = np.random.default_rng(0).uniform(-3.0, 3.0, 2048).astype(dtype)
     S, C = np.empty_like(X), np.empty_like(X)
