@@ -15,6 +15,8 @@ See benchmarks/_baselines.py for the two yardsticks.
     python benchmarks/throughput.py                 # k 1,2,5 x f64,f32 x 1,2 devices, 1024 points: ~3 min
     python benchmarks/throughput.py --full          # also 1e2, 1e4, 1e5 points (~30 min or more)
     python benchmarks/throughput.py --targets          # the issue-11 goals only: k 2,5 x f64,f32, 1024 points, 2 cores
+    python benchmarks/throughput.py --targets --rounds 5 --repeats 1   # the same, interleaved (shared machine)
+    python benchmarks/throughput.py --targets --devices 1 --rounds 3   # one thread each (less load-sensitive)
     python benchmarks/throughput.py --points 4096 --steps 2000 --k 2 --json [--baselines] [--check]
 
 ``--json`` prints one JSON object on stdout (``tangent_steps_per_s`` of the
@@ -45,6 +47,15 @@ jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 
 from helijax._paper import CHAOS_Y0
+
+try:
+    from helijax import _native
+
+    # Before _baselines' @njit decorations set up numba's code generator: HELIJAX_AVX512=1
+    # only takes effect while it does not exist yet (see _native.wide_vectors).
+    _native.wide_vectors()
+except ImportError:  # no numba: the native rows say n/a
+    pass
 
 import _baselines
 
@@ -248,8 +259,48 @@ def profile(points: int = 1024, k: int = 2, dtype: str = "float64", threads: int
     mathfn = rows["tangent"] - rows["tangent, math stubbed"]
     split = {"QR (at 1 QR / 100 steps)": qr, "math functions": mathfn,
              "arithmetic + memory (the rest)": rows["tangent"] - qr - mathfn}
+    pairs, per_pair = sincos_alone(dtype, threads, rounds)
     return {"points": points, "k": k, "dtype": dtype, "threads": threads, "steps": steps, "rounds": rounds,
-            "ns_per_point_step": rows, "tangent_split_ns": split}
+            "ns_per_point_step": rows, "tangent_split_ns": split,
+            "sincos_alone": {"pairs_per_step": pairs, "ns_per_pair": per_pair, "ns_per_point_step": pairs * per_pair}}
+
+
+def sincos_alone(dtype: str, threads: int, rounds: int) -> tuple[int, float]:
+    """(sin/cos pairs per RK4 step of the field, ns per pair in a lane loop of the kernel's width).
+
+    The stubbed variant of :func:`profile` bounds the math functions' share from above (the
+    stubs also relieve register pressure and let LLVM merge sin and cos); this is the other
+    side: the pairs a step evaluates (sin and cos of one argument share their reduction
+    once inlined), timed alone in a vectorised loop on one thread, divided by ``threads``.
+    """
+    import numba
+    from helijax import _lyapunov, _vecmath
+
+    jp = jax.make_jaxpr(lambda y: _lyapunov.rk4_step(hj.vector_field, 0.0, y, hj.HeliParams(), DT))(
+        np.asarray(CHAOS_Y0, float))
+    count = {}
+    for eqn in jp.jaxpr.eqns:
+        count[eqn.primitive.name] = count.get(eqn.primitive.name, 0) + 1
+    pairs = max(count.get("sin", 0), count.get("cos", 0))
+    sin_, cos_ = (_vecmath.sin64, _vecmath.cos64) if dtype == "float64" else (_vecmath.sin32, _vecmath.cos32)
+
+    @numba.njit(error_model="numpy", fastmath={"contract"})
+    def loop(X, S, C, reps):
+        for _ in range(reps):
+            for i in range(X.size):
+                x = X[i]  # loaded once: after the store to S, LLVM could not merge the two reductions
+                S[i] = sin_(x)
+                C[i] = cos_(x)
+
+    X = np.random.default_rng(0).uniform(-3.0, 3.0, 2048).astype(dtype)
+    S, C = np.empty_like(X), np.empty_like(X)
+    loop(X, S, C, 1)
+    best = math.inf
+    for _ in range(rounds):
+        t = time.process_time()
+        loop(X, S, C, 2000)
+        best = min(best, (time.process_time() - t) / (2000 * X.size) * 1e9)
+    return pairs, best / threads
 
 
 def print_profile(pr: dict) -> None:
@@ -260,6 +311,9 @@ def print_profile(pr: dict) -> None:
     tot = pr["ns_per_point_step"]["tangent"]
     for name, v in pr["tangent_split_ns"].items():
         print(f"    {name:<36} {v:7.2f}  ({100 * v / tot:4.0f} % of a tangent step)")
+    sa = pr["sincos_alone"]
+    print(f"    {'math functions timed alone':<36} {sa['ns_per_point_step']:7.2f}  ({100 * sa['ns_per_point_step'] / tot:4.0f} %"
+          f" of a tangent step: {sa['pairs_per_step']} sin/cos pairs x {sa['ns_per_pair']:.2f} ns)")
 
 
 # --- correctness ---------------------------------------------------------------
@@ -304,11 +358,11 @@ def print_check(c: dict) -> None:
 # --- the table -----------------------------------------------------------------
 
 
-def matrix(full: bool, points: list[int] | None, ks: list[int] | None, targets: bool = False):
+def matrix(full: bool, points: list[int] | None, ks: list[int] | None, targets: bool = False, devices: int = 2):
     if targets:
         for k in ks or [2, 5]:
             for dtype in ("float64", "float32"):
-                yield {"points": 1024, "k": k, "dtype": dtype, "devices": 2}
+                yield {"points": 1024, "k": k, "dtype": dtype, "devices": devices}
         return
     ks = ks or [1, 2, 5]
     pts = points or ([100, 1000, 10000, 100000] if full else [1024])
@@ -329,21 +383,34 @@ TARGETS = (
 )
 
 
+def median_row(rows: list[dict]) -> dict:
+    """The round whose rate is the median (the lower one of an even count), or the first n/a."""
+    ok = sorted((r for r in rows if "na" not in r), key=lambda r: r["tangent_steps_per_s"])
+    return ok[(len(ok) - 1) // 2] if ok else rows[0]
+
+
 def print_targets(rows: list[dict]) -> list[dict]:
-    """The goal ratios from the table rows (2 devices), each with its goal and whether it is met."""
-    by = {(r["k"], r["dtype"]): r["engines"] for r in rows if r["devices"] == 2 and r["points"] == 1024}
+    """The goal ratios (2 devices): per round, then their median and range, each against its goal."""
+    dev = max((r["devices"] for r in rows if r["points"] == 1024), default=2)  # the goals' rows: 2 cores
+    by = {(r["k"], r["dtype"]): r for r in rows if r["devices"] == dev and r["points"] == 1024}
     out = []
     for what, (k, dt), den, goal in TARGETS:
-        num = by.get((k, dt), {}).get("helijax", {"na": "not run"})
-        d = by.get((k, dt), {}).get(den, {"na": "not run"}) if isinstance(den, str) else \
-            by.get((den[1], den[2]), {}).get(den[0], {"na": "not run"})
-        if "na" in num or "na" in d:
+        num_row = by.get((k, dt))
+        den_row, den_e = (by.get((k, dt)), den) if isinstance(den, str) else (by.get((den[1], den[2])), den[0])
+        per = []
+        if num_row is not None and den_row is not None:
+            for a_, b_ in zip(num_row["rounds"], den_row["rounds"]):
+                if a_.get("helijax") and b_.get(den_e):
+                    per.append(a_["helijax"] / b_[den_e])
+        if not per:
             out.append({"what": what, "goal": goal, "ratio": None})
             print(f"  {what:<34} n/a (goal {goal:g}x)")
             continue
-        ratio = num["tangent_steps_per_s"] / d["tangent_steps_per_s"]
-        out.append({"what": what, "goal": goal, "ratio": ratio, "met": ratio >= goal})
-        print(f"  {what:<34} {ratio:6.2f}x  (goal {goal:g}x: {'met' if ratio >= goal else 'NOT met'})")
+        ratio = float(np.median(per))
+        out.append({"what": what, "goal": goal, "ratio": ratio, "met": ratio >= goal, "rounds": per,
+                    "min": min(per), "max": max(per)})
+        print(f"  {what:<34} {ratio:6.2f}x  (range {min(per):.2f}-{max(per):.2f} over {len(per)} rounds; "
+              f"goal {goal:g}x: {'met' if ratio >= goal else 'NOT met'})")
     return out
 
 
@@ -396,12 +463,17 @@ def main(argv=None):
                     help=f"RK4 steps per point, a multiple of {RENORM_STEPS} (default: sized to ~--target-s per run)")
     ap.add_argument("--k", type=int, nargs="+", default=None, help="exponents (default 1 2 5)")
     ap.add_argument("--dtype", default="float64", choices=("float64", "float32"), help="--json mode only")
-    ap.add_argument("--devices", type=int, default=None, help="--json mode only (default: all local)")
+    ap.add_argument("--devices", type=int, default=None,
+                    help="--json: default all local; --targets: cores (default 2; 1 compares single threads, "
+                         "which a shared machine distorts less than the 2-thread rows)")
     ap.add_argument("--full", action="store_true", help="batch sizes 1e2, 1e3, 1e4, 1e5")
     ap.add_argument("--profile", action="store_true", help="only the native kernel's per-step profile")
     ap.add_argument("--targets", action="store_true", help="only the goal rows (k 2, 5 x f64, f32; 1024 points, 2 cores)")
     ap.add_argument("--target-s", type=float, default=1.0, help="approximate seconds per measurement")
     ap.add_argument("--repeats", type=int, default=2, help="timed runs per measurement, best kept")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="table: measure every row and engine this many times in turn; ratios are the median "
+                         "of the per-round ratios (3-5 on a shared machine)")
     ap.add_argument("--json", action="store_true", help="print one JSON object (helijax engine) and nothing else")
     ap.add_argument("--baselines", action="store_true", help="--json: also run the naive and numba engines")
     ap.add_argument("--check", action="store_true", help="--json: also run the correctness check")
@@ -437,7 +509,7 @@ def main(argv=None):
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, ISA {isa()}, {n_dev} JAX CPU devices, jax {jax.__version__}; "
           f"helijax {common['helijax_revision']}; dt = {DT}, QR every {RENORM_STEPS} steps, "
           f"numba {_numba_version()} prange (fastmath)", flush=True)
-    out = {**common, "target_s": a.target_s, "repeats": a.repeats}
+    out = {**common, "target_s": a.target_s, "repeats": a.repeats, "rounds": a.rounds}
     if a.profile:
         for k in a.k or [2]:
             for dt in ("float64", "float32"):
@@ -450,18 +522,27 @@ def main(argv=None):
         c = check(ks=(2, 5) if a.targets else (1, 2, 5))
         print_check(c)
         out["check"] = c
-    rows = []
     t_all = time.perf_counter()
-    for cfg in matrix(a.full, a.points, a.k, a.targets):
-        row = {**cfg, "engines": {}}
-        for e in ENGINES:
-            steps = a.steps or auto_steps(e, cfg["points"], cfg["devices"], a.target_s)
-            row["engines"][e] = measure(e, steps=steps, repeats=a.repeats, **cfg)
-        rows.append(row)
-        print(f"  done {cfg} ({time.perf_counter() - t_all:.0f} s)", file=sys.stderr, flush=True)
+    cfgs = list(matrix(a.full, a.points, a.k, a.targets, a.devices or 2))
+    # Rounds: every configuration and engine once per round, in turn, so that load from other
+    # processes falls on all of them alike; a ratio is taken within each round, then the median.
+    per: list[list[dict]] = [[] for _ in cfgs]
+    for rnd in range(a.rounds):
+        for ci, cfg in enumerate(cfgs):
+            got = {}
+            for e in ENGINES:
+                steps = a.steps or auto_steps(e, cfg["points"], cfg["devices"], a.target_s)
+                got[e] = measure(e, steps=steps, repeats=a.repeats, **cfg)
+            per[ci].append(got)
+            print(f"  round {rnd + 1}/{a.rounds} done {cfg} ({time.perf_counter() - t_all:.0f} s)", file=sys.stderr,
+                  flush=True)
+    rows = [{**cfg, "engines": {e: median_row([g[e] for g in rs]) for e in ENGINES},
+             "rounds": [{e: g[e].get("tangent_steps_per_s") for e in ENGINES} for g in rs],
+             "other_cpu_rounds": [max(g[e].get("other_cpu", 0.0) for e in ENGINES) for g in rs]}
+            for cfg, rs in zip(cfgs, per)]
     print_table(rows)
     out["rows"] = rows
-    print("goals (side by side in this run):")
+    print(f"goals (side by side in this run, {a.rounds} round(s)):")
     out["targets"] = print_targets(rows)
     finish(out, a.out)
     print(f"wrote {a.out} ({time.perf_counter() - t_all:.0f} s of measurements)")

@@ -275,3 +275,69 @@ def test_kernel_cache_key_follows_template_and_math(monkeypatch):
     monkeypatch.undo()
     monkeypatch.setattr(_native, "TEMPLATE_VERSION", "lanes-test")
     assert source() != base
+
+
+def _width_in_subprocess(code: str) -> tuple[str, str]:
+    import subprocess
+    import sys
+
+    env = {**__import__("os").environ, "HELIJAX_AVX512": "1"}
+    env.pop("NUMBA_CPU_FEATURES", None)
+    env.pop("NUMBA_CPU_NAME", None)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip(), r.stderr
+
+
+_REPORT = ("from numba.core.registry import cpu_target\n"
+           "print(_native.vector_bits(), '-prefer-256-bit' in cpu_target.target_context.codegen()._tm_features)\n")
+
+
+def test_vector_width_reported_is_the_width_numba_compiles():
+    """HELIJAX_AVX512=1 set before numba's code generator exists: 512 bits (on AVX-512) and numba's
+    features say so; set after an @njit decoration made it: 256 bits reported, with a warning."""
+    first, _ = _width_in_subprocess("from helijax import _native\n_native.wide_vectors()\n" + _REPORT)
+    late, err = _width_in_subprocess("import numba\nnumba.njit(lambda x: x)\nfrom helijax import _native\n" + _REPORT)
+    bits, feat = first.split()
+    assert (bits == "512") == (feat == "True")  # what is reported is what numba compiles
+    assert late.split() == ["256", "False"]
+    if bits == "512":  # an AVX-512 machine: the late request is refused loudly
+        assert "HELIJAX_AVX512=1 has no effect" in err
+
+
+def test_jacobian_tangents_multiply_each_column_by_the_nonzeros_of_j_only():
+    """The native tangent field J(y) Q, J's columns by jvp along unit vectors, transcribed with the
+    literal zeros and ones folded: one product per non-zero of J per column (here 4 of 9), and the
+    values of jax.linearize's tangents to rounding."""
+    import re
+
+    from helijax import _codegen as cg
+    from helijax._lyapunov import tangent_field
+
+    def f(t, y, args):
+        return jnp.stack([y[1] * y[2], jnp.sin(y[0]), -args * y[2]])  # J: 4 non-zeros
+
+    n, k = 3, 2
+    g = _native.jacobian_tangent_field(f, n, "float64")
+    sc = jax.ShapeDtypeStruct((), jnp.float64)
+    with jax.ensure_compile_time_eval():
+        jp = jax.make_jaxpr(g)(sc, (jax.ShapeDtypeStruct((n,), jnp.float64),
+                                    jax.ShapeDtypeStruct((n, k), jnp.float64)), sc)
+    em = cg.Emitter(fold_zeros=True)
+    body = em.new_block()
+    y_in, q_in = cg.names("y", (n,)), cg.names("q", (n, k))
+    _, jq = cg.transcribe(em, jp.jaxpr, jp.consts, [np.array("t", dtype=object), y_in, q_in,
+                                                      np.array("c", dtype=object)])
+    products = [ln for ln in body if re.search(r"\* q_\d_\d\)|\(q_\d_\d \*", ln)]
+    assert len(products) == 4 * k, body
+
+    rng = np.random.default_rng(1)
+    y, Q, c = rng.normal(size=n), rng.normal(size=(n, k)), 0.7
+    env = {"np": np, "math": __import__("math"), "F": np.float64, "t": 0.0, "c": c}
+    env.update({f"y_{i}": y[i] for i in range(n)})
+    env.update({f"q_{i}_{j}": Q[i, j] for i in range(n) for j in range(k)})
+    for line in em.prelude + body:
+        exec(line, env)
+    got = np.array([[env[jq[i, j]] for j in range(k)] for i in range(n)])
+    want = tangent_field(f)(0.0, (jnp.asarray(y), jnp.asarray(Q)), c)[1]
+    np.testing.assert_allclose(got, np.asarray(want), rtol=1e-15, atol=1e-15)
