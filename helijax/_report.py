@@ -173,13 +173,15 @@ def _cplx(z: complex) -> str:
 
 
 def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settings: str,
-                       scatter: float | None = None, exact: float | None = None) -> Row:
+                       scatter: float | None = None, exact: float | None = None,
+                       why: str = "the exponents of a sink are the real parts of its eigenvalues") -> Row:
     """A printed finite-time exponent against ours.
 
     Agreement: |printed - ours| <= 2 sqrt(se^2 + s^2), with s the run-to-run
     scatter of one run (known from an ensemble), since the printed value is
     itself one finite run. Where the exact limit is known (a sink: the real
-    part of its slowest eigenvalue), the printed value is checked against it.
+    part of its slowest eigenvalue; ``why`` says how it is known), the
+    printed value is checked against it.
     """
     s = scatter if scatter is not None else se
     if exact is not None:
@@ -187,7 +189,7 @@ def lyapunov_value_row(claim: str, printed: float, lam: float, se: float, settin
         digits = len(f"{printed:g}".split(".")[1]) if "." in f"{printed:g}" else 0
         tol = max(2 * se, 0.5 * 10.0 ** -digits)
         ok = abs(printed - exact) <= tol
-        reason = "" if ok else (f"the exponents of a sink are the real parts of its eigenvalues, here {exact:.4f}; "
+        reason = "" if ok else (f"{why}, here {exact:.4f}; "
                                 f"the printed value is {abs(printed - exact):.3f} away, more than its rounding "
                                 f"({tol:g}) (a finite-time value?)")
         return Row(claim, f"{printed:g}", _pm(lam, se) + f" (exact {exact:.4f})", settings,
@@ -921,17 +923,40 @@ def point_fraction_rows(fp) -> list[Row]:
         lam_sel = lam_all[i, j][sel]
         for k, pv in ((0, l1p), (1, l2p)):
             c = f"{label} L{k + 1} (ensemble members ending {claim})"
-            if exact is not None and len(lam) >= 2:
+            flow = k in FLOW_EXPONENTS.get(claim, ())
+            if (exact is not None or flow) and len(lam) >= 2:
                 s = float(np.std(lam[:, k], ddof=1))
-                rows.append(lyapunov_value_row(c, pv, float(np.mean(lam[:, k])), s / math.sqrt(len(lam)), fsets,
-                                               scatter=s, exact=float(exact[k])))
+                rows.append(lyapunov_value_row(
+                    c, pv, float(np.mean(lam[:, k])), s / math.sqrt(len(lam)), fsets, scatter=s,
+                    exact=0.0 if flow else float(exact[k]),
+                    **({"why": f"the exponent along the flow of a {claim} orbit is exactly 0"} if flow else {})))
                 continue
             rows.append(attractor_value_row(c, pv, lam_sel[:, k], aid, claim, fsets))
     return rows
 
 
+#: Which exponents (0-based, in decreasing order) are exactly 0 on a bounded non-equilibrium attractor of
+#: each regime: the one along the flow, and a torus's second one. A printed 0 there is exact, not a run.
+FLOW_EXPONENTS = {"periodic": (0,), "quasi_periodic": (0, 1), "chaotic": (1,)}
 #: Members an attractor needs before its exponents are compared: two give a scatter, a third a usable one.
 MIN_ATTRACTOR_MEMBERS = 3
+#: Share of one-run values a "typical run" lies among, and the confidence of the tolerance bounds.
+RUN_CONTENT, RUN_CONFIDENCE = 0.95, 0.95
+
+
+def tolerance_factors(n: int, content: float = RUN_CONTENT, confidence: float = RUN_CONFIDENCE
+                      ) -> tuple[float, float]:
+    """Two-sided normal tolerance factors (Howe 1969) from n runs: mean ± k_out s holds at least
+    ``content`` of all runs with ``confidence``; mean ± k_in s holds at most ``content`` of them with
+    ``confidence``. A value beyond k_out s is outside the middle ``content`` of runs (with that
+    confidence); one within k_in s is inside it; between, the n runs cannot say."""
+    from scipy import stats
+
+    z = float(stats.norm.ppf(0.5 + content / 2))
+    base = (n - 1) * (1.0 + 1.0 / n)
+    k_out = z * math.sqrt(base / float(stats.chi2.ppf(1.0 - confidence, n - 1)))
+    k_in = z * math.sqrt(base / float(stats.chi2.ppf(confidence, n - 1)))
+    return k_out, k_in
 
 
 def attractor_value_row(claim: str, printed: float, lam: Float[ArrayLike, " m"], attractor: Int[ArrayLike, " m"],
@@ -943,14 +968,16 @@ def attractor_value_row(claim: str, printed: float, lam: Float[ArrayLike, " m"],
     of members from several: the pool's mean moves with the attractors'
     shares, which the arithmetic picks (issue 10: native and XLA pooled the
     chaotic members of (0.239, 0.238) to 0.40 and 0.31, one each side of a
-    2-s.e. bound, while each attractor's own runs scatter by only 0.01-0.03). It agrees
-    when it lies in the 95 % prediction interval for one more run on some
-    attractor, mean ± t(0.975, n-1) s sqrt(1 + 1/n) over that attractor's n
-    members (n >= MIN_ATTRACTOR_MEMBERS), and differs when it lies outside
-    every such interval.
+    2-s.e. bound). Per attractor with n >= MIN_ATTRACTOR_MEMBERS members, the
+    question is whether the printed value is a typical run, one of the middle
+    95 % of runs, answered three ways like the shares' verdicts: **agrees**
+    when it lies within the inner tolerance bound (:func:`tolerance_factors`)
+    of some attractor, **differs** when it lies beyond the outer bound of
+    every one, **mixed** otherwise (the n runs cannot tell whether it is in
+    the middle 95 %). A definite verdict is then a 95 % statement about the
+    attractor's run-to-run distribution, so another draw of members moves it
+    to the other definite verdict only rarely.
     """
-    from scipy import stats
-
     lam, attractor = np.asarray(lam, float), np.asarray(attractor)
     ok = np.isfinite(lam)
     groups = []
@@ -958,22 +985,26 @@ def attractor_value_row(claim: str, printed: float, lam: Float[ArrayLike, " m"],
         x = lam[ok & (attractor == a)]
         if len(x) >= MIN_ATTRACTOR_MEMBERS:
             m, s = float(np.mean(x)), float(np.std(x, ddof=1))
-            half = float(stats.t.ppf(0.975, len(x) - 1)) * s * math.sqrt(1.0 + 1.0 / len(x))
-            groups.append((int(a), len(x), m, s, half))
+            k_out, k_in = tolerance_factors(len(x))
+            z = abs(printed - m) / max(s, 1e-300)
+            groups.append((int(a), len(x), m, s, z, k_out, k_in))
     if not groups:
         return Row(claim, f"{printed:g}", f"{int(ok.sum())} members end {regime}, on no attractor with "
                    f"{MIN_ATTRACTOR_MEMBERS} or more of them", settings, "unresolved",
                    "too few members on one attractor to know its run-to-run scatter")
     groups.sort(key=lambda g: -g[1])
     text = "; ".join(f"attractor {a}: {_pm(m, s / math.sqrt(n))} ({n} members, one run ± {s:.3f})"
-                     for a, n, m, s, _ in groups)
-    hit = [g for g in groups if abs(printed - g[2]) <= g[4]]
-    if hit:
+                     for a, n, m, s, *_ in groups)
+    a, n, m, s, z, k_out, k_in = min(groups, key=lambda g: g[4] / g[5])
+    if any(g[4] <= g[6] for g in groups):
         return Row(claim, f"{printed:g}", text, settings, "agrees", "")
-    a, n, m, s, half = min(groups, key=lambda g: abs(printed - g[2]) / max(g[4], 1e-300))
-    return Row(claim, f"{printed:g}", text, settings, "differs",
-               f"outside every attractor's 95 % prediction interval for one run; nearest: attractor {a}, "
-               f"{abs(printed - m):.3f} from its mean, interval half-width {half:.3f}")
+    where = f"nearest: attractor {a}, {z:.1f} run s.d. from its mean"
+    if all(g[4] > g[5] for g in groups):
+        return Row(claim, f"{printed:g}", text, settings, "differs",
+                   f"outside the middle 95 % of one-run values of every attractor ({where}, bound {k_out:.1f})")
+    return Row(claim, f"{printed:g}", text, settings, "mixed",
+               f"between the tolerance bounds of the middle 95 % of one-run values ({where}, bounds "
+               f"{k_in:.1f}..{k_out:.1f}): {n} runs cannot tell")
 
 
 def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:

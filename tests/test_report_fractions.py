@@ -166,19 +166,34 @@ def test_printed_exponent_is_judged_per_attractor_not_by_the_pool():
     # Issue 10: two chaotic attractors, L1 0.32 and 0.52, each with a small run-to-run scatter. A printed 0.19
     # is one finite run on neither. Their pool (mean ~0.4, scatter ~0.1 from the mixture) would have put it
     # within 2 s.e., and the pool's mean moves with the shares the arithmetic picks.
-    rng = np.random.default_rng(1)
-    for n_a, n_b in ((12, 7), (18, 1), (4, 15)):
-        lam = np.concatenate([0.32 + 0.02 * rng.standard_normal(n_a), 0.52 + 0.015 * rng.standard_normal(n_b)])
+    def runs(m, s, n):  # n values with mean m and sample s.d. s exactly
+        u = np.linspace(-1.0, 1.0, n)
+        return m + s * (u - u.mean()) / u.std(ddof=1)
+
+    for n_a, n_b in ((12, 7), (18, 1), (12, 15)):
+        lam = np.concatenate([runs(0.32, 0.02, n_a), runs(0.52, 0.015, n_b)])
         ids = np.array([10] * n_a + [11] * n_b)
         row = rep.attractor_value_row("L1", 0.19, lam, ids, "chaotic", "s")
-        assert row.verdict == "differs", (n_a, n_b, row)
-        assert rep.attractor_value_row("L1", 0.33, lam, ids, "chaotic", "s").verdict == "agrees"
+        assert row.verdict == "differs", (n_a, n_b, row)           # 6.5 run s.d. below A, further below B
+        assert rep.attractor_value_row("L1", 0.33, lam, ids, "chaotic", "s").verdict == "agrees"   # 0.5 s.d.
         # Between the two attractors: the pool would agree, no attractor does.
         assert rep.attractor_value_row("L1", 0.42, lam, ids, "chaotic", "s").verdict == "differs"
+        # 2.5 run s.d. from A: inside the middle 95 % of its runs or not, 12 or 18 runs cannot tell.
+        assert rep.attractor_value_row("L1", 0.27, lam, ids, "chaotic", "s").verdict == "mixed"
     # One member per attractor gives no scatter to compare with.
     row = rep.attractor_value_row("L1", 0.3, np.array([0.3, 0.5, np.nan]), np.array([1, 2, 3]), "chaotic", "s")
     assert row.verdict == "unresolved"
-    # The prediction interval widens with few members (Student t): 3 members at 0.30 +- 0.02 take in 0.37.
-    lam3 = np.array([0.28, 0.30, 0.32])
-    assert rep.attractor_value_row("L1", 0.37, lam3, np.zeros(3, int), "chaotic", "s").verdict == "agrees"
-    assert rep.attractor_value_row("L1", 0.45, lam3, np.zeros(3, int), "chaotic", "s").verdict == "differs"
+    # Three runs at 0.30 +- 0.02 know little of their tails: 3.5 and 7.5 s.d. out are mixed, 15 s.d. differs.
+    lam3, one = np.array([0.28, 0.30, 0.32]), np.zeros(3, int)
+    assert [rep.attractor_value_row("L1", v, lam3, one, "chaotic", "s").verdict for v in (0.31, 0.37, 0.45, 0.60)] \
+        == ["agrees", "mixed", "mixed", "differs"]
+
+
+def test_tolerance_factors_match_the_tables():
+    # Two-sided normal tolerance factors, 95 % content, 95 % confidence (NIST/SEMATECH e-Handbook 7.2.6.3;
+    # Howe's approximation, within 0.5 % of the exact factors): n = 10, 20, 100 -> 3.379, 2.752, 2.233.
+    for n, k in ((10, 3.379), (20, 2.752), (100, 2.233)):
+        assert abs(rep.tolerance_factors(n)[0] - k) < 0.005 * k
+    # The inner factor is below z = 1.96 and rises to it as n grows; the outer one falls to it.
+    inner = [rep.tolerance_factors(n)[1] for n in (5, 20, 1000)]
+    assert inner == sorted(inner) and inner[-1] < 1.96 < rep.tolerance_factors(1000)[0] < 2.1
