@@ -1081,7 +1081,8 @@ def render(ctx: Context) -> str:
            if ctx.reused else "."),
         "",
         f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un - n_mx} differ"
-        + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold, or a printed run lies between an attractor's tolerance bounds)" if n_mx else "")
+        + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold, or a printed "
+           "run lies between an attractor's tolerance bounds)" if n_mx else "")
         + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run, except where its settings say it is "
         "read from a stored re-measure; "
         "uncertainties are one standard error (block means, see README); p [low, high] is a probability over an "
