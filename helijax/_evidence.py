@@ -72,23 +72,12 @@ from ._regimes import EvidenceFlag
 from ._status import Status
 
 
-#: The 0-1 test's K above which an orbit is chaotic: K tends to 1 for chaos and
-#: to 0 for regular motion as N grows; 0.5 is the midpoint used in the literature.
-K01_CHAOS = 0.5
-#: Largest |n1| + |n2| of a two-base combination, and largest divisor tried for
-#: the one base frequency (the fundamental may be weaker than a harmonic).
-MAX_ORDER_TWO = 6
-MAX_DIVISOR = 3
-#: The largest probability that the peaks fit a one- or two-base structure by
-#: chance (a false alarm) for the structure to count.
-FALSE_MATCH = 1e-2
-#: The fewest periods of the strongest line in a window for the 0-1 test: at
-#: 4 samples per period, 50 periods leave a regression over 20 lags; with
-#: fewer, K is not computed (6 periods gave K = 0.97 from 3 lags for a decaying line).
-MIN_PERIODS_01 = 50
-#: Newton iterations of a peak's frequency: from the interpolated FFT peak
-#: (~1e-2 of a bin off) quadratic convergence reaches rounding in three; one more for margin.
-NEWTON_ITERS = 4
+# The numbers of the rules and the helpers the native analysis shares live in a leaf module, so that
+# _evidence_native needs nothing from here (no import cycle).
+from ._evidence_rules import (  # noqa: E402
+    FALSE_MATCH, K01_CHAOS, MAX_DIVISOR, MAX_ORDER_TWO, MIN_PERIODS_01, NEWTON_ITERS, _smooth_at_least, c_values,
+    k01_stride,
+)
 
 
 class EvidenceSpec(eqx.Module):
@@ -454,38 +443,6 @@ def zero_one_test(x: Float[Array, " m"], stride: Int[Array, ""], cs: Float[Array
         return jnp.where(var > 0, cov / var, 0.0)
 
     return jnp.median(jax.vmap(one_c)(cs))
-
-
-def _smooth_at_least(n: int) -> int:
-    """The smallest integer >= n whose prime factors are 2, 3 and 5 (a fast FFT length)."""
-    best = 1 << max(n - 1, 1).bit_length()
-    p5 = 1
-    while p5 < best:
-        p3 = p5
-        while p3 < best:
-            v = p3 * (1 << max(0, (-(-n // p3) - 1).bit_length()))
-            best = min(best, v) if v >= n else best
-            p3 *= 3
-        p5 *= 5
-    return best
-
-
-def c_values(n_c: int) -> np.ndarray:
-    """The 0-1 test's c values: random in (pi/5, 4pi/5), avoiding resonances near 0 and pi; fixed seed."""
-    return np.random.default_rng(20261214).uniform(np.pi / 5, 4 * np.pi / 5, n_c)
-
-
-def k01_stride(f1, dt_s: float, T: float, spec: EvidenceSpec):
-    """The 0-1 test's sampling stride for a strongest line at ``f1`` (NaN: none), and whether the test can be run.
-
-    Decimated to ``samples_per_period_01`` samples per period, a window with
-    fewer than ``MIN_PERIODS_01`` periods of its strongest line leaves a
-    regression over fewer than ~20 lags (n <= N/10): no test (K is not computed).
-    """
-    xp = jnp if isinstance(f1, jax.Array) else np
-    f1v = xp.where(xp.isfinite(f1), f1, 1.0 / T)
-    stride = xp.maximum(xp.round(1.0 / (f1v * dt_s * spec.samples_per_period_01)), 1).astype(xp.int32)
-    return stride, xp.isfinite(f1) & (f1v * T >= MIN_PERIODS_01)
 
 
 def _k01(x, f1, dt_s: float, spec: EvidenceSpec):

@@ -756,7 +756,7 @@ def analyse_spectrum(x: np.ndarray, dt_s: float, spec) -> dict[str, np.ndarray]:
 def _spectrum(x: np.ndarray, dt_s: float, spec) -> dict[str, np.ndarray]:
     import scipy.fft
 
-    from . import _evidence as ev
+    from . import _evidence_rules as ev
 
     x = np.ascontiguousarray(np.asarray(x, np.float64))
     b, m = x.shape
@@ -801,7 +801,7 @@ def zero_one(x: np.ndarray, f1: np.ndarray, dt_s: float, spec) -> np.ndarray:
     """
     import scipy.fft
 
-    from . import _evidence as ev
+    from . import _evidence_rules as ev
 
     nat.wide_vectors()
     x = np.ascontiguousarray(np.asarray(x, np.float64))
