@@ -67,17 +67,15 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._errors import EvidenceError
-from ._lyapunov import rk4_step
-from ._regimes import EvidenceFlag
-from ._status import Status
-
-
-# The numbers of the rules and the helpers the native analysis shares live in a leaf module, so that
-# _evidence_native needs nothing from here (no import cycle).
-from ._evidence_rules import (  # noqa: E402
+# The rules' numbers and the helpers the native analysis shares live in a leaf module, so that
+# _evidence_native needs nothing from here (no import cycle); they stay importable from here.
+from ._evidence_rules import (
     FALSE_MATCH, K01_CHAOS, MAX_DIVISOR, MAX_ORDER_TWO, MIN_PERIODS_01, NEWTON_ITERS, _smooth_at_least, c_values,
     k01_stride,
 )
+from ._lyapunov import rk4_step
+from ._regimes import EvidenceFlag
+from ._status import Status
 
 
 class EvidenceSpec(eqx.Module):

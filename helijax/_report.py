@@ -897,8 +897,9 @@ def map_fraction_rows(fm) -> list[Row]:
 
 
 def point_fraction_rows(fp) -> list[Row]:
-    """Rows of the Fig. 6d ensemble: per marked point, P(claimed regime) and the exponents of the members
-    that end in it (their mean, its s.e., and one member's scatter: the paper's value is one finite run)."""
+    """Rows of the Fig. 6d ensemble: per marked point, P(claimed regime), and each printed exponent against
+    the members that end in that regime: against the exact value where theory gives one (a sink's
+    eigenvalues, the zero exponent along the flow), else per attractor (:func:`attractor_value_row`)."""
     codes, valid = FR.outcomes(fp)
     fsets = sweep_settings(fp)
     var = "lyapunov_settled" if "lyapunov_settled" in fp else "lyapunov"
@@ -912,7 +913,7 @@ def point_fraction_rows(fp) -> list[Row]:
         j = int(np.argmin(np.abs(fp.I_z.values - iz)))
         sel = valid[i, j] & (codes[i, j] == R[claim.upper()])
         lam = lam_all[i, j][sel]
-        lam = lam[np.all(np.isfinite(lam[:, :2]), axis=1)] if lam.size else lam
+        fin = lam[np.all(np.isfinite(lam[:, :2]), axis=1)] if lam.size else lam  # for the exact values
         exact = None
         if claim == "sink" and sel.any():  # a sink's exponents are the real parts of its eigenvalues
             y_end = np.asarray(fp.final_state.transpose("I_y", "I_z", "member", ...).values)[i, j][sel][0]
@@ -920,18 +921,18 @@ def point_fraction_rows(fp) -> list[Row]:
                                                                       "I_z": iz}), tol=1e-6)
         aid = (np.asarray(fp["attractor"].transpose("I_y", "I_z", "member").values)[i, j][sel]
                if "attractor" in fp else np.zeros(int(sel.sum()), int))
-        lam_sel = lam_all[i, j][sel]
         for k, pv in ((0, l1p), (1, l2p)):
             c = f"{label} L{k + 1} (ensemble members ending {claim})"
-            flow = k in FLOW_EXPONENTS.get(claim, ())
-            if (exact is not None or flow) and len(lam) >= 2:
-                s = float(np.std(lam[:, k], ddof=1))
-                rows.append(lyapunov_value_row(
-                    c, pv, float(np.mean(lam[:, k])), s / math.sqrt(len(lam)), fsets, scatter=s,
-                    exact=0.0 if flow else float(exact[k]),
-                    **({"why": f"the exponent along the flow of a {claim} orbit is exactly 0"} if flow else {})))
+            if k in FLOW_EXPONENTS.get(claim, ()):
+                known = {"exact": 0.0, "why": f"the exponent along the flow of a {claim} orbit is exactly 0"}
+            else:
+                known = None if exact is None else {"exact": float(exact[k])}
+            if known is not None and len(fin) >= 2:
+                s = float(np.std(fin[:, k], ddof=1))
+                rows.append(lyapunov_value_row(c, pv, float(np.mean(fin[:, k])), s / math.sqrt(len(fin)), fsets,
+                                               scatter=s, **known))
                 continue
-            rows.append(attractor_value_row(c, pv, lam_sel[:, k], aid, claim, fsets))
+            rows.append(attractor_value_row(c, pv, lam[:, k], aid, claim, fsets))
     return rows
 
 
