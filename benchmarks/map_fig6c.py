@@ -69,7 +69,9 @@ def main(argv=None) -> dict:
         raise SystemExit(f"--sample must be in 1..{spec.n_points}")
     if os.path.exists(a.out) and not a.resume:
         raise SystemExit(f"{a.out} exists: pass --resume or remove it")
+    levels = time_levels()
     summary = hj.run_sweep(spec, a.out, resume=a.resume, progress=sys.stderr.isatty())
+    TileRunner._run = levels.pop("_inner")
     ds = hj.load(a.out)
     wall = float(ds.attrs["wall_time_s"])
     regime = ds.regime.values.ravel()
@@ -106,6 +108,9 @@ def main(argv=None) -> dict:
     print(f"  wall time {wall:.0f} s ({wall / 60:.1f} min), {wall / spec.n_points * 1e3:.1f} ms/point")
     print(f"  brute force (no early exit): {per_point_brute * 1e3:.1f} ms/point "
           f"-> {per_point_brute * spec.n_points / 60:.1f} min for the whole map")
+    for lv, row in sorted(levels.items()):
+        print(f"  refinement level {lv} (dt = {spec.benettin(lv).dt:g}): {row['lanes']} lanes, "
+              f"{row['wall_s']:.0f} s ({row['wall_s'] / max(wall, 1e-9) * 100:.0f} % of the sweep's wall time)")
     print(f"  regimes: {counts}")
     print(f"  exits: {exits}")
     print(f"  agreement with brute force on {a.sample} random points: {same.mean() * 100:.2f} % "
@@ -116,7 +121,26 @@ def main(argv=None) -> dict:
                    "brute_s_per_point": per_point_brute, "brute_estimate_s": per_point_brute * spec.n_points,
                    "sample": a.sample, "agreement": float(same.mean()), "full_run_bitwise": bitwise,
                    "disagreements": disagree, "regimes": counts, "exits": exits,
+                   "levels": {str(lv): row for lv, row in sorted(levels.items())},
                    "sweep_summary": {k: v for k, v in summary.items() if k != "path"}}, a.json)
+
+
+def time_levels() -> dict:
+    """Wraps ``TileRunner._run`` to sum, per refinement level, the lanes run and the wall time (this process)."""
+    levels: dict = {"_inner": TileRunner._run}
+    inner = levels["_inner"]
+
+    def timed_run(self, flat, level=0):
+        t = time.perf_counter()
+        try:
+            return inner(self, flat, level)
+        finally:
+            row = levels.setdefault(level, {"lanes": 0, "wall_s": 0.0})
+            row["lanes"] += len(flat) * self.spec.n_members
+            row["wall_s"] += time.perf_counter() - t
+
+    TileRunner._run = timed_run
+    return levels
 
 
 def evidence_cost(build, a) -> dict:

@@ -238,7 +238,8 @@ def record(f: Callable, y0: np.ndarray, args, in_axes, t0: np.ndarray, dt: float
     threads = threads or nat.default_threads()
     n_chunks = threads * -(-L // (threads * W))
     argv = (W, y0, P, T0, F(dt), int(sample_steps), int(n_samples), int(observable), out_x, out_y, out_status)
-    nat._parallel(kern, L, threads, argv, -(-L // n_chunks))
+    chunk = -(-L // n_chunks)  # this kernel runs one chunk of <= W lanes in lockstep
+    nat._parallel(kern, [min(chunk, L - lo) for lo in range(0, L, chunk)], threads, argv)
     return out_x, out_y, out_status
 
 

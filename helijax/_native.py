@@ -1,4 +1,4 @@
-"""The native CPU backend: Benettin's algorithm on chunks of lanes, in SIMD loops.
+"""The native CPU backend: Benettin's algorithm on blocks of lanes refilling W slots, in SIMD loops.
 
 XLA:CPU evaluates a vmapped RK4 step as a dozen separate loops over the batch,
 each re-reading the state and recomputing shared subexpressions; a point-step
@@ -6,16 +6,19 @@ then costs several hundred ns. Here JAX still derives everything (the RK4
 step of ``f`` and of its tangent system ``J(y) Q``, J's columns by ``jax.jvp``,
 see :func:`jacobian_tangent_field`), but the
 resulting jaxpr is transcribed to straight-line scalar code (:mod:`._codegen`),
-and numba compiles a kernel that runs a chunk of W lanes in lockstep: each
-RK4 step (and each QR step) is one loop over the chunk's lanes, with the
-state, tangents and invariants of the chunk in one small buffer
-(structure of arrays, in L1) and sin/cos/tanh/exp/log the branch-free
-arithmetic of :mod:`._vecmath`, so LLVM vectorises the loop (W/8 or W/16
-lanes per instruction). Between QR steps each lane is checked on its own
-(blow-up, sink, run-away); a lane that stops is masked and its results kept,
-and a chunk returns when all its lanes have stopped, freeing its thread
-for the next chunk. Every lane runs the same instructions, so its result
-does not depend on its batch, chunk, slot or the thread count, bit for bit.
+and numba compiles a kernel that runs a block of lanes on W slots: each
+RK4 step (and each QR step) is one loop over the slots, with the state,
+tangents and invariants of the slots in one small buffer (structure of
+arrays, in L1) and sin/cos/tanh/exp/log the branch-free arithmetic of
+:mod:`._vecmath`, so LLVM vectorises the loop (W/8 or W/16 lanes per
+instruction). Between QR steps each lane is checked on its own (blow-up,
+sink, run-away); a lane that stops writes its results and its slot takes
+the next lane of the block (the transient's queue first, then the queue of
+lanes the transient left running), so slots compute for finished lanes
+only at a block's end. Threads take blocks in turn, large ones first
+(:func:`block_sizes`). Every lane runs the same instructions at its own
+step and time, so its result does not depend on its batch, block, slot,
+the lanes beside it or the thread count, bit for bit.
 
 The numerics follow :func:`._lyapunov._benettin`: same steps, same time
 formula, same block statistics; QR is modified Gram-Schmidt (``|R_jj|`` equal
@@ -245,7 +248,8 @@ def _compile(src: str):
 
 
 #: Bump when the template's numerics change (the text is part of the cache key anyway).
-TEMPLATE_VERSION = "lanes-3"  # lanes-2: per-block means of y and |y|; lanes-3: tangents as J @ Q
+#: lanes-2: per-block means of y and |y|; lanes-3: tangents as J @ Q; lanes-4: refilled slots.
+TEMPLATE_VERSION = "lanes-4"
 
 #: The generated per-lane prelude (shared with ``_evidence_native``'s template).
 PRELUDE_SOURCE = """\
@@ -291,16 +295,29 @@ def field_fmax(S, l, t):
     return fmax
 
 
-# One chunk of W lanes, in lockstep: every RK4 step is one loop over the
-# chunk's lanes (structure of arrays, the whole step straight-line code with
-# branch-free math), which LLVM vectorises. Between QR steps each lane is
-# checked on its own; a lane that stops is masked (its results are kept,
-# its slot keeps computing and is ignored), and the chunk returns when all
-# its lanes have stopped. The lane loops run to ``nl`` (= W, a run-time
-# value): with a constant trip count LLVM unrolls a short body in full and
-# leaves it scalar. fastmath "contract" only lets LLVM fuse a*b+c into
-# an FMA: NaN/inf semantics and the order of operations stay IEEE. All lanes
-# run the same vector instructions, so a lane's bits do not depend on its slot.
+# Load slot l with the per-lane invariants of ``lane`` (the prelude's values, in IEEE arithmetic).
+@numba.njit(cache=True, nogil=True, inline="always")
+def put_consts(S, l, dt, P, lane):
+    c = prelude(dt, P, lane)
+{store_c}
+
+
+# The lanes lo..hi-1 on W slots: every RK4 step is one loop over the slots
+# (structure of arrays, the whole step straight-line code with branch-free
+# math), which LLVM vectorises. A slot whose lane stops takes the next lane
+# (repacking), so a slot computes for a finished lane only while the queue
+# is empty at the end. Two phases, each with its own queue: the transient
+# (state only; every lane from step 0, checked every n_check steps), then
+# the measurement of the lanes the transient left running (from step n_tr,
+# QR every spr steps, a block every rpb of them). Each slot keeps its own
+# step, block and time, and a slot is refilled only at its own check, so a
+# lane meets the same instructions, checks and times in every slot, block
+# and batch: its bits do not depend on where or with whom it ran. Idle slots
+# (past the end of the queue) keep computing on their last lane's values and
+# are ignored. The lane loops run to ``nl`` (= W, a run-time value): with a
+# constant trip count LLVM unrolls a short body in full and leaves it
+# scalar. fastmath "contract" only lets LLVM fuse a*b+c into an FMA: NaN/inf
+# semantics and the order of operations stay IEEE.
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={{"contract"}})
 def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, norm_dims, sink_tol, sink_exit,
           unb_exit, unb_min, unb_sigma, unb_dom, unb_late, out_y, out_blogs, out_bnorm, out_status,
@@ -314,149 +331,209 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
     NSUM = np.zeros(W)
     YSUM = np.zeros({n} * W)
     ASUM = np.zeros({n} * W)
-    st = np.zeros(W, dtype=np.int64)
-    ex = np.zeros(W, dtype=np.int64)
-    nblk = np.zeros(W, dtype=np.int64)
-    itl = np.zeros(W, dtype=np.int64)
+    sl = np.zeros(W, dtype=np.int64)
+    nxt = np.zeros(W, dtype=np.int64)
+    blk = np.zeros(W, dtype=np.int64)
+    nren = np.zeros(W, dtype=np.int64)
     vmax = np.zeros(W, dtype=F)
-    nact = 0
-    for l in range(W):
-        # Slots past the chunk's end repeat its last lane (so the chunk is full) and are never stored.
-        ln[l] = min(lo + l, hi - 1)
-        act[l] = lo + l < hi
-        if act[l]:
-            nact += 1
-        c = prelude(dt, P, ln[l])
-{store_c}
-        for i in range({n}):
-            S[{OY} + (i) * W + l] = Y0[ln[l], i]
-            S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
-    # Transient: state only, each lane checked every n_check steps.
-    s = 0
-    while s < n_tr and nact > 0:
-        m = min(n_check, n_tr - s)
-        for j in range(m):
-            t = t0 + F(s + j) * dt
-            for l in range(nl):
-{state_step}
-        s += m
+    # The lanes the transient left running, in the order it did (out_y holds their states meanwhile).
+    MQ = np.empty(max(hi - lo, 1), dtype=np.int64)
+    nmq = 0
+    if n_tr == 0:
+        for i in range(hi - lo):
+            MQ[i] = lo + i
+            for d in range({n}):
+                out_y[lo + i, d] = Y0[lo + i, d]
+        nmq = hi - lo
+    else:
+        # Phase 1, the transient: state only, each lane checked every n_check steps and at n_tr.
+        qn = lo
+        nact = 0
         for l in range(W):
+            # Slots past the queue's end repeat its last lane (so every slot holds finite values) and are never stored.
+            ln[l] = min(qn, hi - 1)
+            act[l] = qn < hi
             if act[l]:
-                vabs = {vabs}
-                stl = status_of({all_finite}, vabs, max_norm)
-                done = False
-                if stl != 0:
-                    st[l] = stl
-                    for i in range({n}):
-                        S[{OY} + (i) * W + l] = S[{OGY} + (i) * W + l]
-                    done = True
-                else:
-                    for i in range({n}):
-                        S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
-                    if sink_exit and field_fmax(S, l, t0 + F(s) * dt) <= sink_tol * (1.0 + vabs):
-                        ex[l] = {EXIT_SINK}
-                        done = True
-                if done:
-                    act[l] = False
-                    nact -= 1
-                    itl[l] = s
-                    vmax[l] = {vabs}
-                    for i in range({n}):
-                        S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
-    it = s
-    if nact > 0:
-        for l in range(W):
-            vmax[l] = {vabs}
+                qn += 1
+                nact += 1
+            put_consts(S, l, dt, P, ln[l])
             for i in range({n}):
-                for j in range({k}):
-                    S[{OQ} + (i * {k} + j) * W + l] = Q0[i, j]
-        for b in range(nb):
+                S[{OY} + (i) * W + l] = Y0[ln[l], i]
+                S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
+            sl[l] = 0
+            nxt[l] = min(n_check, n_tr)
+        while nact > 0:
+            m = n_tr
             for l in range(W):
-                NSUM[l] = 0.0
-                for j in range({k}):
-                    ACC[(j) * W + l] = 0.0
-                for i in range({n}):
-                    YSUM[(i) * W + l] = 0.0
-                    ASUM[(i) * W + l] = 0.0
-            for r in range(rpb):
-                for i in range({n}):
-                    for l in range(nl):
-                        S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
-                for j in range(spr):
-                    t = t0 + F(it + j) * dt
-                    for l in range(nl):
-{tan_step}
-                it += spr
-                for l in range(nl):
-{mgs_step}
+                if act[l] and nxt[l] - sl[l] < m:
+                    m = nxt[l] - sl[l]
+            for j in range(m):
                 for l in range(W):
-                    if act[l]:
-                        vabs = {vabs}
-                        stl = status_of({all_finite} and {logs_finite}, vabs, max_norm)
-                        if stl != 0:
-                            st[l] = stl
-                            for i in range({n}):
-                                S[{OY} + (i) * W + l] = S[{OGY} + (i) * W + l]
-                            for j in range({k}):
-                                out_blogs[ln[l], b, j] = ACC[(j) * W + l]
-                            out_bnorm[ln[l], b] = np.nan
-                            nblk[l] = b + 1
-                            act[l] = False
-                            nact -= 1
-                            itl[l] = it
-                            for i in range({n}):
-                                S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
-                        else:
-                            if vabs > vmax[l]:
-                                vmax[l] = vabs
-                            for j in range({k}):
-                                ACC[(j) * W + l] += S[{OLG} + (j) * W + l]
-                            NSUM[l] += math.sqrt({norm_sq})
-                            for i in range({n}):
-                                yv = S[{OY} + (i) * W + l]
-                                YSUM[(i) * W + l] += yv
-                                ASUM[(i) * W + l] += abs(yv)
-                if nact == 0:
-                    break
+                    S[{OT} + l] = t0 + F(sl[l] + j) * dt
+                for l in range(nl):
+{state_step}
             for l in range(W):
-                if act[l]:
-                    for j in range({k}):
-                        out_blogs[ln[l], b, j] = ACC[(j) * W + l]
-                    out_bnorm[ln[l], b] = NSUM[l] / rpb
-                    for i in range({n}):
-                        out_bmean[ln[l], b, i] = YSUM[(i) * W + l] / rpb
-                        out_babs[ln[l], b, i] = ASUM[(i) * W + l] / rpb
-                    nblk[l] = b + 1
+                sl[l] += m
+            for l in range(W):
+                if act[l] and sl[l] == nxt[l]:
+                    s = sl[l]
+                    lane = ln[l]
+                    vabs = {vabs}
+                    stl = status_of({all_finite}, vabs, max_norm)
+                    e = 0
                     done = False
-                    if sink_exit and field_fmax(S, l, t0 + F(it) * dt) <= sink_tol * (1.0 + {vabs}):
-                        ex[l] = {EXIT_SINK}
+                    if stl != 0:
+                        for i in range({n}):
+                            S[{OY} + (i) * W + l] = S[{OGY} + (i) * W + l]
                         done = True
-                    if not done and unb_exit and nblk[l] >= unb_min:
-                        if runaway(out_bnorm[ln[l]], nblk[l], unb_sigma, unb_dom, unb_late):
-                            ex[l] = {EXIT_UNBOUNDED}
+                    else:
+                        for i in range({n}):
+                            S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
+                        if sink_exit and field_fmax(S, l, t0 + F(s) * dt) <= sink_tol * (1.0 + vabs):
+                            e = {EXIT_SINK}
                             done = True
                     if done:
-                        act[l] = False
-                        nact -= 1
-                        itl[l] = it
+                        out_status[lane] = stl
+                        out_exit[lane] = e
+                        out_nblocks[lane] = 0
+                        out_vmax[lane] = {vabs}
+                        out_t[lane] = t0 + F(s) * dt
                         for i in range({n}):
-                            S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
-            if nact == 0:
-                break
+                            out_y[lane, i] = S[{OY} + (i) * W + l]
+                    elif s == n_tr:
+                        for i in range({n}):
+                            out_y[lane, i] = S[{OY} + (i) * W + l]
+                        MQ[nmq] = lane
+                        nmq += 1
+                        done = True
+                    else:
+                        nxt[l] = min(s + n_check, n_tr)
+                    if done:
+                        if qn < hi:
+                            ln[l] = qn
+                            qn += 1
+                            put_consts(S, l, dt, P, ln[l])
+                            for i in range({n}):
+                                S[{OY} + (i) * W + l] = Y0[ln[l], i]
+                                S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
+                            sl[l] = 0
+                            nxt[l] = min(n_check, n_tr)
+                        else:
+                            act[l] = False
+                            nact -= 1
+    if nmq == 0:
+        return
+    # Phase 2, the measurement: state and tangents, QR every spr steps, block statistics every rpb QRs.
+    qi = 0
+    nact = 0
     for l in range(W):
+        ln[l] = MQ[min(qi, nmq - 1)]
+        act[l] = qi < nmq
         if act[l]:
-            itl[l] = it
-            for i in range({n}):
-                S[{OFY} + (i) * W + l] = S[{OY} + (i) * W + l]
-    for l in range(hi - lo):
-        lane = lo + l
-        out_status[lane] = st[l]
-        out_exit[lane] = ex[l]
-        out_nblocks[lane] = nblk[l]
-        out_vmax[lane] = vmax[l]
-        out_t[lane] = t0 + F(itl[l]) * dt
+            qi += 1
+            nact += 1
+        start_measure(S, l, ln[l], dt, P, Q0, out_y, n_tr, sl, blk, nren, vmax, ACC, NSUM, YSUM, ASUM)
+    while nact > 0:
         for i in range({n}):
-            out_y[lane, i] = S[{OFY} + (i) * W + l]
+            for l in range(nl):
+                S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
+        for j in range(spr):
+            for l in range(W):
+                S[{OT} + l] = t0 + F(sl[l] + j) * dt
+            for l in range(nl):
+{tan_step}
+        for l in range(W):
+            sl[l] += spr
+        for l in range(nl):
+{mgs_step}
+        for l in range(W):
+            if not act[l]:
+                continue
+            lane = ln[l]
+            b = blk[l]
+            vabs = {vabs}
+            stl = status_of({all_finite} and {logs_finite}, vabs, max_norm)
+            done = False
+            e = 0
+            if stl != 0:
+                for i in range({n}):
+                    S[{OY} + (i) * W + l] = S[{OGY} + (i) * W + l]
+                for j in range({k}):
+                    out_blogs[lane, b, j] = ACC[(j) * W + l]
+                out_bnorm[lane, b] = np.nan
+                done = True
+            else:
+                if vabs > vmax[l]:
+                    vmax[l] = vabs
+                for j in range({k}):
+                    ACC[(j) * W + l] += S[{OLG} + (j) * W + l]
+                NSUM[l] += math.sqrt({norm_sq})
+                for i in range({n}):
+                    yv = S[{OY} + (i) * W + l]
+                    YSUM[(i) * W + l] += yv
+                    ASUM[(i) * W + l] += abs(yv)
+                nren[l] += 1
+                if nren[l] == rpb:
+                    for j in range({k}):
+                        out_blogs[lane, b, j] = ACC[(j) * W + l]
+                    out_bnorm[lane, b] = NSUM[l] / rpb
+                    for i in range({n}):
+                        out_bmean[lane, b, i] = YSUM[(i) * W + l] / rpb
+                        out_babs[lane, b, i] = ASUM[(i) * W + l] / rpb
+                    if sink_exit and field_fmax(S, l, t0 + F(sl[l]) * dt) <= sink_tol * (1.0 + {vabs}):
+                        e = {EXIT_SINK}
+                        done = True
+                    if not done and unb_exit and b + 1 >= unb_min:
+                        if runaway(out_bnorm[lane], b + 1, unb_sigma, unb_dom, unb_late):
+                            e = {EXIT_UNBOUNDED}
+                            done = True
+                    if not done and b + 1 == nb:
+                        done = True
+                    if not done:
+                        blk[l] = b + 1
+                        nren[l] = 0
+                        NSUM[l] = 0.0
+                        for j in range({k}):
+                            ACC[(j) * W + l] = 0.0
+                        for i in range({n}):
+                            YSUM[(i) * W + l] = 0.0
+                            ASUM[(i) * W + l] = 0.0
+            if done:
+                out_status[lane] = stl
+                out_exit[lane] = e
+                out_nblocks[lane] = b + 1
+                out_vmax[lane] = vmax[l]
+                out_t[lane] = t0 + F(sl[l]) * dt
+                for i in range({n}):
+                    out_y[lane, i] = S[{OY} + (i) * W + l]
+                if qi < nmq:
+                    ln[l] = MQ[qi]
+                    qi += 1
+                    start_measure(S, l, ln[l], dt, P, Q0, out_y, n_tr, sl, blk, nren, vmax, ACC, NSUM, YSUM, ASUM)
+                else:
+                    act[l] = False
+                    nact -= 1
+
+
+# Slot l starts measuring ``lane`` from its state after the transient (in out_y): tangents Q0,
+# statistics zeroed, max |y| from this state (as the reference kernel's max over the measured run).
+@numba.njit(cache=True, nogil=True, inline="always")
+def start_measure(S, l, lane, dt, P, Q0, out_y, n_tr, sl, blk, nren, vmax, ACC, NSUM, YSUM, ASUM):
+    put_consts(S, l, dt, P, lane)
+    for i in range({n}):
+        S[{OY} + (i) * W + l] = out_y[lane, i]
+        for j in range({k}):
+            S[{OQ} + (i * {k} + j) * W + l] = Q0[i, j]
+    vmax[l] = {vabs}
+    sl[l] = n_tr
+    blk[l] = 0
+    nren[l] = 0
+    NSUM[l] = 0.0
+    for j in range({k}):
+        ACC[(j) * W + l] = 0.0
+    for i in range({n}):
+        YSUM[(i) * W + l] = 0.0
+        ASUM[(i) * W + l] = 0.0
 """
 
 #: numpy/libm calls the lane loops replace by the branch-free functions of ``_vecmath``.
@@ -533,7 +610,7 @@ def _codegen_features() -> str | None:
 
 
 def lane_width(dtype: str) -> int:
-    """Lanes per chunk: two vectors' worth at the width the loops compile to (HELIJAX_LANES overrides).
+    """Slots (lanes one kernel call runs at once): two vectors' worth at the loops' width (HELIJAX_LANES overrides).
 
     A multiple of the vector length keeps every slot in the vector body (no scalar remainder).
     """
@@ -549,11 +626,15 @@ def _file_hash(module) -> str:
 
 
 def _lane_block(code: list[str], loads: list[str], stores: list[str], cols: dict[str, int], ind: int,
-                W: int, oc: int) -> str:
-    """The body of a lane loop: load the lane's state and the invariants ``code`` reads, run it, store."""
+                W: int, oc: int, ot: int | None = None) -> str:
+    """The body of a lane loop: load the lane's state and the invariants ``code`` reads, run it, store.
+
+    ``ot``: the buffer row of each slot's time, loaded as ``t`` where the code reads it (None: ``t`` is a scalar).
+    """
     used = cg.used_names(code)
     cload = [f"{name} = S[{oc + i * W} + l]" for name, i in cols.items() if name in used]
-    return _indent(loads + cload + code + stores, ind)
+    tload = [f"t = S[{ot} + l]"] if ot is not None and "t" in used else []
+    return _indent(tload + loads + cload + code + stores, ind)
 
 
 def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_code) -> str:
@@ -561,14 +642,14 @@ def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_co
 
     W = lane_width(dtype)
     cols = list(p_names) + [ln.split(" = ", 1)[0] for ln in prelude]
-    # Offsets of the rows of the chunk buffer S (state, tangents, invariants, logs, last good and final state).
+    # Offsets of the rows of the slots' buffer S (state, tangents, invariants, logs, last good state, time).
     OY = 0
     OQ = OY + n * W
     OC = OQ + n * k * W
     OLG = OC + max(len(cols), 1) * W
     OGY = OLG + k * W
-    OFY = OGY + n * W
-    size = OFY + n * W
+    OT = OGY + n * W
+    size = OT + W
     ys = [f"y_{i}" for i in range(n)]
     qs = [[f"q_{i}_{j}" for j in range(k)] for i in range(n)]
     qflat = [qs[i][j] for i in range(n) for j in range(k)]
@@ -603,17 +684,17 @@ def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_co
         load_p=_indent([f"{p} = P[lane, {i}]" for i, p in enumerate(p_names)], 4),
         prelude=_indent(prelude, 4),
         cols=", ".join(cols or ["dt"]),
-        store_c=_indent([f"S[{OC + i * W} + l] = c[{i}]" for i in range(len(cols))], 8),
-        state_step=_lane_block(state_code, load_y, store_y, colmap, 16, W, OC),
-        tan_step=_lane_block(tan_code, load_y + load_q, store_y + store_q, colmap, 24, W, OC),
-        mgs_step=_indent(load_q + mgs + store_q, 20),
+        store_c=_indent([f"S[{OC + i * W} + l] = c[{i}]" for i in range(len(cols))], 4),
+        state_step=_lane_block(state_code, load_y, store_y, colmap, 20, W, OC, OT),
+        tan_step=_lane_block(tan_code, load_y + load_q, store_y + store_q, colmap, 16, W, OC, OT),
+        mgs_step=_indent(load_q + mgs + store_q, 12),
         field_load=_indent([ln for ln in load_y if ln.split(" = ")[0] in field_used]
                            + [f"{c} = S[{OC + i * W} + l]" for c, i in colmap.items() if c in field_used], 4),
         field_code=_indent(field_code, 4),
         all_finite=fin, logs_finite=logs_fin, vabs=vabs, norm_sq=norm_sq,
         NONFINITE=int(Status.NONFINITE), ESCAPED=int(Status.ESCAPED),
         EXIT_SINK=EXIT_SINK, EXIT_UNBOUNDED=EXIT_UNBOUNDED,
-        OY=OY, OQ=OQ, OC=OC, OLG=OLG, OGY=OGY, OFY=OFY, size=size,
+        OY=OY, OQ=OQ, OC=OC, OLG=OLG, OGY=OGY, OT=OT, size=size,
     )
 
 
@@ -648,12 +729,7 @@ def run(f: Callable, spec, y0: np.ndarray, args, in_axes, *, k: int, t0: float =
             out["y"], out["blogs"], out["bnorm"], out["status"], out["vmax"], out["exit"], out["nblocks"],
             out["t_end"], out["bmean"], out["babs"])
     threads = threads or default_threads()
-    # A chunk costs W lanes whatever it holds, so a small batch (a refinement rerun of a few
-    # points) is split into as many chunks as threads rather than left to one thread, and a
-    # mid-sized one into a multiple of the thread count.
-    W = lane_width(dtype)
-    n_chunks = threads * -(-L // (threads * W))  # a multiple of the threads, each chunk <= W lanes
-    _parallel(kern, L, threads, argv, -(-L // n_chunks))
+    _parallel(kern, block_sizes(L, threads, lane_width(dtype)), threads, argv)
     out["autonomous"] = autonomous
     return out
 
@@ -671,16 +747,35 @@ def default_threads() -> int:
     return cpu_cores()
 
 
-def _parallel(kern, L: int, threads: int, argv, chunk: int) -> None:
-    """Run lanes [0, L) on ``threads`` threads that each take the next ``chunk`` lanes (dynamic scheduling).
+def block_sizes(L: int, threads: int, W: int) -> list[int]:
+    """How :func:`_parallel` splits L lanes into the kernel calls the threads take in turn (guided scheduling).
 
-    A chunk is one kernel call; it returns when all its lanes have stopped, so
-    lanes that stop early (sinks, run-aways, blow-ups) free their thread.
+    Within a call the W slots are refilled as lanes stop, so only a call's end
+    (its queue empty, slots idling until their last lanes stop) costs slots;
+    few, large calls keep that rare. A call takes half the remaining lanes'
+    share of a thread, so the last calls are small and the threads finish
+    together: at least 4 W lanes (a few slot refills' worth), or an equal
+    share per thread where L is small (a refinement rerun of a few lanes
+    still uses every thread).
     """
-    import itertools
+    least = max(1, min(4 * W, -(-L // threads)))
+    sizes, left = [], L
+    while left > 0:
+        b = min(left, max(least, -(-left // (2 * threads))))
+        sizes.append(b)
+        left -= b
+    return sizes
 
-    threads = max(1, min(threads, -(-L // chunk)))
-    counter = itertools.count(0, chunk)
+
+def _parallel(kern, sizes: list[int], threads: int, argv) -> None:
+    """Run consecutive blocks of ``sizes`` lanes on ``threads`` threads that each take the next one (dynamic).
+
+    A block is one kernel call ``kern(lo, hi, *argv)``; it returns when all its
+    lanes have stopped, and the thread takes the next block.
+    """
+    bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
+    threads = max(1, min(threads, len(bounds) - 1))
+    nxt = iter(range(len(bounds) - 1))
     lock = threading.Lock()
     errors: list[BaseException] = []
 
@@ -688,10 +783,10 @@ def _parallel(kern, L: int, threads: int, argv, chunk: int) -> None:
         try:
             while True:
                 with lock:
-                    lo = next(counter)
-                if lo >= L or errors:
+                    i = next(nxt, None)
+                if i is None or errors:
                     return
-                kern(lo, min(lo + chunk, L), *argv)
+                kern(bounds[i], bounds[i + 1], *argv)
         except BaseException as exc:  # re-raised in the caller
             errors.append(exc)
 

@@ -47,8 +47,14 @@ OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kapl
 #: Outputs of the evidence window (``helijax._evidence``): asking for any of them
 #: runs it, and ``regime`` is then decided with the evidence (``refine_regime``).
 EVIDENCE_OUTPUTS = ("frequency", "regime_evidence", "converging", "t_measure_used")
-#: Points per device in one tile: 256-1024 lanes per device keep the working set in L2.
+#: Points per device in one tile (XLA): 256-1024 lanes per device keep the working set in L2.
 LANES_PER_DEVICE = 256
+#: Lanes per core in one tile (native backend, whose working set is a chunk of W lanes
+#: whatever the tile). Large, because a tile is run level by level: its refinement reruns
+#: (a few % of its lanes, at 4x and 16x the steps) fill whole chunks of W lanes only in a
+#: large tile; in tiles of 512 lanes the 200 x 200 Fig. 6c map's reruns cost 1.7x what
+#: they cost in one batch, and each tile's end idles a core (benchmarks/map_fig6c.py).
+NATIVE_LANES_PER_CORE = 2048
 _NUMERIC_PARAMS = tuple(n for n in PARAM_NAMES if n not in ("channel", "sensor"))
 _LONG_NAMES = {
     **{k: v[2] for k, v in TABLE1.items()},
@@ -129,7 +135,8 @@ class SweepSpec:
         k: exponents per point (2..5).
         dt, t_transient, t_measure, t_renorm, n_blocks: the Lyapunov settings (:class:`Benettin`).
         outputs: which outputs to store (``OUTPUTS``).
-        tile_size: lanes (points x members) per tile (default: balanced, 256 lanes per device).
+        tile_size: lanes (points x members) per tile (default: balanced, 256 lanes per device
+            with XLA, 2048 per core native).
         description: stored in the file.
         equilibria, refine, backend, dtype, early_exit, round_times, ensemble: see the fields below.
     """
@@ -294,8 +301,9 @@ class SweepSpec:
             return None
         return self.ensemble.states(np.asarray(self.y0, float), [a.name for a in self.axes])
 
-    def resolved_tile_size(self, n_devices: int | None = None) -> int:
-        """Points per tile: the spec's, or balanced tiles of at most 256 lanes per device.
+    def resolved_tile_size(self, n_devices: int | None = None, backend: str = "xla") -> int:
+        """Points per tile: the spec's, or balanced tiles of at most 256 lanes per device (XLA)
+        or 2048 per core (native).
 
         Balanced, because the last tile is padded to full width: 576 points in
         tiles of 512 would compute 1024 lanes, in two tiles of 288 only 576.
@@ -304,7 +312,8 @@ class SweepSpec:
         if self.tile_size:
             return int(min(self.tile_size, n))
         n_dev = n_devices or jax.local_device_count()
-        n_tiles = math.ceil(n / (LANES_PER_DEVICE * n_dev))
+        per = NATIVE_LANES_PER_CORE if backend == "native" else LANES_PER_DEVICE
+        n_tiles = math.ceil(n / (per * n_dev))
         ts = math.ceil(math.ceil(n / n_tiles) / n_dev) * n_dev
         return int(min(ts, n))
 
@@ -413,7 +422,7 @@ class TileRunner:
         self.spec = spec
         self.devices = list(devices or jax.local_devices())
         self.backend = resolve_backend(spec.backend, self.devices)
-        self.tile_size = spec.resolved_tile_size(len(self.devices))
+        self.tile_size = spec.resolved_tile_size(len(self.devices), self.backend)
         self._post = jax.jit(jax.vmap(lambda r: point_outputs(spec, r)))
 
     def _run(self, flat: np.ndarray, level: int = 0) -> dict[str, np.ndarray]:

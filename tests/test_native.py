@@ -187,6 +187,32 @@ def test_undecided_points_run_in_full(exits):
     np.testing.assert_array_equal(early.exponents[2], full.exponents[2])
 
 
+def test_refilled_slots_give_each_lane_the_bits_it_gets_alone():
+    """Lanes that stop at different times (sinks, run-aways, full runs) make room for the next ones in their
+    slots: a lane's outputs are the same bits in any order, on 1 or 2 threads, and alone."""
+    rng = np.random.default_rng(3)
+    base = np.array([[0.34, 0.28, 0.18], [0.3, 0.3, 0.29], [0.233, 0.236, 0.29]])  # sink, run-away, chaos
+    I = base[rng.integers(0, 3, 40)] * rng.uniform(0.97, 1.03, (40, 3))
+    y0 = rng.uniform(-0.05, 0.05, (40, 5))
+
+    def run(order, threads, raw=True):
+        p = hj.HeliParams(I_y=I[order, 0], I_z=I[order, 1], I_x=I[order, 2])
+        return _native.run(hj.vector_field, FULL, y0[order], p, hj.batch_axes(p), k=3, sink_exit=True,
+                           unbounded_exit=True, threads=threads)
+
+    ref = run(np.arange(40), 2)
+    # Stops spread over the run, so slots were refilled mid-run (blocks of 20 lanes on 8 slots).
+    assert len(set(ref["exit"])) == 3 and len(np.unique(ref["t_end"])) > 5
+    perm = rng.permutation(40)
+    for got, order in ((run(perm, 2), perm), (run(perm[::-1].copy(), 1), perm[::-1])):
+        for name in ("y", "blogs", "bnorm", "status", "vmax", "exit", "nblocks", "t_end", "bmean", "babs"):
+            np.testing.assert_array_equal(got[name], ref[name][order], err_msg=name)
+    for i in np.argsort(ref["t_end"])[[0, 20, 39]]:
+        alone = run(np.array([i]), 1)
+        for name in ("y", "blogs", "vmax", "t_end"):
+            np.testing.assert_array_equal(alone[name][0], ref[name][i], err_msg=name)
+
+
 def test_diverged_lane_stops_and_reports_status():
     spec = hj.Benettin(dt=0.2, t_transient=50.0, t_measure=10.0, t_renorm=0.2, n_blocks=2)
     r = hj.lyapunov_batch(hj.vector_field, CHAOS_Y0[None], hj.HeliParams(I_z=0.01), k=2, spec=spec)

@@ -65,6 +65,19 @@ def test_tile_size_does_not_change_results(grid32, tmp_path):
         np.testing.assert_array_equal(a[v].values, b[v].values)
 
 
+@pytest.mark.parametrize("backend,per", [("xla", 256), ("native", 2048)])
+def test_default_tiles_are_balanced_and_bounded(backend, per):
+    for n_dev in (1, 2, 3, 16):
+        for n in (1, 7, per * n_dev, per * n_dev + 1, 40_000, 123_457):
+            spec = grid_spec(axes=(hj.Axis.linspace("I_y", 0.1, 0.6, n),))
+            ts = spec.resolved_tile_size(n_dev, backend)
+            n_tiles = -(-n // ts)
+            # As few tiles as the per-device bound allows, none above it, and the
+            # padded last tile wastes less than one lane per device and tile.
+            assert ts <= max(per * n_dev, 1) and n_tiles == -(-n // (per * n_dev)), (n_dev, n, ts)
+            assert n_tiles * ts - n < n_tiles * n_dev, (n_dev, n, ts)
+
+
 def test_file_layout_opens_in_xarray_with_named_dims(grid32):
     import xarray as xr
 
