@@ -356,12 +356,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
             if act[l]:
                 qn += 1
                 nact += 1
-            put_consts(S, l, dt, P, ln[l])
-            for i in range({n}):
-                S[{OY} + (i) * W + l] = Y0[ln[l], i]
-                S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
-            sl[l] = 0
-            nxt[l] = min(n_check, n_tr)
+            start_transient(S, l, ln[l], dt, P, Y0, n_check, n_tr, sl, nxt)
         while nact > 0:
             m = n_tr
             for l in range(W):
@@ -393,13 +388,8 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                             e = {EXIT_SINK}
                             done = True
                     if done:
-                        out_status[lane] = stl
-                        out_exit[lane] = e
-                        out_nblocks[lane] = 0
-                        out_vmax[lane] = {vabs}
-                        out_t[lane] = t0 + F(s) * dt
-                        for i in range({n}):
-                            out_y[lane, i] = S[{OY} + (i) * W + l]
+                        finish(S, l, lane, stl, e, 0, {vabs}, t0 + F(s) * dt, out_y, out_status, out_exit,
+                               out_nblocks, out_vmax, out_t)
                     elif s == n_tr:
                         for i in range({n}):
                             out_y[lane, i] = S[{OY} + (i) * W + l]
@@ -412,12 +402,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                         if qn < hi:
                             ln[l] = qn
                             qn += 1
-                            put_consts(S, l, dt, P, ln[l])
-                            for i in range({n}):
-                                S[{OY} + (i) * W + l] = Y0[ln[l], i]
-                                S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
-                            sl[l] = 0
-                            nxt[l] = min(n_check, n_tr)
+                            start_transient(S, l, ln[l], dt, P, Y0, n_check, n_tr, sl, nxt)
                         else:
                             act[l] = False
                             nact -= 1
@@ -499,13 +484,8 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                             YSUM[(i) * W + l] = 0.0
                             ASUM[(i) * W + l] = 0.0
             if done:
-                out_status[lane] = stl
-                out_exit[lane] = e
-                out_nblocks[lane] = b + 1
-                out_vmax[lane] = vmax[l]
-                out_t[lane] = t0 + F(sl[l]) * dt
-                for i in range({n}):
-                    out_y[lane, i] = S[{OY} + (i) * W + l]
+                finish(S, l, lane, stl, e, b + 1, vmax[l], t0 + F(sl[l]) * dt, out_y, out_status, out_exit,
+                       out_nblocks, out_vmax, out_t)
                 if qi < nmq:
                     ln[l] = MQ[qi]
                     qi += 1
@@ -513,6 +493,29 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                 else:
                     act[l] = False
                     nact -= 1
+
+
+# A lane's results (the block statistics are written as its blocks end).
+@numba.njit(cache=True, nogil=True, inline="always")
+def finish(S, l, lane, stl, e, nblk, vm, t, out_y, out_status, out_exit, out_nblocks, out_vmax, out_t):
+    out_status[lane] = stl
+    out_exit[lane] = e
+    out_nblocks[lane] = nblk
+    out_vmax[lane] = vm
+    out_t[lane] = t
+    for i in range({n}):
+        out_y[lane, i] = S[{OY} + (i) * W + l]
+
+
+# Slot l starts the transient of ``lane`` from its initial state.
+@numba.njit(cache=True, nogil=True, inline="always")
+def start_transient(S, l, lane, dt, P, Y0, n_check, n_tr, sl, nxt):
+    put_consts(S, l, dt, P, lane)
+    for i in range({n}):
+        S[{OY} + (i) * W + l] = Y0[lane, i]
+        S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
+    sl[l] = 0
+    nxt[l] = min(n_check, n_tr)
 
 
 # Slot l starts measuring ``lane`` from its state after the transient (in out_y): tangents Q0,
