@@ -350,7 +350,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
         qn = lo
         nact = 0
         for l in range(W):
-            # Slots past the queue's end repeat its last lane (so every slot holds finite values) and are never stored.
+            # Slots past the queue's end repeat its last lane (finite values to compute on), never stored.
             ln[l] = min(qn, hi - 1)
             act[l] = qn < hi
             if act[l]:
