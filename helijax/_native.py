@@ -296,7 +296,7 @@ def field_fmax(S, l, t):
 
 
 # Load slot l with the per-lane invariants of ``lane`` (the prelude's values, in IEEE arithmetic).
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def put_consts(S, l, dt, P, lane):
     c = prelude(dt, P, lane)
 {store_c}
@@ -496,7 +496,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
 
 
 # A lane's results (the block statistics are written as its blocks end).
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def finish(S, l, lane, stl, e, nblk, vm, t, out_y, out_status, out_exit, out_nblocks, out_vmax, out_t):
     out_status[lane] = stl
     out_exit[lane] = e
@@ -508,7 +508,7 @@ def finish(S, l, lane, stl, e, nblk, vm, t, out_y, out_status, out_exit, out_nbl
 
 
 # Slot l starts the transient of ``lane`` from its initial state.
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def start_transient(S, l, lane, dt, P, Y0, n_check, n_tr, sl, nxt):
     put_consts(S, l, dt, P, lane)
     for i in range({n}):
@@ -520,7 +520,7 @@ def start_transient(S, l, lane, dt, P, Y0, n_check, n_tr, sl, nxt):
 
 # Slot l starts measuring ``lane`` from its state after the transient (in out_y): tangents Q0,
 # statistics zeroed, max |y| from this state (as the reference kernel's max over the measured run).
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def start_measure(S, l, lane, dt, P, Q0, out_y, n_tr, sl, blk, nren, vmax, ACC, NSUM, YSUM, ASUM):
     put_consts(S, l, dt, P, lane)
     for i in range({n}):
