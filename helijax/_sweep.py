@@ -49,11 +49,11 @@ OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kapl
 EVIDENCE_OUTPUTS = ("frequency", "regime_evidence", "converging", "t_measure_used")
 #: Points per device in one tile (XLA): 256-1024 lanes per device keep the working set in L2.
 LANES_PER_DEVICE = 256
-#: Lanes per core in one tile (native backend, whose working set is a chunk of W lanes
-#: whatever the tile). Large, because a tile is run level by level: its refinement reruns
-#: (a few % of its lanes, at 4x and 16x the steps) fill whole chunks of W lanes only in a
-#: large tile; in tiles of 512 lanes the 200 x 200 Fig. 6c map's reruns cost 1.7x what
-#: they cost in one batch, and each tile's end idles a core (benchmarks/map_fig6c.py).
+#: Lanes per core in one tile (native backend, whose working set is W lane slots whatever
+#: the tile). Large, because a tile is run level by level: its refinement reruns (a few %
+#: of its lanes, at 4x and 16x the steps) fill the W slots only in a large tile; in tiles
+#: of 512 lanes the 200 x 200 Fig. 6c map's reruns cost 1.75x what they cost in one batch
+#: (benchmarks/map_fig6c.py, README "Performance").
 NATIVE_LANES_PER_CORE = 2048
 _NUMERIC_PARAMS = tuple(n for n in PARAM_NAMES if n not in ("channel", "sensor"))
 _LONG_NAMES = {

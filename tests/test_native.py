@@ -195,7 +195,7 @@ def test_refilled_slots_give_each_lane_the_bits_it_gets_alone():
     I = base[rng.integers(0, 3, 40)] * rng.uniform(0.97, 1.03, (40, 3))
     y0 = rng.uniform(-0.05, 0.05, (40, 5))
 
-    def run(order, threads, raw=True):
+    def run(order, threads):
         p = hj.HeliParams(I_y=I[order, 0], I_z=I[order, 1], I_x=I[order, 2])
         return _native.run(hj.vector_field, FULL, y0[order], p, hj.batch_axes(p), k=3, sink_exit=True,
                            unbounded_exit=True, threads=threads)
