@@ -363,8 +363,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                 if act[l] and nxt[l] - sl[l] < m:
                     m = nxt[l] - sl[l]
             for j in range(m):
-                for l in range(W):
-                    S[{OT} + l] = t0 + F(sl[l] + j) * dt
+{set_t_state}
                 for l in range(nl):
 {state_step}
             for l in range(W):
@@ -423,8 +422,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
             for l in range(nl):
                 S[{OGY} + (i) * W + l] = S[{OY} + (i) * W + l]
         for j in range(spr):
-            for l in range(W):
-                S[{OT} + l] = t0 + F(sl[l] + j) * dt
+{set_t_tan}
             for l in range(nl):
 {tan_step}
         for l in range(W):
@@ -680,6 +678,8 @@ def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_co
     store_q = [f"S[{OQ + i * W} + l] = {q}" for i, q in enumerate(qflat)]
     suffix = "64" if np.dtype(dtype) == np.float64 else "32"
     field_used = cg.used_names(field_code)
+    # Each slot's time at step j, for a field that reads t (an autonomous one skips the loop).
+    set_t = ["for l in range(W):", f"    S[{OT} + l] = t0 + F(sl[l] + j) * dt"]
     return _TEMPLATE.format(
         version=TEMPLATE_VERSION, vm_hash=_file_hash(_vecmath), lanes_hash=_file_hash(_lanes),
         vm_imports=", ".join(f"{fn}{suffix} as v{fn}" for fn in ("sin", "cos", "tanh", "exp", "log")),
@@ -688,6 +688,8 @@ def _driver_source(n, k, dtype, p_names, prelude, state_code, tan_code, field_co
         prelude=_indent(prelude, 4),
         cols=", ".join(cols or ["dt"]),
         store_c=_indent([f"S[{OC + i * W} + l] = c[{i}]" for i in range(len(cols))], 4),
+        set_t_state=_indent(set_t if "t" in cg.used_names(state_code) else [], 16),
+        set_t_tan=_indent(set_t if "t" in cg.used_names(tan_code) else [], 12),
         state_step=_lane_block(state_code, load_y, store_y, colmap, 20, W, OC, OT),
         tan_step=_lane_block(tan_code, load_y + load_q, store_y + store_q, colmap, 16, W, OC, OT),
         mgs_step=_indent(load_q + mgs + store_q, 12),

@@ -213,6 +213,24 @@ def test_refilled_slots_give_each_lane_the_bits_it_gets_alone():
             np.testing.assert_array_equal(alone[name][0], ref[name][i], err_msg=name)
 
 
+def test_refilled_slots_keep_each_lanes_own_time_in_a_forced_field():
+    """A forced, anti-damped oscillator: lanes escape at times spread by their growth rate g and their slots
+    take the next lanes, which start at t = 0 beside lanes at later times; a lane's bits are those it gets alone."""
+    def grow(t, y, g):
+        return jnp.array([y[1], g * y[1] - y[0] + 0.3 * jnp.cos(1.2 * t)])
+
+    g = np.random.default_rng(5).permutation(np.linspace(-0.2, 2.0, 30))
+    spec = hj.Benettin(dt=0.01, t_transient=20.0, t_measure=40.0, t_renorm=0.5, n_blocks=4, max_norm=1e6)
+    y0 = np.tile([0.1, 0.0], (30, 1))
+    run = lambda idx, threads: _native.run(grow, spec, y0[idx], g[idx], 0, k=2, threads=threads)
+    both = run(np.arange(30), 2)
+    assert (both["status"] != 0).sum() > 10 and len(np.unique(both["t_end"])) > 10  # escapes spread in time
+    for i in range(30):
+        alone = run(np.array([i]), 1)
+        for name in ("y", "blogs", "status", "t_end"):
+            np.testing.assert_array_equal(alone[name][0], both[name][i], err_msg=name)
+
+
 def test_diverged_lane_stops_and_reports_status():
     spec = hj.Benettin(dt=0.2, t_transient=50.0, t_measure=10.0, t_renorm=0.2, n_blocks=2)
     r = hj.lyapunov_batch(hj.vector_field, CHAOS_Y0[None], hj.HeliParams(I_z=0.01), k=2, spec=spec)
