@@ -31,6 +31,7 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -69,9 +70,9 @@ def main(argv=None) -> dict:
         raise SystemExit(f"--sample must be in 1..{spec.n_points}")
     if os.path.exists(a.out) and not a.resume:
         raise SystemExit(f"{a.out} exists: pass --resume or remove it")
-    levels = time_levels()
+    levels, undo = time_levels()
     summary = hj.run_sweep(spec, a.out, resume=a.resume, progress=sys.stderr.isatty())
-    TileRunner._run = levels.pop("_inner")
+    undo()
     ds = hj.load(a.out)
     wall = float(ds.attrs["wall_time_s"])
     regime = ds.regime.values.ravel()
@@ -125,10 +126,13 @@ def main(argv=None) -> dict:
                    "sweep_summary": {k: v for k, v in summary.items() if k != "path"}}, a.json)
 
 
-def time_levels() -> dict:
-    """Wraps ``TileRunner._run`` to sum, per refinement level, the lanes run and the wall time (this process)."""
-    levels: dict = {"_inner": TileRunner._run}
-    inner = levels["_inner"]
+def time_levels() -> tuple[dict, Callable[[], None]]:
+    """Wraps ``TileRunner._run`` to sum, per refinement level, the lanes run and the wall time (this process).
+
+    Returns (the sums by level, a function that removes the wrapper).
+    """
+    levels: dict = {}
+    inner = TileRunner._run
 
     def timed_run(self, flat, level=0):
         t = time.perf_counter()
@@ -140,7 +144,11 @@ def time_levels() -> dict:
             row["wall_s"] += time.perf_counter() - t
 
     TileRunner._run = timed_run
-    return levels
+
+    def undo():
+        TileRunner._run = inner
+
+    return levels, undo
 
 
 def evidence_cost(build, a) -> dict:
@@ -168,17 +176,7 @@ def evidence_cost(build, a) -> dict:
 
     TileRunner._evidence = timed_evidence
     # And the Lyapunov runs' (the map without the evidence), to see where a wall-time gap comes from.
-    lyap = {"wall": 0.0}
-    inner_run = TileRunner._run
-
-    def timed_run(self, *args, **kw):
-        t = time.perf_counter()
-        try:
-            return inner_run(self, *args, **kw)
-        finally:
-            lyap["wall"] += time.perf_counter() - t
-
-    TileRunner._run = timed_run
+    levels, _ = time_levels()
     if a.analysis == "xla":
         import helijax._evidence as hev
 
@@ -188,11 +186,12 @@ def evidence_cost(build, a) -> dict:
     def timed(spec, path):
         # Wall time, and the process's CPU time (all its threads): on a shared machine the
         # other users' load swings the wall time; the CPU seconds this work needs swing less.
-        step["wall"] = step["cpu"] = lyap["wall"] = 0.0
+        step["wall"] = step["cpu"] = 0.0
+        levels.clear()
         t, c = time.perf_counter(), time.process_time()
         hj.run_sweep(spec, path, progress=False)
         return {"wall": time.perf_counter() - t, "cpu": time.process_time() - c, "evidence_wall": step["wall"],
-                "evidence_cpu": step["cpu"], "lyapunov_wall": lyap["wall"]}
+                "evidence_cpu": step["cpu"], "lyapunov_wall": sum(r["wall_s"] for r in levels.values())}
 
     base = build(a.resolution)
     ev = dataclasses.replace(base, outputs=OUTPUTS + EVIDENCE_OUTPUTS)
