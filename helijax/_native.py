@@ -475,12 +475,7 @@ def drive(lo, hi, nl, Y0, P, Q0, t0, dt, n_tr, n_check, spr, rpb, nb, max_norm, 
                     if not done:
                         blk[l] = b + 1
                         nren[l] = 0
-                        NSUM[l] = 0.0
-                        for j in range({k}):
-                            ACC[(j) * W + l] = 0.0
-                        for i in range({n}):
-                            YSUM[(i) * W + l] = 0.0
-                            ASUM[(i) * W + l] = 0.0
+                        zero_block(l, ACC, NSUM, YSUM, ASUM)
             if done:
                 finish(S, l, lane, stl, e, b + 1, vmax[l], t0 + F(sl[l]) * dt, out_y, out_status, out_exit,
                        out_nblocks, out_vmax, out_t)
@@ -529,6 +524,12 @@ def start_measure(S, l, lane, dt, P, Q0, out_y, n_tr, sl, blk, nren, vmax, ACC, 
     sl[l] = n_tr
     blk[l] = 0
     nren[l] = 0
+    zero_block(l, ACC, NSUM, YSUM, ASUM)
+
+
+# Slot l's block statistics back to zero: a block starts.
+@numba.njit(cache=True, nogil=True)
+def zero_block(l, ACC, NSUM, YSUM, ASUM):
     NSUM[l] = 0.0
     for j in range({k}):
         ACC[(j) * W + l] = 0.0
