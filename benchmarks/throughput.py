@@ -51,9 +51,9 @@ from helijax._paper import CHAOS_Y0
 try:
     from helijax import _native
 
-    # Before _baselines' @njit decorations set up numba's code generator: HELIJAX_AVX512=1
-    # only takes effect while it does not exist yet (see _native.wide_vectors).
-    _native.wide_vectors()
+    # Before _baselines' @njit decorations set up numba's code generator: helijax sets the
+    # lane loops' width only while it does not exist yet (see _native.vector_bits).
+    _native.vector_bits()
 except ImportError:  # no numba: the native rows say n/a
     pass
 

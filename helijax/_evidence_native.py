@@ -121,7 +121,7 @@ def build(f: Callable, n: int, dtype: str, args, in_axes) -> tuple[Any, list[int
     Raises :class:`~helijax._codegen.Unsupported` where the field's jaxpr has a
     primitive the transcription does not cover (the caller then uses XLA).
     """
-    nat.wide_vectors()  # before numba's first compilation in this process
+    nat.vector_bits()  # before numba's first compilation in this process
     leaves, tree, axes = nat.flatten_args(args, in_axes)
     # As _native.build: unswept Python zeros are baked into the code.
     lane_ids = [i for i, (x, a) in enumerate(zip(leaves, axes))
@@ -746,7 +746,7 @@ SPECTRUM_LANES = 64
 
 def analyse_spectrum(x: np.ndarray, dt_s: float, spec) -> dict[str, np.ndarray]:
     """:func:`helijax._evidence.analyse` (``k01=False``) of every row of ``x`` (b, m), in native code."""
-    nat.wide_vectors()  # before numba's first compilation in this process, as for the kernels
+    nat.vector_bits()  # before numba's first compilation in this process, as for the kernels
     x = np.asarray(x, np.float64)
     parts = [_spectrum(x[lo:lo + SPECTRUM_LANES], dt_s, spec) for lo in range(0, len(x), SPECTRUM_LANES)]
     if len(parts) == 1:
@@ -804,7 +804,7 @@ def zero_one(x: np.ndarray, f1: np.ndarray, dt_s: float, spec) -> np.ndarray:
 
     from . import _evidence_rules as ev
 
-    nat.wide_vectors()
+    nat.vector_bits()
     x = np.ascontiguousarray(np.asarray(x, np.float64))
     b, m = x.shape
     stride, testable = ev.k01_stride(np.asarray(f1, np.float64), dt_s, m * dt_s, spec)

@@ -93,7 +93,7 @@ def flatten_args(args, in_axes):
 
 def build(f: Callable, n: int, k: int, dtype: str, args, in_axes) -> tuple[Any, list[int], bool]:
     """Compile (or fetch) the kernel for field ``f``; returns (kernel, per-lane leaf ids, autonomous)."""
-    wide_vectors()  # before numba's first compilation in this process
+    vector_bits()  # before numba's first compilation in this process
     leaves, tree, axes = flatten_args(args, in_axes)
     # Every leaf is a per-lane input except unswept Python zeros: a literal
     # zero lets the field drop what it multiplies (the open loop skips the
@@ -544,59 +544,66 @@ _VECTOR_MATH = {"sin": "vsin({0})", "cos": "vcos({0})", "tanh": "vtanh({0})", "e
 
 
 def vector_bits() -> int:
-    """The SIMD width the lane loops compile to: 512 with :func:`wide_vectors`, else 256 (LLVM's choice)."""
-    return 512 if wide_vectors() else 256
+    """The SIMD width (bits) the lane loops compile to in this process: the CPU's widest by default.
 
-
-_wide: list[bool] = []
-
-
-def wide_vectors() -> bool:
-    """Whether the lane loops compile to 512-bit vectors: only with HELIJAX_AVX512=1 on an AVX-512 CPU.
-
-    LLVM's tuning for Intel AVX-512 CPUs prefers 256-bit vectors; lifting that
-    (its ``-prefer-256-bit`` feature, process-wide in numba, so set before
-    helijax's first compilation and only if the user set no NUMBA_CPU_FEATURES
-    / NUMBA_CPU_NAME) makes the lane loops ~1.4x faster. It is opt-in because
-    it changes the last bits of the results (LLVM fuses multiply-adds
-    differently at the two widths), and it only takes effect before numba's
-    code generator exists in the process (any ``@njit`` decoration creates it):
-    a process that set up numba first (a Dask worker, say) gets the other
-    width and other bits. The answer is the width numba really compiles to
-    (read from its code generator where it exists; a warning says when the
-    request came too late). Every process of one computation must set it alike.
+    The first call sets it, process-wide, through numba's ``prefer-256-bit``
+    feature: 512 bits on an AVX-512 CPU, 256 with ``HELIJAX_AVX512=0``. Left to
+    itself, LLVM's tuning picks 256 bits on Intel's AVX-512 CPUs and 512 on AMD
+    Zen 4/5, so the width would follow the machine's brand. The width changes
+    speed, not bits: LLVM fuses the same multiply-adds at every width (results
+    are bitwise equal at 256 and 512 bits, and under other CPUs' tunings;
+    tested). numba fixes the width when its code generator is created (by the
+    first ``@njit`` anywhere), so where that came first, or where the user set
+    NUMBA_CPU_FEATURES / NUMBA_CPU_NAME, helijax sets nothing and reads the
+    width off a compiled probe loop; a RuntimeWarning says when an explicit
+    HELIJAX_AVX512 came too late. Call it before numba's first compilation.
     """
-    if _wide:
-        return _wide[0]
+    if not _width:
+        _width.append(_set_width())
+    return _width[0]
+
+
+_width: list[int] = []
+
+
+def _set_width() -> int:
     import llvmlite.binding as llvm
     import numba.core.config as nconfig
 
     try:
         feats = llvm.get_host_cpu_features()
-        has512 = bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
     except RuntimeError:
-        feats, has512 = None, False
-    want = has512 and os.environ.get("HELIJAX_AVX512", "0") == "1"
-    existing = _codegen_features()
-    if existing is not None:
-        # numba's code generator exists already (any @njit decoration creates it, e.g. a
-        # numba kernel imported before helijax's first build): the width is what it compiles.
-        ok = has512 and "-prefer-256-bit" in existing
-        if want and not ok:
-            import warnings
+        feats = None
+    has512 = feats is not None and bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
+    asked = os.environ.get("HELIJAX_AVX512")
+    want = 512 if has512 and asked != "0" else 256
+    if (has512 and _codegen_features() is None and nconfig.CPU_FEATURES is None
+            and nconfig.CPU_NAME is None):
+        nconfig.CPU_FEATURES = feats.flatten() + (",-prefer-256-bit" if want == 512 else ",+prefer-256-bit")
+        return want
+    got = _probe_width()
+    if asked is not None and has512 and got != want:
+        import warnings
 
-            warnings.warn("HELIJAX_AVX512=1 has no effect: numba's code generator was set up before helijax's "
-                          "first kernel (import or decorate numba code after helijax's first build, or call "
-                          "helijax._native.wide_vectors() first); the lane loops compile to 256-bit vectors",
-                          RuntimeWarning, stacklevel=2)
-    elif nconfig.CPU_FEATURES is not None or nconfig.CPU_NAME is not None:
-        ok = has512 and "-prefer-256-bit" in (nconfig.CPU_FEATURES or "")  # the user's own choice
-    else:
-        ok = want
-        if ok:
-            nconfig.CPU_FEATURES = feats.flatten() + ",-prefer-256-bit"
-    _wide.append(ok)
-    return ok
+        warnings.warn(f"HELIJAX_AVX512={asked} has no effect: numba's code generator was set up before "
+                      f"helijax's first kernel (or NUMBA_CPU_FEATURES / NUMBA_CPU_NAME are set); the lane loops "
+                      f"compile to {got}-bit vectors (the same bits, another speed)", RuntimeWarning, stacklevel=3)
+    return got
+
+
+def _probe_width() -> int:
+    """The vector width numba's code generator gives a lane loop, read off the assembly of a small one."""
+    import numba
+
+    @numba.njit(cache=False, fastmath={"contract"})
+    def axpy(a, x, y):
+        for i in range(x.size):
+            y[i] = a * x[i] + y[i]
+
+    x = np.ones(64)
+    axpy(2.0, x, x.copy())
+    asm = "".join(axpy.inspect_asm().values())
+    return 512 if "zmm" in asm else 256 if "ymm" in asm else 128
 
 
 def _codegen_features() -> str | None:

@@ -321,32 +321,64 @@ def test_kernel_cache_key_follows_template_and_math(monkeypatch):
     assert source() != base
 
 
-def _width_in_subprocess(code: str) -> tuple[str, str]:
+_WIDTH_RUN = """
+import hashlib, warnings
+import numpy as np, jax.numpy as jnp
+import helijax as hj
+from helijax import _native
+warnings.simplefilter("always")
+bits = _native.vector_bits()
+def duffing(t, y, w):  # chaotic (Ueda), forced: the per-slot time and vcos in the lane loop
+    return jnp.stack([y[1], -0.3 * y[1] + y[0] - y[0] ** 3 + 0.5 * jnp.cos(w * t)])
+spec = hj.Benettin(dt=0.01, t_transient=5.0, t_measure=40.0, t_renorm=0.5, n_blocks=4)
+y0 = np.stack([np.linspace(-1.0, 1.0, 21), np.zeros(21)], 1)
+r = hj.lyapunov_batch(duffing, y0, 1.2, k=2, spec=spec, backend="native")
+out = (r.exponents, r.final_state, r.block_norm, r.status)
+kern = next(iter(_native._built.values()))[0]
+asm = "".join(kern.inspect_asm(sig) for sig in kern.signatures)
+print(bits, "zmm" in asm, "ymm" in asm, _native.lane_width("float64"), float(r.exponents[:, 0].max()),
+      hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in out)).hexdigest())
+"""
+
+
+def test_vector_width_is_reported_truly_and_does_not_change_the_bits(tmp_path):
+    """The lane loops compile to the width vector_bits() reports (read off the kernel's assembly):
+    512 bits on an AVX-512 CPU by default, 256 with HELIJAX_AVX512=0, and LLVM's own choice where
+    numba's code generator came first; and every width gives the same bits, lane by lane."""
+    import os
     import subprocess
     import sys
 
-    env = {**__import__("os").environ, "HELIJAX_AVX512": "1"}
-    env.pop("NUMBA_CPU_FEATURES", None)
-    env.pop("NUMBA_CPU_NAME", None)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
-    assert r.returncode == 0, r.stderr
-    return r.stdout.strip(), r.stderr
+    import llvmlite.binding as llvm
 
-
-_REPORT = ("from numba.core.registry import cpu_target\n"
-           "print(_native.vector_bits(), '-prefer-256-bit' in cpu_target.target_context.codegen()._tm_features)\n")
-
-
-def test_vector_width_reported_is_the_width_numba_compiles():
-    """HELIJAX_AVX512=1 set before numba's code generator exists: 512 bits (on AVX-512) and numba's
-    features say so; set after an @njit decoration made it: 256 bits reported, with a warning."""
-    first, _ = _width_in_subprocess("from helijax import _native\n_native.wide_vectors()\n" + _REPORT)
-    late, err = _width_in_subprocess("import numba\nnumba.njit(lambda x: x)\nfrom helijax import _native\n" + _REPORT)
-    bits, feat = first.split()
-    assert (bits == "512") == (feat == "True")  # what is reported is what numba compiles
-    assert late.split() == ["256", "False"]
-    if bits == "512":  # an AVX-512 machine: the late request is refused loudly
-        assert "HELIJAX_AVX512=1 has no effect" in err
+    feats = llvm.get_host_cpu_features()
+    has512 = bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
+    cases = {"default": ({}, ""), "256": ({"HELIJAX_AVX512": "0"}, ""),
+             "late": ({"HELIJAX_AVX512": "1"}, "import numba\nnumba.njit(lambda x: x)(1)\n")}
+    procs = {}
+    for name, (extra, first) in cases.items():
+        env = {k: v for k, v in os.environ.items() if k not in ("HELIJAX_AVX512", "NUMBA_CPU_FEATURES",
+                                                                 "NUMBA_CPU_NAME", "HELIJAX_LANES")}
+        # Fresh caches: a kernel loaded from numba's cache has no assembly to read.
+        env.update(extra, HELIJAX_CACHE_DIR=str(tmp_path / name), NUMBA_CACHE_DIR=str(tmp_path / name / "nb"))
+        procs[name] = subprocess.Popen([sys.executable, "-c", first + _WIDTH_RUN], env=env, text=True,
+                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    got = {}
+    for name, p in procs.items():
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        bits, zmm, ymm, lanes, l1, digest = out.split()
+        got[name] = dict(bits=int(bits), zmm=zmm == "True", ymm=ymm == "True", lanes=int(lanes), l1=float(l1),
+                         digest=digest, warned="has no effect" in err)
+    for name, g in got.items():
+        assert g["zmm"] == (g["bits"] == 512), (name, g)  # what is reported is what numba compiles
+        assert g["lanes"] == 2 * g["bits"] // 64
+    assert got["default"]["bits"] == (512 if has512 else 256)
+    assert got["256"]["bits"] == 256 and got["256"]["ymm"]
+    # Too late to set: the width is LLVM's choice for this CPU, and a refused request says so.
+    assert got["late"]["warned"] == (has512 and got["late"]["bits"] != 512)
+    assert got["default"]["l1"] > 0.05  # chaotic: a last-bit difference would grow and show
+    assert len({g["digest"] for g in got.values()}) == 1, got
 
 
 def test_jacobian_tangents_multiply_each_column_by_the_nonzeros_of_j_only():
