@@ -8,14 +8,32 @@ import platform
 
 
 def cpu_model() -> str:
+    """The CPU's name and, on Linux, its vendor/family/model numbers (a KVM guest's name is often just "Intel Xeon")."""
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
                 if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+                    return f"{line.split(':', 1)[1].strip()} ({cpu_id()})"
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def cpu_id() -> str:
+    """The CPU's vendor, family and model numbers (which generation a brand name like "Intel Xeon" is)."""
+    fields = {}
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                key, _, val = line.partition(":")
+                key = key.strip()
+                if key in ("vendor_id", "cpu family", "model") and key not in fields:
+                    fields[key] = val.strip()
+                if not line.strip():
+                    break
+    except OSError:
+        return "unknown"
+    return f"{fields.get('vendor_id', '?')} family {fields.get('cpu family', '?')} model {fields.get('model', '?')}"
 
 
 def machine_info() -> dict:

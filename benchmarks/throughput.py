@@ -156,7 +156,17 @@ def helijax_engine(points: int, steps: int, k: int, dtype: str, devices: int, *,
     err = np.concatenate([o["lyapunov_stderr"] for o in outs])[:, :k]
     return {"compile_s": max(0.0, first - wall * len(tiles[0]) / points), "wall_s": wall,
             "tangent_steps_per_s": points * steps / wall, "exponents": lam, "stderr": err,
-            "k_engine": k_engine, "tile_size": runner.tile_size, "backend": getattr(runner, "backend", "xla")}
+            "k_engine": k_engine, "tile_size": runner.tile_size, "backend": getattr(runner, "backend", "xla"),
+            "lanes": _lanes(getattr(runner, "backend", "xla"), dtype)}
+
+
+def _lanes(backend: str, dtype: str) -> int | None:
+    """The native kernel's slot count W (None for XLA)."""
+    if backend != "native":
+        return None
+    from helijax import _native
+
+    return _native.lane_width(dtype)
 
 
 def naive_engine(points, steps, k, dtype, devices, *, repeats=1) -> dict:
