@@ -166,7 +166,9 @@ def test_printed_exponent_is_judged_per_attractor_not_by_the_pool():
     # Issue 10: two chaotic attractors, L1 0.32 and 0.52, each with a small run-to-run scatter. A printed 0.19
     # is one finite run on neither. Their pool (mean ~0.4, scatter ~0.1 from the mixture) would have put it
     # within 2 s.e., and the pool's mean moves with the shares the arithmetic picks.
-    def runs(m, s, n):  # n values with mean m and sample s.d. s exactly
+    def runs(m, s, n):  # n values with mean m and sample s.d. s exactly (one value: m)
+        if n == 1:
+            return np.array([m])
         u = np.linspace(-1.0, 1.0, n)
         return m + s * (u - u.mean()) / u.std(ddof=1)
 

@@ -106,20 +106,8 @@ def test_onset_time_from_the_orbit_itself():
     assert 169.9 < t_on < 170.1 and lo <= t_on <= hi
 
 
-def test_reproduce_smoke_end_to_end(tmp_path):
-    report = rep.reproduce("smoke", str(tmp_path / "r"), progress=False)
-    text = Path(report).read_text()
-    assert text.count("| E1 ") >= 3 and "| control k = 18" in text and "Fig. 6d point (0.55, 0.5) regime" in text
-    assert "| claim | paper | helijax | settings | verdict | reason |" in text
-    figs = [line.split("](")[1][:-1] for line in text.splitlines() if line.startswith("![")]
-    assert len(figs) >= 15
-    for f in figs:
-        assert (Path(report).parent / f).is_file(), f
-    # --reuse: the files are kept (none recomputed) and the report is rewritten from them, the same rows.
-    again = Path(rep.reproduce("smoke", str(tmp_path / "r"), progress=False, reuse=True)).read_text()
-    assert rep.report_table(again) == rep.report_table(text)
-    reused = again.split("the results of ")[1].split(" were computed by an earlier run")[0].split(", ")
-    assert sorted(reused) == sorted(s[:-3] for s in rep.build_specs("smoke"))
+# The smoke reproduction end to end (the report's rows and figures, and --reuse rewriting it from the
+# kept files) runs once, from an installed wheel: tests/test_wheel.py.
 
 
 def test_plot_cli_writes_the_figures(tmp_path):

@@ -62,12 +62,28 @@ def test_the_wheel_ships_the_sweeps_and_imports_from_itself(installed, tmp_path)
 
 
 def test_reproduce_from_an_installed_wheel_outside_the_checkout(installed, tmp_path):
+    # The suite's one smoke reproduction end to end (it takes over a minute): the report's rows and
+    # figures, and --reuse rewriting the report from the kept files.
+    from helijax import _report as rep
+
     _, helijax, _ = installed
     work = tmp_path / "elsewhere"
     work.mkdir()
     _run([str(helijax), "reproduce", "--smoke", "--out", "repro", "--no-progress"], cwd=work, timeout=900)
-    text = (work / "repro" / "report.md").read_text()
+    report = work / "repro" / "report.md"
+    text = report.read_text()
     assert "| claim | paper | helijax | settings | verdict | reason |" in text and "| control k = 18" in text
+    assert text.count("| E1 ") >= 3 and "Fig. 6d point (0.55, 0.5) regime" in text
+    figs = [line.split("](")[1][:-1] for line in text.splitlines() if line.startswith("![")]
+    assert len(figs) >= 15
+    for f in figs:
+        assert (report.parent / f).is_file(), f
     # Every script ran from the installed copy: the files hold its source.
     scripts = {p.stem for p in (ROOT / "sweeps").glob("fig*.py")}
     assert len(scripts) == 15 and scripts <= {p.stem for p in (work / "repro" / "data").glob("fig*.h5")}
+    # --reuse: the files are kept (none recomputed) and the report is rewritten from them, the same rows.
+    _run([str(helijax), "reproduce", "--smoke", "--reuse", "--out", "repro", "--no-progress"], cwd=work, timeout=300)
+    again = report.read_text()
+    assert rep.report_table(again) == rep.report_table(text)
+    reused = again.split("the results of ")[1].split(" were computed by an earlier run")[0].split(", ")
+    assert sorted(reused) == sorted(s[:-3] for s in rep.build_specs("smoke"))
