@@ -83,15 +83,25 @@ def kill_loop(workdir: str, kills: int, seed: int = 0, *, log=print) -> dict:
     with open(script, "w") as fh:
         fh.write(SCRIPT)
     ref = os.path.join(workdir, "reference.h5")
-    t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "helijax.cli", "run", script, "--out", ref, "--no-progress"],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"reference run failed: {r.stderr.strip()}")
-    t_ref = time.perf_counter() - t0
-    # The compute phase of a whole run, from its last progress line "(144/144 points, 1.6 s)".
-    t_compute = float([x for x in r.stderr.splitlines() if " done (" in x][-1].rsplit(", ", 1)[1].split()[0])
+
+    def reference(path: str) -> tuple[float, float]:
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "helijax.cli", "run", script, "--out", path, "--no-progress"],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"reference run failed: {r.stderr.strip()}")
+        # The compute phase of a whole run, from its last progress line "(144/144 points, 1.6 s)".
+        return time.perf_counter() - t0, float([x for x in r.stderr.splitlines()
+                                                if " done (" in x][-1].rsplit(", ", 1)[1].split()[0])
+
+    # The first run may compile the kernels (tens of seconds on an empty cache); the kill times are
+    # drawn from a second, warm one, as every killed run is warm. Otherwise most runs would end before
+    # their kill and the loop would run sweep after sweep to reach its kill count.
+    reference(ref)
+    t_ref, t_compute = reference(os.path.join(workdir, "reference_warm.h5"))
     want = datasets(ref)
+    if datasets(os.path.join(workdir, "reference_warm.h5")) != want:
+        raise RuntimeError("two uninterrupted runs of the same sweep differ")
     out = os.path.join(workdir, "killed.h5")
     c = {"kills": 0, "kills_after_first_tile": 0, "unrecoverable_files": 0, "failed_resumes": 0,
          "sweeps_completed": 0, "mismatched_datasets": 0, "merged": 0, "rebuilt": 0, "reference_wall_s": t_ref,

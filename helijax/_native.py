@@ -548,11 +548,11 @@ def vector_bits() -> int:
 
     The first call sets it, process-wide, through numba's ``prefer-256-bit``
     feature: 512 bits on an AVX-512 CPU, 256 with ``HELIJAX_AVX512=0``. Left to
-    itself, LLVM's tuning picks 256 bits on Intel's AVX-512 CPUs and 512 on AMD
-    Zen 4/5, so the width would follow the machine's brand. The width changes
-    speed, not bits: LLVM fuses the same multiply-adds at every width (results
-    are bitwise equal at 256 and 512 bits, and under other CPUs' tunings;
-    tested). numba fixes the width when its code generator is created (by the
+    itself, LLVM's tuning picks 256 bits on Intel's AVX-512 CPUs (seen on
+    ``emeraldrapids``) and 512 on AMD Zen 5 (``znver5``), so the width would
+    follow the machine's brand. The width changes speed, not bits: results
+    are bitwise equal at 256 and 512 bits and at W = 8 and 16 (tested, and in
+    benchmarks/vector_width.py and the Fig. 6c map). numba fixes the width when its code generator is created (by the
     first ``@njit`` anywhere), so where that came first, or where the user set
     NUMBA_CPU_FEATURES / NUMBA_CPU_NAME, helijax sets nothing and reads the
     width off a compiled probe loop; a RuntimeWarning says when an explicit
