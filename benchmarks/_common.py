@@ -7,33 +7,28 @@ import os
 import platform
 
 
-def cpu_model() -> str:
-    """The CPU's name and, on Linux, its vendor/family/model numbers (a KVM guest's name is often just "Intel Xeon")."""
+def cpuinfo() -> dict[str, str]:
+    """The first processor's fields in /proc/cpuinfo ({} where there is none)."""
+    fields: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
-                if line.startswith("model name"):
-                    return f"{line.split(':', 1)[1].strip()} ({cpu_id()})"
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def cpu_id() -> str:
-    """The CPU's vendor, family and model numbers (which generation a brand name like "Intel Xeon" is)."""
-    fields = {}
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                key, _, val = line.partition(":")
-                key = key.strip()
-                if key in ("vendor_id", "cpu family", "model") and key not in fields:
-                    fields[key] = val.strip()
                 if not line.strip():
                     break
+                key, _, val = line.partition(":")
+                fields.setdefault(key.strip(), val.strip())
     except OSError:
-        return "unknown"
-    return f"{fields.get('vendor_id', '?')} family {fields.get('cpu family', '?')} model {fields.get('model', '?')}"
+        pass
+    return fields
+
+
+def cpu_model() -> str:
+    """The CPU's name with its vendor/family/model numbers (a KVM guest's name is often just "Intel Xeon")."""
+    info = cpuinfo()
+    if "model name" not in info:
+        return platform.processor() or platform.machine()
+    return (f"{info['model name']} ({info.get('vendor_id', '?')} family {info.get('cpu family', '?')} "
+            f"model {info.get('model', '?')})")
 
 
 def machine_info() -> dict:

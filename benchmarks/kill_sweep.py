@@ -97,10 +97,11 @@ def kill_loop(workdir: str, kills: int, seed: int = 0, *, log=print) -> dict:
     # The first run may compile the kernels (tens of seconds on an empty cache); the kill times are
     # drawn from a second, warm one, as every killed run is warm. Otherwise most runs would end before
     # their kill and the loop would run sweep after sweep to reach its kill count.
+    warm = os.path.join(workdir, "reference_warm.h5")
     reference(ref)
-    t_ref, t_compute = reference(os.path.join(workdir, "reference_warm.h5"))
+    t_ref, t_compute = reference(warm)
     want = datasets(ref)
-    if datasets(os.path.join(workdir, "reference_warm.h5")) != want:
+    if datasets(warm) != want:
         raise RuntimeError("two uninterrupted runs of the same sweep differ")
     out = os.path.join(workdir, "killed.h5")
     c = {"kills": 0, "kills_after_first_tile": 0, "unrecoverable_files": 0, "failed_resumes": 0,

@@ -40,7 +40,7 @@ import numpy as np
 import helijax as hj  # first: it sets up the JAX devices and XLA flags before the backend starts
 import jax
 
-from _common import cpu_model, finish
+from _common import cpu_model, cpuinfo, finish
 
 CACHE_DIR = os.environ.get("HELIJAX_JAX_CACHE", os.path.expanduser("~/.cache/helijax/jax"))
 jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
@@ -576,11 +576,7 @@ def helijax_revision() -> str:
 
 def isa() -> str:
     """The x86 vector extensions of this CPU (from /proc/cpuinfo) and the width helijax's lane loops use."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            flags = next((ln.split(":", 1)[1].split() for ln in fh if ln.startswith("flags")), [])
-    except OSError:
-        flags = []
+    flags = cpuinfo().get("flags", "").split()
     ext = [f for f in ("avx2", "fma", "avx512f", "avx512dq") if f in flags]
     try:
         from helijax import _native

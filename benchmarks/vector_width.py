@@ -74,11 +74,12 @@ def main(argv=None) -> dict:
         ref_exp = per["default"][0]["exponents_mean"]
         for name, rs in per.items():
             rate = [r["tangent_steps_per_s"] for r in rs]
+            ratio = np.divide(rate, base)  # within each round
             rows.append({"k": k, "variant": name, "env": VARIANTS[name], "isa": rs[0]["isa"],
                          "lanes": rs[0].get("lanes"), "rounds_per_s": rate,
                          "median_per_s": float(np.median(rate)),
-                         "ratio_to_default": float(np.median(np.divide(rate, base))),
-                         "ratio_range": [float(min(np.divide(rate, base))), float(max(np.divide(rate, base)))],
+                         "ratio_to_default": float(np.median(ratio)),
+                         "ratio_range": [float(ratio.min()), float(ratio.max())],
                          "other_cpu": max(r.get("other_cpu", 0.0) for r in rs),
                          "exponents_mean": rs[0]["exponents_mean"],
                          "same_bits_as_default": all(r["exponents_mean"] == ref_exp for r in rs)})

@@ -552,8 +552,9 @@ def vector_bits() -> int:
     ``emeraldrapids``) and 512 on AMD Zen 5 (``znver5``), so the width would
     follow the machine's brand. The width changes speed, not bits: results
     are bitwise equal at 256 and 512 bits and at W = 8 and 16 (tested, and in
-    benchmarks/vector_width.py and the Fig. 6c map). numba fixes the width when its code generator is created (by the
-    first ``@njit`` anywhere), so where that came first, or where the user set
+    benchmarks/vector_width.py and the Fig. 6c map). numba fixes the width
+    when its code generator is created (by the first ``@njit`` anywhere), so
+    where that came first, or where the user set
     NUMBA_CPU_FEATURES / NUMBA_CPU_NAME, helijax sets nothing and reads the
     width off a compiled probe loop; a RuntimeWarning says when an explicit
     HELIJAX_AVX512 came too late. Call it before numba's first compilation.
@@ -577,8 +578,7 @@ def _set_width() -> int:
     has512 = feats is not None and bool(feats.get("avx512f")) and bool(feats.get("avx512dq"))
     asked = os.environ.get("HELIJAX_AVX512")
     want = 512 if has512 and asked != "0" else 256
-    if (has512 and _codegen_features() is None and nconfig.CPU_FEATURES is None
-            and nconfig.CPU_NAME is None):
+    if has512 and not _codegen_exists() and nconfig.CPU_FEATURES is None and nconfig.CPU_NAME is None:
         nconfig.CPU_FEATURES = feats.flatten() + (",-prefer-256-bit" if want == 512 else ",+prefer-256-bit")
         return want
     got = _probe_width()
@@ -606,16 +606,11 @@ def _probe_width() -> int:
     return 512 if "zmm" in asm else 256 if "ymm" in asm else 128
 
 
-def _codegen_features() -> str | None:
-    """The CPU features numba's code generator compiles with, or None while it does not exist yet."""
+def _codegen_exists() -> bool:
+    """Whether numba's code generator (and with it the vector width) is set up in this process."""
     from numba.core.registry import cpu_target
 
-    ctx = cpu_target.__dict__.get("_toplevel_target_context")  # a cached property, set on first use
-    if ctx is None:
-        return None
-    codegen = getattr(ctx, "_internal_codegen", None)
-    feats = getattr(codegen, "_tm_features", None)
-    return feats if isinstance(feats, str) else ""
+    return cpu_target.__dict__.get("_toplevel_target_context") is not None  # a cached property, set on first use
 
 
 def lane_width(dtype: str) -> int:
