@@ -17,7 +17,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Complex, Float, Int, PyTree
 
-from ._model import vector_field
+from ._model import as_arrays, vector_field
 
 #: Default search box: |omega| <= 100 rad/s, |a|, |b| <= 8 rad. Wide enough for
 #: every equilibrium the paper reports (|omega_x| ~ 63, b ~ 6.4).
@@ -48,7 +48,16 @@ class Stability(enum.StrEnum):
 
 
 class Equilibria(eqx.Module):
-    """Distinct equilibria found, sorted by distance from the origin."""
+    """Distinct equilibria found, sorted by distance from the origin.
+
+    Attributes:
+        states: the equilibria, one per row.
+        eigenvalues: each one's Jacobian eigenvalues, sorted by descending real part.
+        residual: ``max |f(E)|`` after polishing.
+        hits: how many Newton starts converged to each.
+        labels: each one's :class:`Stability` (static).
+        n_starts: how many starts were tried (static).
+    """
 
     states: Float[Array, "m n"]
     eigenvalues: Complex[Array, "m n"]  # sorted by descending real part
@@ -133,6 +142,12 @@ def exact_exponents(f: Callable, y: Float[Array, " n"], args: PyTree, t: float =
 
 
 @eqx.filter_jit
+def _jacobians(f, args, states, t):
+    # One compiled program for every equilibrium of every call (eager jacfwd took 36 ms per state).
+    return jax.vmap(lambda y: jax.jacfwd(lambda u: f(t, u, args))(y))(states)
+
+
+@eqx.filter_jit
 def _newton_batch(f, args, starts, t, rtol, atol, max_steps):
     solver = optx.Newton(rtol=rtol, atol=atol)
 
@@ -212,7 +227,7 @@ def find_equilibria(
         raise ValueError(f"n_starts must be >= 1, got {n_starts}")
     n = lower.size
     starts = lower + (upper - lower) * halton(n_starts, n, seed)
-    ys, res = _newton_batch(f, params, jnp.asarray(starts), t, 1e-12, 1e-12, max_steps)
+    ys, res = _newton_batch(f, as_arrays(params), jnp.asarray(starts), t, 1e-12, 1e-12, max_steps)
     ys, res = np.asarray(ys), np.asarray(res)
     ok = np.all(np.isfinite(ys), axis=1) & (res < tol)
     if in_box:
@@ -234,8 +249,9 @@ def find_equilibria(
     order = np.argsort([np.linalg.norm(e) for e in reps]) if reps else np.zeros(0, int)
     states = np.asarray([reps[i] for i in order]).reshape(-1, n)
     evs, labels = [], []
-    for e in states:
-        ev = np.linalg.eigvals(np.asarray(jacobian(f, e, params, t)))
+    jacs = np.asarray(_jacobians(f, as_arrays(params), jnp.asarray(states), t)) if len(states) else []
+    for J in jacs:
+        ev = np.linalg.eigvals(J)
         ev = ev[np.lexsort((-ev.imag, -ev.real))]
         evs.append(ev)
         labels.append(classify_eigenvalues(ev))

@@ -64,7 +64,15 @@ class Solver(str, enum.Enum):
 
 
 class Trajectory(eqx.Module):
-    """A solved trajectory; fields may carry leading batch axes (under vmap)."""
+    """A solved trajectory; fields may carry leading batch axes (under vmap).
+
+    Attributes:
+        ts: the output times.
+        ys: the states at ``ts``; rows after a failure are NaN.
+        status: a :class:`Status` code per trajectory.
+        num_steps: the solver's accepted steps.
+        names: the state components' names (static), for :meth:`component`.
+    """
 
     ts: Float[Array, "*batch t"]
     ys: Float[Array, "*batch t n"]  # rows after a failure are NaN

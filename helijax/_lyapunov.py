@@ -180,7 +180,24 @@ def _whole(name: str, value: float | None, default: float, unit: float, unit_nam
 
 
 class LyapunovResult(eqx.Module):
-    """Result of :func:`lyapunov_spectrum`; fields may carry leading batch axes."""
+    """Result of :func:`lyapunov_spectrum`; fields may carry leading batch axes.
+
+    Attributes:
+        exponents: the spectrum, descending; NaN unless ``status == Status.OK``.
+        stderr: the standard error of the block means, per exponent.
+        kaplan_yorke: the Kaplan-Yorke dimension of ``exponents``.
+        status: a :class:`Status` code per lane (no exception inside a batch).
+        final_state: the state at the end of the run.
+        max_abs: ``max |y|_inf`` over the measured run.
+        block_exponents: the exponents of each block (the statistics' samples).
+        block_norm: per block, the mean of ``|y[:norm_dims]|`` at the QR times (the run-away test's input).
+        exit: how the lane ended, an :class:`Exit` code: ran to ``t_measure``, converged to an equilibrium
+            (the exponents are then the Jacobian's eigenvalues there), or unbounded growth.
+        blocks_used: how many blocks the statistics are over.
+        benettin: the settings the run used, times as rounded to the step grid, with their ``note`` (static).
+        block_state_mean: per block, the componentwise mean of ``y`` at the QR times (None in hand-built results).
+        block_abs_mean: per block, the componentwise mean of ``|y|`` at the QR times.
+    """
 
     exponents: Float[Array, "*batch k"]  # descending; NaN unless status == OK
     stderr: Float[Array, "*batch k"]  # standard error of the block means

@@ -131,6 +131,39 @@ class HeliParams(eqx.Module):
     (``T_m``, ``T_t``, ``Q_m``, ``Q_t``, Eq. 9) are derived on access, so that
     ``eqx.tree_at`` or a vmapped ``m`` keeps ``T_m = m g`` consistent.
     All numeric fields are PyTree leaves: vmap over any of them.
+
+    Attributes:
+        m: mass (kg).
+        g: gravitational acceleration (m/s^2).
+        I_x: roll moment of inertia (kg m^2).
+        I_y: pitch moment of inertia (kg m^2).
+        I_z: yaw moment of inertia (kg m^2).
+        h_m: main rotor hub height above CG (m).
+        h_t: tail rotor hub height above CG (m).
+        l_t: tail rotor hub distance behind CG (m).
+        K_beta: main rotor spring constant (N m/rad).
+        A_b: lateral-to-longitudinal flapping coupling (1/s).
+        B_a: longitudinal-to-lateral flapping coupling (1/s).
+        tau: main rotor flapping time constant (s).
+        C_m: main rotor drag coefficient (Eq. 9) (m/sqrt(N)).
+        D_m: main rotor drag offset (Eq. 9) (N m).
+        C_t: tail rotor drag coefficient (Eq. 9) (m/sqrt(N)).
+        D_t: tail rotor drag offset (Eq. 9) (N m).
+        K_m: main thrust gain (Eq. 10) (N).
+        B_m: main thrust offset (Eq. 10) (N).
+        K_t: tail thrust gain (Eq. 10) (N).
+        B_t: tail thrust offset (Eq. 10) (N).
+        A_lon: longitudinal cyclic input coefficient (Eq. 11) (1/s).
+        B_lat: lateral cyclic input coefficient (Eq. 11) (1/s).
+        k: feedback gain of Eq. 18/19 (1).
+        beta: tanh slope of Eq. 18/19 (1/rad).
+        t_on: time at which the feedback switches on (s).
+        thrust_main: ``T_m`` in N, or ``u_m``, as ``main_rule`` says.
+        thrust_tail: ``T_t`` in N, or ``u_t``, as ``tail_rule`` says (unused for ``"trim"``).
+        main_rule: how ``T_m`` is given: ``"mg"``, ``"T_m"`` or ``"u_m"`` (static).
+        tail_rule: how ``T_t`` is given: ``"T_t"``, ``"trim"`` or ``"u_t"`` (static).
+        channel: where the control enters, ``"u_lon"`` or ``"u_lat"`` (static).
+        sensor: the flapping angle fed back, ``"a"`` or ``"b"`` (static).
     """
 
     m: ArrayLike
@@ -273,6 +306,17 @@ class HeliParams(eqx.Module):
         for n in ("T_m", "T_t", "Q_m", "Q_t"):
             out[n] = float(np.asarray(getattr(self, n)))
         return out
+
+
+def as_arrays(tree: Any) -> Any:
+    """Python numbers among ``tree``'s leaves as float64 arrays.
+
+    ``eqx.filter_jit`` treats a Python number as static, so a field's parameters
+    given as floats compile one program per value; as arrays, one compiled
+    program serves every value (a report's 28 equilibrium searches compiled 28
+    times before).
+    """
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, float) if isinstance(x, (int, float)) else x, tree)
 
 
 def batch_axes(tree: Any) -> Any:

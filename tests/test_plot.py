@@ -444,3 +444,26 @@ def test_outcomes_against_a_few_uneven_cases_are_points_with_intervals():
     np.testing.assert_allclose(y("at E_b"), [0.5])
     names = [n for n, _ in _jobs(ds.assign_attrs(sweep_name="c"))]
     assert any(n.startswith("outcomes_vs_k") for n in names) and not any("chaotic_fraction_map" in n for n in names)
+
+
+def test_report_figures_drawn_by_a_second_process_are_those_drawn_in_process(tmp_path):
+    from types import SimpleNamespace
+
+    from helijax._report.analyse import _Figures
+
+    runs, basin = str(runs_file(tmp_path / "runs.h5")), str(basin_file(tmp_path / "basin.h5"))
+    broken = tmp_path / "broken.h5"
+    broken.write_text("not an HDF5 file")
+    ctx = SimpleNamespace(out=tmp_path, figs=tmp_path / "figs")
+    ctx.figs.mkdir()
+    figures = _Figures(ctx, {"fig3_modes": runs, "fig4_basin": basin, "fig5_onset": str(broken)})
+    assert figures.proc is not None  # drawn ahead, in a child
+    got = figures.get(runs) + figures.get(basin)
+    with pytest.raises(Exception):  # the child's error line: redrawn here, where the error surfaces
+        figures.get(str(broken))
+    figures.close()
+    assert figures.proc is None
+    here = plot.plot_file(runs, tmp_path / "here") + plot.plot_file(basin, tmp_path / "here")
+    assert [os.path.basename(p) for p in got] == [os.path.basename(p) for p in here] and len(got) == 7
+    for p in got:
+        check_png(tmp_path / p)

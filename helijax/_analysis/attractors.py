@@ -91,8 +91,19 @@ class Kind:
 class Features:
     """Per-member features of a measured segment. Every array has leading shape (*grid, M).
 
-    ``t_measured`` (optional, (*grid, M), time units) is the length of the settled segment the
-    features average over; it sets the exponents' bias ``C_BIAS / T`` in the grouping test.
+    Attributes:
+        regime: each member's :class:`Regime` value (transient and intermittent included), int (*grid, M).
+        settled_regime: the regime of the blocks after the settle time, int (*grid, M).
+        exponents: the Lyapunov exponents (*grid, M, k); NaN where not computed.
+        stderr: their standard errors (*grid, M, k).
+        state_mean: the time average of ``y`` over the settled blocks (*grid, M, n).
+        state_mean_se: its standard error from the block-to-block scatter (*grid, M, n).
+        abs_mean: the time average of ``|y_i|`` over the settled blocks (*grid, M, n).
+        abs_mean_se: its standard error (*grid, M, n).
+        final_state: the polished equilibrium for sinks, else the last state (*grid, M, n).
+        valid: False for members not computed or numerically failed, bool (*grid, M).
+        t_measured: optional (*grid, M), time units: the length of the settled segment the features
+            average over; it sets the exponents' bias ``C_BIAS / T`` in the grouping test.
     """
 
     regime: np.ndarray  # int  (*grid, M): Regime value of the member (TRANSIENT/INTERMITTENT included)

@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 
+import importlib.util
 import json
 import math
 import os
 import platform
+import subprocess
 import sys
 from pathlib import Path
 
@@ -26,19 +28,64 @@ from .equilibria import equilibrium_rows
 from .jobs import Context, check_backend
 from .tables import R, Row, _pm, file_config, run_params, spectrum_settings, sweep_settings, trajectory_settings
 
-def _plots(ctx: Context, path: str) -> list[str]:
-    try:
-        from ..plot import plot_file
-    except ImportError as exc:  # matplotlib missing: the table is still written
-        print(f"helijax: no figures ({exc})", file=sys.stderr)
-        return []
-    return [os.path.relpath(p, ctx.out) for p in plot_file(path, str(ctx.figs))]
+#: The files whose figures the report embeds, in the order it asks for them: drawn ahead by :class:`_Figures`.
+FIGURE_FILES = ("fig3_modes", "fig4_basin", "fig4b_trajectories", "fig5_onset", "fig6a_Iz", "fig6a_fractions",
+                "fig6b_Iy", "fig6b_fractions", "fig6c_inertia_map", "fig6c_fractions", "fig6d_points",
+                "fig7_control", "fig7_switch_on", "fig7_control_probability")
+
+
+class _Figures:
+    """The report's figures, drawn by a second process (``helijax.plot.batch``) while this one computes rows.
+
+    Both are single-threaded; on 2 cores the quick report's 50 figures (about 30 s in-process) then cost
+    little wall time. A file whose figures the child could not draw, or one it was not given, is drawn
+    in-process, so an error surfaces here with its traceback.
+    """
+
+    def __init__(self, ctx: Context, paths: dict[str, str]):
+        self.ctx, self.done, self.proc = ctx, {}, None
+        ahead = [paths[k] for k in FIGURE_FILES if k in paths]
+        if not ahead or importlib.util.find_spec("matplotlib") is None:
+            return
+        self.proc = subprocess.Popen([sys.executable, "-m", "helijax.plot.batch", str(ctx.figs), *ahead],
+                                     stdout=subprocess.PIPE, text=True)
+        self.ahead = set(ahead)
+
+    def get(self, path: str) -> list[str]:
+        while self.proc is not None and path in self.ahead and path not in self.done:
+            line = self.proc.stdout.readline()
+            if not line:  # the child died: draw the rest here
+                self.close()
+                break
+            msg = json.loads(line)
+            self.done[msg["path"]] = msg.get("figures")
+        figs = self.done.get(path)
+        if figs is None:
+            try:
+                from ..plot import plot_file
+            except ImportError as exc:  # matplotlib missing: the table is still written
+                print(f"helijax: no figures ({exc})", file=sys.stderr)
+                return []
+            figs = plot_file(path, str(self.ctx.figs))
+        return [os.path.relpath(p, self.ctx.out) for p in figs]
+
+    def close(self, kill: bool = False) -> None:
+        if self.proc is not None:
+            if kill:
+                self.proc.kill()
+            self.proc.stdout.close()
+            if self.proc.wait(timeout=60) != 0 and not kill:
+                print(f"helijax: the figure process exited with {self.proc.returncode}; drawing in-process",
+                      file=sys.stderr)
+            self.proc = None
+
+
 
 
 def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
     try:
         from ..plot import onset_histogram, plt
-    except ImportError:  # matplotlib missing: said once by _plots
+    except ImportError:  # matplotlib missing: said once by _Figures.get
         return []
     fig = onset_histogram(onsets, paper.ONSET_TIME)
     path = ctx.figs / "fig5_onset_ensemble.png"
@@ -48,7 +95,17 @@ def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
 
 
 def analyse(ctx: Context, paths: dict[str, str]) -> None:
-    """Compute every row and section from the result files."""
+    """Compute every row and section from the result files (the figures drawn alongside)."""
+    figures = _Figures(ctx, paths)
+    try:
+        _analyse(ctx, paths, figures)
+    except BaseException:
+        figures.close(kill=True)
+        raise
+    figures.close()
+
+
+def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures) -> None:
     rows = ctx.rows
     # Equilibria (Sect. 3.2, 5).
     p1 = HeliParams()
@@ -89,7 +146,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                     "agrees" if abs(ssum - div) <= 2e-5 else "differs"))
     ctx.sections.append(("Fig. 3: sink and chaotic modes (Table 1)",
                          "Time series, Euler angles (Eq. 5) and 3-D portraits of the sink mode from the origin and "
-                         "the chaotic mode from [-54, -0.7, 4, 2, 6].", _plots(ctx, paths["fig3_modes"])))
+                         "the chaotic mode from [-54, -0.7, 4, 2, 6].", figures.get(paths["fig3_modes"])))
 
     # Fig. 4.
     bs = load(paths["fig4_basin"])
@@ -122,7 +179,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          "its orbit goes; the three trajectories of Fig. 4b. Basin entropy (Daza et al. 2016, boxes "
                          f"of {eps} x {eps} cells; outcomes: the equilibrium reached, else the regime): S_b = "
                          f"{sb:.3f}, boundary basin entropy S_bb = {sbb:.3f} over {nb} boundary boxes{fractal}.",
-                         _plots(ctx, paths["fig4_basin"]) + _plots(ctx, paths["fig4b_trajectories"])))
+                         figures.get(paths["fig4_basin"]) + figures.get(paths["fig4b_trajectories"])))
 
     # Fig. 5.
     f5 = load(paths["fig5_onset"])
@@ -163,7 +220,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          + (f"{np.nanmedian(onsets):.1f} s (median), from {np.nanmin(onsets):.1f} to "
                             f"{np.nanmax(onsets):.1f} s" if np.isfinite(onsets).any() else "never reached")
                          + f" ({int(np.isfinite(onsets).sum())} rise): the spin-up, not the start, sets it.",
-                         _plots(ctx, paths["fig5_onset"]) + _onset_figure(ctx, onsets)))
+                         figures.get(paths["fig5_onset"]) + _onset_figure(ctx, onsets)))
 
     # Fig. 6a/6b.
     for key, claim_sets, label in (("fig6a_Iz", ((paper.IZ_CHAOS, {"chaotic"}, "chaotic I_z interval (Fig. 6a)"),
@@ -192,7 +249,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                              + ("" if fr is None else f". With ensembles ({FR.ensemble_text(fr)}): the share of "
                                 "each regime per point, with its Wilson 95 % band"
                                 + (f"; {FR.attractor_text(fr)}" if FR.attractor_text(fr) else "") + "."),
-                             _plots(ctx, paths[key]) + ([] if fr is None else _plots(ctx, paths[fkey]))))
+                             figures.get(paths[key]) + ([] if fr is None else figures.get(paths[fkey]))))
 
     # Fig. 6c/6d.
     mp = load(paths["fig6c_inertia_map"])
@@ -227,8 +284,8 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                             "per cell (dots: cells whose 95 % interval contains 1/2) and, where the file has it, "
                             "the number of attractors found"
                             + (f" ({FR.attractor_text(fm)})" if FR.attractor_text(fm) else "") + "."),
-                         _plots(ctx, paths["fig6c_inertia_map"])
-                         + ([] if fm is None else _plots(ctx, paths["fig6c_fractions"]))))
+                         figures.get(paths["fig6c_inertia_map"])
+                         + ([] if fm is None else figures.get(paths["fig6c_fractions"]))))
     from .bifurcation import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
     add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row)
@@ -272,7 +329,7 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          "arithmetic: " + "; ".join(one_orbit) + ".",
                          # The ensemble's file is a 4 x 4 product of irregular coordinates: a map of it would
                          # stretch the marked cells over their neighbours, so its numbers are in the rows only.
-                         _plots(ctx, paths["fig6d_points"])))
+                         figures.get(paths["fig6d_points"])))
 
     # Fig. 7.
     f7 = load(paths["fig7_control"])
@@ -318,9 +375,9 @@ def analyse(ctx: Context, paths: dict[str, str]) -> None:
                          + ("" if not prob_text else " The chance of each outcome (a known stable equilibrium "
                             "reached, else the regime), over switch-on times and members, with 95 % intervals: "
                             + "; ".join(prob_text) + "."),
-                         _plots(ctx, paths["fig7_control"]) + _plots(ctx, paths["fig7_switch_on"])
+                         figures.get(paths["fig7_control"]) + figures.get(paths["fig7_switch_on"])
                          + ([] if "fig7_control_probability" not in paths
-                            else _plots(ctx, paths["fig7_control_probability"]))))
+                            else figures.get(paths["fig7_control_probability"]))))
 
 
 def render(ctx: Context) -> str:
