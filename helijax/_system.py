@@ -4,7 +4,7 @@ A :class:`Model` names the field's state components and its parameters, says
 which components the run-away test watches and which one the evidence window
 records, and carries the import path by which a Dask worker, a resumed run or
 the explorer rebuild it from a file's config (text, never a pickle). The
-helicopter of Eq. 12 is one model (:data:`helijax._model.HELICOPTER`); a
+helicopter of Eq. 12 is one model (:data:`helijax.models.helicopter`); a
 user's is another::
 
     @dataclasses.dataclass(frozen=True)

@@ -109,6 +109,7 @@ def test_brusselator_hopf(a):
     check_branch(brusselator, b, args)
 
 
+@pytest.mark.slow  # a long helicopter branch, 26 s; tier 1 continues the textbook folds and Hopf points
 def test_helicopter_stable_equilibrium_ends_at_folds():
     """I_x = 0.29, two I_y: E1 continued in I_z stays stable up to a fold in each direction, where it meets E2."""
     for iy, iz0 in ((0.55, 0.5), (0.8, 0.5)):

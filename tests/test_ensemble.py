@@ -86,7 +86,8 @@ def _bitwise(a, b, skip=()):
         assert x.tobytes() == y.tobytes(), f"{v} differs in its bits"
 
 
-@pytest.mark.parametrize("backend, sizes", [("native", (5, 16)), ("xla", (4, 8))])
+# The XLA twin compiles its own programs (40 s): tier 2.
+@pytest.mark.parametrize("backend, sizes", [("native", (5, 16)), pytest.param("xla", (4, 8), marks=pytest.mark.slow)])
 def test_member_results_do_not_depend_on_the_tile_size(tmp_path, backend, sizes):
     ens = hj.Ensemble.box(**BOX, n=8, seed=0)
     kw = dict(backend=backend, t_transient=2.0, t_measure=4.0) if backend == "xla" else {}

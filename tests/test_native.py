@@ -239,6 +239,7 @@ def test_diverged_lane_stops_and_reports_status():
     assert np.isfinite(r.final_state[0]).all()  # the last good state
 
 
+@pytest.mark.slow  # a float32 kernel of its own, 15-17 s
 def test_float32_agrees_with_float64_on_a_sink():
     p = hj.HeliParams()
     spec = hj.Benettin(dt=2e-3, t_transient=100.0, t_measure=100.0, t_renorm=0.1, n_blocks=10, norm_dims=3)

@@ -31,6 +31,7 @@ def test_chaotic_near_E2():
     assert R(int(out["regime"])) == R.CHAOTIC
 
 
+@pytest.mark.slow  # XLA runs of 600 s, 28 s; tier 1 checks the controlled attractors in test_lyapunov
 def test_k7_control_tames_the_chaos_from_the_chaotic_state(tmp_path):
     """Fig. 7a-c: Sect. 3.4 inertias, chaos from ~166 s, Eq. 19 with k = 7 switched on.
 

@@ -107,6 +107,7 @@ def test_cell_and_control_rows():
     assert FR.control_row(rep.Row, "c", "p", spread, np.ones_like(spread), "s").verdict == "differs"
 
 
+@pytest.mark.slow  # two backends' ensembles, 45-65 s
 def test_native_and_xla_give_the_same_ensemble_verdicts_at_small_scale(tmp_path):
     # The quick reproduction's comparison is benchmarks/backend_verdicts.py; this is its smoke-scale twin.
     specs = {s: rep.shorten(load_sweep_script(str(SWEEPS / s))(rep.SMOKE_RESOLUTION[s])) for s in ENSEMBLE_SCRIPTS}

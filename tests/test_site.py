@@ -170,6 +170,42 @@ def test_every_relative_link_in_the_readme_and_the_docs_resolves():
     assert not bad
 
 
+def stale_references(text: str) -> list[str]:
+    """Dotted ``helijax.x.y`` names and ``helijax/x.py`` paths in ``text`` that name nothing in this tree."""
+    import importlib
+
+    bad = []
+    for ref in sorted(set(re.findall(r"helijax/[A-Za-z_/]+\.py", text))):
+        if not (ROOT / ref).exists():
+            bad.append(ref)
+    for ref in sorted(set(re.findall(r"\bhelijax(?:\.[A-Za-z_]\w*)+", text))):
+        parts = ref.split(".")
+        for i in range(len(parts), 0, -1):  # the longest importable prefix, then attributes
+            try:
+                spec = importlib.util.find_spec(".".join(parts[:i]))
+            except ModuleNotFoundError:  # a prefix that is a module, not a package
+                spec = None
+            if spec is not None:
+                obj = importlib.import_module(".".join(parts[:i]))
+                try:
+                    for a in parts[i:]:
+                        obj = getattr(obj, a)
+                except AttributeError:
+                    bad.append(ref)
+                break
+    return bad
+
+
+def test_every_module_path_and_dotted_name_in_the_docs_and_the_code_exists():
+    # The layout moved 38 flat modules into packages; prose that names a module must follow it.
+    files = list(_sources()) + sorted((ROOT / "helijax").rglob("*.py"))
+    bad = {f.relative_to(ROOT).as_posix(): found for f in files
+           if (found := stale_references(f.read_text(encoding="utf-8")))}
+    assert not bad
+    assert stale_references("see helijax/_verdicts.py and helijax._evidence.amplitude_trend, helijax.plot.maps") \
+        == ["helijax/_verdicts.py", "helijax._evidence.amplitude_trend"]
+
+
 def test_the_report_page_links_only_figures_that_are_stored():
     results = _script("gen_results_pages")
     page = results.report_page((DOCS / "report_quick.md").read_text(encoding="utf-8"))
@@ -209,3 +245,18 @@ def test_the_site_builds_strictly_with_every_tutorial_executed(tmp_path):
         assert "Traceback" not in html, tutorial
         assert "<svg" in html or tutorial == "continuation", tutorial  # the figures drawn by the executed code
     shutil.rmtree(site)
+
+
+def pytest_commands(text: str) -> list[str]:
+    """The ``python -m pytest ...`` commands of a text, split at ``&&`` and stripped."""
+    return [seg.strip() for line in text.splitlines() for seg in line.split("&&")
+            if seg.strip().startswith("python -m pytest")]
+
+
+def test_ci_runs_the_readmes_test_commands():
+    readme = pytest_commands((ROOT / "README.md").read_text(encoding="utf-8"))
+    ci = pytest_commands((ROOT / ".ci" / "run").read_text(encoding="utf-8"))
+    assert len(readme) == 3 and readme[0].startswith("python -m pytest -q -n 2")  # the fast tier on both cores
+    assert readme == ci
+    assert pytest_commands("a && python -m pytest -q -x\n  python -m pytest -q -m slow") == \
+        ["python -m pytest -q -x", "python -m pytest -q -m slow"]

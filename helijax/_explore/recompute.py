@@ -232,7 +232,7 @@ class Recomputer:
                                   budget=spec.evidence_budget)
 
     def evidence(self, y_end: np.ndarray, params, dt: float) -> dict[str, Any]:
-        """The evidence of the orbit (helijax._evidence) from the Lyapunov run's end, with the window's series."""
+        """The evidence of the orbit (helijax._analysis.evidence) from the Lyapunov run's end, with the window's series."""
         spec = self.spec
         ev_spec = self.evidence_spec()
         axes = _deps.batch_axes(params)
@@ -274,7 +274,7 @@ class Recomputer:
 
 
 def _thirds(x: np.ndarray, f1: float, dt_s: float) -> list[float]:
-    """The amplitude of the strongest line in each third of the window (helijax._evidence.amplitude_trend's)."""
+    """The amplitude of the strongest line in each third of the window (helijax._analysis.evidence.amplitude_trend's)."""
     m = x.size
     h = m // 3
     if not np.all(np.isfinite(x)) or h < 2:

@@ -400,11 +400,10 @@ def render(ctx: Context) -> str:
         f"{n_ok} of {len(ctx.rows)} checked claims agree, {len(ctx.rows) - n_ok - n_un - n_mx} differ"
         + (f", {n_mx} are mixed (an ensemble's 95 % interval straddles the claim's threshold, or a printed "
            "run lies between an attractor's tolerance bounds)" if n_mx else "")
-        + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run, except where its settings say it is "
-        "read from a stored re-measure; "
-        "uncertainties are one standard error (block means, see README); p [low, high] is a probability over an "
+        + (f", {n_un} could not be resolved" if n_un else "") + ". Every value below is computed by this run; "
+        "uncertainties are one standard error (block means, see docs/explanations/verdicts.md); p [low, high] is a probability over an "
         "ensemble of M initial states with its Wilson 95 % interval. A verdict is a rule applied to these "
-        "numbers (see helijax/_report.py and helijax/_verdicts.py; README, \"Verdict rules\"), never a judgement "
+        "numbers (helijax/_report/verdicts.py; docs/explanations/verdicts.md), never a judgement "
         "made to match the paper.",
         "",
         "| claim | paper | helijax | settings | verdict | reason |",
