@@ -46,11 +46,81 @@ def near_computed_chaos(brute: np.ndarray, reg: np.ndarray, computed: np.ndarray
     return np.argwhere((brute == ch) & ~near)
 
 
+def round_table(ds) -> list[dict]:
+    """Per refinement round: the points it computed (of them guard samples) and the guard's mismatches."""
+    level, comp = ds.level.values.ravel(), ds.computed.values.ravel()
+    guard = {int(r): (int(p), int(m)) for r, p, m in np.asarray(ds.refinement_guard.values)} \
+        if "refinement_guard" in ds else {}
+    rows = []
+    for r in range(int(ds.attrs["adaptive_rounds"])):
+        at = (comp > 0) & (level == r)
+        rows.append({"round": r, "computed": int(at.sum()), "guard": guard.get(r, (0, 0))[0],
+                     "mismatches": guard.get(r, (0, 0))[1]})
+    return rows
+
+
+def print_round_table(rows: list[dict], n_points: int) -> None:
+    print(f"  {'round':>5} {'computed':>9} {'of them guard':>14} {'guard mismatches':>17}")
+    for r in rows:
+        print(f"  {r['round']:>5} {r['computed']:>9} {r['guard']:>14} {r['mismatches']:>17}")
+    tot = sum(r["computed"] for r in rows)
+    print(f"  {'all':>5} {tot:>9} {sum(r['guard'] for r in rows):>14} {sum(r['mismatches'] for r in rows):>17}"
+          f"   ({100 * tot / n_points:.2f} % of {n_points} points)")
+
+
+def check_map(build, a) -> dict:
+    """``--check FILE``: recompute ``--check-sample`` random cells of a finished adaptive map on their own (the
+    sweep's settings, no adaptivity), timed apart from the map, and compare their regime labels."""
+    ds = hj.load(a.check)
+    if "computed" not in ds:
+        raise SystemExit(f"{a.check} is not an adaptive map (no 'computed' dataset)")
+    n = len(ds[ds.regime.dims[0]])
+    spec = build(n)
+    mine_cfg = {k: v for k, v in spec.config().items() if k != "adaptive"}
+    import json
+
+    theirs = {k: v for k, v in json.loads(ds.attrs["config_json"]).items() if k != "adaptive"}
+    if json.dumps(mine_cfg, sort_keys=True, default=str) != json.dumps(theirs, sort_keys=True, default=str):
+        raise SystemExit(f"{a.check} was not written by this script's {n} x {n} spec (its config differs)")
+    out = {"file": a.check, "resolution": n, "points": spec.n_points}
+    out["check"] = _check_sample(spec, ds.regime.values, ds.computed.values > 0, a.check_sample or 2000, a.seed)
+    return finish(out, a.json)
+
+
+def _check_sample(spec, reg, computed, sample: int, seed: int) -> dict:
+    names = [r.name.lower() for r in Regime]
+    rng = np.random.default_rng(seed)
+    flat = np.sort(rng.choice(spec.n_points, size=sample, replace=False))
+    runner = TileRunner(spec)
+    runner(flat[:1])  # the kernel loaded (compilation) before the clock starts
+    t = time.perf_counter()
+    got = np.concatenate([runner(flat[i:i + runner.tile_size])["regime"]
+                          for i in range(0, len(flat), runner.tile_size)])
+    wall_c = time.perf_counter() - t
+    mine = reg.ravel()[flat]
+    comp = computed.ravel()[flat]
+    agree = mine == got
+    print(f"  check: {sample} random cells on their own ({wall_c:.0f} s): agreement "
+          f"{100 * agree.mean():.2f} % (computed cells {100 * agree[comp].mean() if comp.any() else float('nan'):.2f} "
+          f"% of {int(comp.sum())}, inherited {100 * agree[~comp].mean() if (~comp).any() else float('nan'):.2f} % "
+          f"of {int((~comp).sum())})")
+    return {"sample": sample, "wall_s": wall_c, "agreement": float(agree.mean()),
+            "agreement_computed": float(agree[comp].mean()) if comp.any() else None,
+            "agreement_inherited": float(agree[~comp].mean()) if (~comp).any() else None,
+            "differ": [{"flat": int(f), "adaptive": names[m], "alone": names[g], "computed": bool(c)}
+                       for f, m, g, c in zip(flat, mine, got, comp) if m != g]}
+
+
 def adaptive_compare(build, a) -> dict:
+    if a.check:
+        return check_map(build, a)
     spec = build(a.resolution)
     ref = hj.Refinement(coarse=a.coarse, compare="regime", guard=a.guard, seed=a.seed)
     ad = dataclasses.replace(spec, adaptive=ref)
     tmp = tempfile.mkdtemp(prefix="map_fig6c_adaptive_")
+    target = a.map_out or os.path.join(tmp, "adaptive.h5")
+    if os.path.exists(target):
+        raise SystemExit(f"{target} exists: remove it (the map is timed from scratch)")
     # Warm-up of both (numba / XLA compilation at the batch shapes both use), timed apart.
     small = build(2 * a.coarse + 1)
     t = time.perf_counter()
@@ -58,8 +128,8 @@ def adaptive_compare(build, a) -> dict:
     _timed(dataclasses.replace(small, adaptive=ref), os.path.join(tmp, "warm_adaptive.h5"), {})
     warm = time.perf_counter() - t
     lanes_a: dict = {}
-    wall_a, cpu_a = _timed(ad, os.path.join(tmp, "adaptive.h5"), lanes_a)
-    da = hj.load(os.path.join(tmp, "adaptive.h5"))
+    wall_a, cpu_a = _timed(ad, target, lanes_a)
+    da = hj.load(target)
     reg = da.regime.values
     computed = da.computed.values > 0
     names = [r.name.lower() for r in Regime]
@@ -70,13 +140,17 @@ def adaptive_compare(build, a) -> dict:
     n_comp = int(computed.sum())
     print(f"  adaptive: {wall_a:.1f} s wall, {cpu_a:.1f} CPU s; {n_comp} points computed "
           f"({100 * n_comp / spec.n_points:.1f} %), lanes integrated {lanes_a}; guard mismatches "
-          f"{da.attrs.get('adaptive_guard_mismatches')} of {da.attrs.get('adaptive_guard_points')}")
+          f"{da.attrs.get('adaptive_guard_mismatches')} of {da.attrs.get('adaptive_guard_points')}; "
+          f"file {target}")
+    rounds = round_table(da)
+    print_round_table(rounds, spec.n_points)
     out = {"resolution": a.resolution, "points": spec.n_points, "coarse": a.coarse, "guard": a.guard,
            "warmup_s": warm, "adaptive": {"wall_s": wall_a, "cpu_s": cpu_a, "computed": n_comp,
                                           "lanes_by_dt_level": {str(k): v for k, v in lanes_a.items()},
                                           "guard_points": int(da.attrs.get("adaptive_guard_points", 0)),
                                           "guard_mismatches": int(da.attrs.get("adaptive_guard_mismatches", 0)),
-                                          "rounds": int(da.attrs["adaptive_rounds"]),
+                                          "rounds": int(da.attrs["adaptive_rounds"]), "by_round": rounds,
+                                          "file": target,
                                           "regimes": {n: int(np.sum(reg == r)) for n, r in zip(names, Regime)}},
            "shared_machine": True}
     if not a.no_brute:
@@ -107,22 +181,5 @@ def adaptive_compare(build, a) -> dict:
                     "points_ratio": ratio_pts, "wall_ratio": wall_b / wall_a, "cpu_ratio": cpu_b / cpu_a,
                     "computed_bitwise_equal": bitwise})
     if a.check_sample:
-        rng = np.random.default_rng(a.seed)
-        flat = np.sort(rng.choice(spec.n_points, size=a.check_sample, replace=False))
-        runner = TileRunner(spec)
-        t = time.perf_counter()
-        got = np.concatenate([runner(flat[i:i + runner.tile_size])["regime"]
-                              for i in range(0, len(flat), runner.tile_size)])
-        wall_c = time.perf_counter() - t
-        mine = reg.ravel()[flat]
-        comp = computed.ravel()[flat]
-        agree = mine == got
-        print(f"  check: {a.check_sample} random cells on their own ({wall_c:.0f} s): agreement "
-              f"{100 * agree.mean():.2f} % (computed cells {100 * agree[comp].mean():.2f} % of {int(comp.sum())}, "
-              f"inherited {100 * agree[~comp].mean():.2f} % of {int((~comp).sum())})")
-        out["check"] = {"sample": a.check_sample, "wall_s": wall_c, "agreement": float(agree.mean()),
-                        "agreement_computed": float(agree[comp].mean()) if comp.any() else None,
-                        "agreement_inherited": float(agree[~comp].mean()) if (~comp).any() else None,
-                        "differ": [{"flat": int(f), "adaptive": names[m], "alone": names[g], "computed": bool(c)}
-                                   for f, m, g, c in zip(flat, mine, got, comp) if m != g]}
+        out["check"] = _check_sample(spec, reg, computed, a.check_sample, a.seed)
     return finish(out, a.json)

@@ -11,14 +11,24 @@ exit) and compares the regime labels point by point.
                                    [--json out.json]
 
     python benchmarks/map_fig6c.py --adaptive [--resolution 200] [--coarse 8] [--guard 0.02]
-                                   [--check-sample 0] [--no-brute] [--json out.json]
+                                   [--check-sample 0] [--no-brute] [--map-out FILE] [--json out.json]
+    python benchmarks/map_fig6c.py --adaptive --check FILE [--check-sample 2000] [--json out.json]
+
+The 1000 x 1000 map (issue 27: <= 20 min on 2 cores), then its check, timed apart:
+
+    python benchmarks/map_fig6c.py --adaptive --resolution 1000 --guard 0.01 --no-brute \
+        --map-out fig6c_1000.h5 --json benchmarks/results_adaptive_fig6c_1000.json
+    python benchmarks/map_fig6c.py --adaptive --check fig6c_1000.h5 --check-sample 2000 \
+        --json benchmarks/results_adaptive_fig6c_1000_check.json
 
 ``--adaptive`` (issue 27) runs the same map adaptively (``hj.Refinement``, compare="regime")
 and by brute force (every point), in one process, one after the other after a warm-up of
 both, and compares them cell by cell: label agreement, every brute-force chaotic cell within
 one cell of a computed chaotic cell (else listed as missed), points integrated and wall time.
 With ``--no-brute`` (the 1000 x 1000 map) only the adaptive map runs, and ``--check-sample N``
-recomputes N random cells on their own (the sweep's settings, no adaptivity) against it.
+recomputes N random cells on their own (the sweep's settings, no adaptivity) against it;
+``--check FILE`` does only that, on a finished adaptive map, so that the check is timed apart.
+Both print a table of the refinement's rounds (points computed, guard samples, mismatches).
 
 ``--evidence-cost`` (issue 15) instead runs the same map without and with the
 regime evidence (the outputs of ``EVIDENCE_OUTPUTS``) in one process, in
@@ -76,6 +86,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--guard", type=float, default=0.02, help="with --adaptive: the guard share")
     ap.add_argument("--no-brute", action="store_true", help="with --adaptive: skip the brute-force map")
     ap.add_argument("--check-sample", type=int, default=0, help="with --adaptive: cells recomputed on their own")
+    ap.add_argument("--map-out", default=None, help="with --adaptive: keep the adaptive map in this file")
+    ap.add_argument("--check", default=None, help="with --adaptive: only check this finished adaptive map")
     a = ap.parse_args(argv)
     build = load_sweep_script(os.path.join(HERE, "..", "sweeps", "fig6c_inertia_map.py"))
     if a.adaptive:

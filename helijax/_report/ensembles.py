@@ -39,12 +39,22 @@ def map_fraction_rows(fm) -> list[Row]:
     """Rows of the ensemble map: the paper's regimes over the whole map, and its four marked points."""
     codes, valid = FR.outcomes(fm)
     fsets = sweep_settings(fm)
+    # A sequential ensemble (issue 27): its own claim by the stopping rule, the others on the first round.
+    seq = FR.sequential_of(fm)
+    fixed, note = FR.first_round(valid, seq), FR.first_round_note(seq)
     rows = [FR.region_row(Row, "Fig. 6c map (ensembles): orbits end in the paper's regimes",
-                          "chaotic, periodic/quasi-periodic or stable everywhere", codes, valid, FR.PAPER_REGIMES,
+                          "chaotic, periodic/quasi-periodic or stable everywhere", codes, fixed, FR.PAPER_REGIMES,
                           fsets)]
+    rows[0].reason += note
+    coords = (fm.I_y.values, fm.I_z.values)
     for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
-        rows.append(FR.cell_row(Row, f"Fig. 6c map at ({iy}, {iz}) (ensembles)", claim,
-                                (fm.I_y.values, fm.I_z.values), (iy, iz), codes, valid, [R[claim.upper()]], fsets))
+        label, claimed = f"Fig. 6c map at ({iy}, {iz}) (ensembles)", [R[claim.upper()]]
+        if FR.is_sequential_claim(seq, claimed):
+            rows.append(FR.sequential_cell_row(Row, label, claim, fm, coords, (iy, iz), codes, valid, claimed,
+                                               fsets, seq))
+        else:
+            rows.append(FR.cell_row(Row, label, claim, coords, (iy, iz), codes, fixed, claimed, fsets))
+            rows[-1].reason += note
     return rows
 
 

@@ -45,6 +45,8 @@ def summarise_map(ds) -> dict[str, int]:
     band = np.asarray(zero_band(se, float(cfg["t_measure"])))
     examined = (flags & int(EvidenceFlag.EXAMINED)) > 0
     qp = examined & np.all(np.abs(lam) <= band, axis=-1)
+    if "computed" in ds:  # an adaptive map (issue 27): an inherited point is a copy of its block's corner, not a run
+        qp &= ds.computed.values > 0
     category = {int(Regime.QUASI_PERIODIC): "torus", int(Regime.PERIODIC): "periodic", int(Regime.SINK): "sink",
                 int(Regime.CHAOTIC): "chaotic"}
     out = dict.fromkeys(("points", *CATEGORIES, "aliased"), 0)

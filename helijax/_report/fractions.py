@@ -8,6 +8,15 @@ settle time: where the orbit ends up, not its transient), else its
 ``regime``. Members that diverged numerically, or were not computed, are
 left out of M; undetermined ones count in M as not doing the claimed thing.
 Every setting printed is read from the file's stored config.
+
+An ensemble sampled sequentially (``SweepSpec(adaptive=hj.Sequential(...))``, issue 27) ran a
+data-dependent number of members per cell, so the fixed-size Wilson interval on all of them is
+no longer a 95 % statement. Its rows therefore use, per claim, a rule that is exact for the
+design (:func:`sequential_of`): the claim the stopping rule was calibrated for (its outcome and
+threshold, at one cell) takes the stored ``sequential_verdict`` (its false-verdict rate is at
+most the rule's alpha at every p, :mod:`helijax._analysis.sequential`); every other claim, and
+every pooled one, uses only the first round's members, which every cell ran whatever its
+outcomes (a fixed sample: the ordinary Wilson rule holds for it). The rows say which.
 """
 
 from __future__ import annotations
@@ -41,11 +50,70 @@ def ensemble_text(ds) -> str:
     e = c.get("ensemble")
     if not e:
         return "one orbit per point"
+    seq = sequential_of(ds)
+    more = "" if seq is None else (f", sampled sequentially ({seq.first} members, then {seq.step} more per round "
+                                   f"while P({'/'.join(seq.outcomes)}) > {seq.threshold:g} is undecided; "
+                                   f"{int(np.sum(ds['members_used'].values)) if 'members_used' in ds else '?'} "
+                                   f"members run)")
     if e.get("lo") is not None:
-        return f"{e['n']} members in the box {e['lo']}..{e['hi']} ({e['sampler']}), seed {e['seed']}"
+        return f"{e['n']} members in the box {e['lo']}..{e['hi']} ({e['sampler']}), seed {e['seed']}{more}"
     centre = e.get("around") or c.get("y0")
     at = "the origin" if centre is not None and not any(centre) else f"{list(centre)}"
-    return f"{e['n']} members within {e['scale']:g} of {at}, seed {e['seed']}"
+    return f"{e['n']} members within {e['scale']:g} of {at}, seed {e['seed']}{more}"
+
+
+def sequential_of(ds):
+    """The :class:`~helijax.Sequential` a file's ensemble was sampled with, or None (a fixed ensemble)."""
+    from .._sweep.refinement import refinement_from
+
+    a = json.loads(ds.attrs.get("config_json", "{}")).get("adaptive")
+    return refinement_from(a) if isinstance(a, dict) and a.get("kind") == "sequential" else None
+
+
+def first_round(valid: np.ndarray, seq) -> np.ndarray:
+    """``valid`` (..., member) restricted to the first round's members of a sequential ensemble
+    (every cell ran them, whatever its outcomes: a fixed sample); unchanged for a fixed ensemble."""
+    if seq is None:
+        return valid
+    return valid & (np.arange(valid.shape[-1]) < seq.first)
+
+
+def first_round_note(seq) -> str:
+    """The reason's note for a row computed from the first round of a sequential ensemble ('' otherwise)."""
+    if seq is None:
+        return ""
+    return (f"; the ensemble was sampled sequentially (stopping rule on P({'/'.join(seq.outcomes)}) > "
+            f"{seq.threshold:g}): this claim uses the first round's {seq.first} members per cell, a fixed sample")
+
+
+def is_sequential_claim(seq, claimed: Sequence[int], threshold: float = V.TYPICAL, side: str = "above") -> bool:
+    """Whether a cell claim ``P(claimed) > threshold`` is the one the stopping rule was calibrated for."""
+    return (seq is not None and side == "above" and abs(seq.threshold - threshold) < 1e-12
+            and {int(R[o.upper()]) for o in seq.outcomes} == {int(c) for c in claimed})
+
+
+def sequential_cell_row(Row: Callable[..., Any], claim: str, paper: str, ds, coords, point, codes, valid,
+                        claimed: Sequence[int], settings: str, seq):
+    """A cell claim that is the sequential rule's own: its stored verdict, with the interval at the z of the
+    look where the cell stopped (the rule's, wider than 1.96: the price of looking more than once)."""
+    from .._analysis.sequential import AGREES as S_AGREES, DIFFERS as S_DIFFERS
+    from .._analysis.stats import wilson
+
+    i = int(np.argmin(np.abs(np.asarray(coords[0]) - point[0])))
+    j = int(np.argmin(np.abs(np.asarray(coords[1]) - point[1])))
+    hit, ok = np.isin(codes[i, j], list(claimed)), valid[i, j]
+    count, n = int(np.sum(hit & ok)), int(ok.sum())
+    rule = seq.rule(int(codes.shape[-1]))
+    used = int(np.asarray(ds["members_used"].values)[i, j])
+    look = int(np.searchsorted(rule.ns, used))
+    code = int(np.asarray(ds["sequential_verdict"].values)[i, j])
+    verdict = V.AGREES if code == S_AGREES else V.DIFFERS if code == S_DIFFERS else V.MIXED if n else V.UNRESOLVED
+    lo, hi = (float(x) for x in wilson(count, max(n, 1), rule.zs[min(look, len(rule.zs) - 1)]))
+    text = (f"p {count / max(n, 1):.2f} [{lo:.2f}, {hi:.2f}], M = {n} of a budget of {rule.ns[-1]} (sequential) at the "
+            f"nearest cell ({coords[0][i]:.3f}, {coords[1][j]:.3f}); {_shares(codes[i, j], ok)}")
+    reason = (f"claim p > {seq.threshold:g}; the sequential rule's verdict, stopped at look {look + 1} of "
+              f"{len(rule.ns)} ({rule.describe()}); interval at z = {rule.zs[min(look, len(rule.zs) - 1)]:.2f}")
+    return Row(claim, paper, text, settings, verdict, reason)
 
 
 def _names(codes: Iterable[int]) -> str:

@@ -8,8 +8,6 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-import jax
-
 from .._errors import SweepError
 from .._sweep.scripts import load_sweep_script
 from .tables import Row
@@ -33,10 +31,18 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig7_control_probability.py", 2),
     ("fig6d_fractions.py", 32),
 )
-#: Measured cost of a point-step of the native backend on this machine class
-#: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
-#: make sweeps cheaper): used only to announce the expected time of --full.
-NS_PER_POINT_STEP_2CORES = 100.0
+#: Adaptive sampling per job (issue 27), by mode. A map of one orbit per point is refined where its
+#: labels change (the 200 x 200 maps of --full; the quick 20 x 20 / 24 x 24 grids are too coarse to gain);
+#: the Fig. 6c ensemble map runs its members in rounds until each cell's claim P(chaotic) > 1/2 is decided
+#: (in every mode: the report's rows read a sequential file by the rules of _report.fractions).
+#: Smoke mode's 4 members get a first round of 2, so that the sequential path runs in the tests too.
+ADAPTIVE: dict[str, dict[str, dict[str, Any]]] = {
+    "fig6c_inertia_map.py": {"full": {"kind": "refinement", "coarse": 8, "compare": "regime", "guard": 0.02}},
+    "fig4_basin.py": {"full": {"kind": "refinement", "coarse": 8, "compare": "attractor", "guard": 0.02}},
+    "fig6c_fractions.py": {m: {"kind": "sequential", "outcome": "chaotic", "threshold": 0.5, **rounds}
+                           for m, rounds in (("quick", {"first": 6, "step": 6}), ("full", {"first": 6, "step": 6}),
+                                             ("smoke", {"first": 2, "step": 1}))},
+}
 
 
 def sweeps_dir() -> Path:
@@ -63,6 +69,7 @@ class Context:
     rows: list[Row] = dataclasses.field(default_factory=list)
     sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
+    cpu: dict[str, float] = dataclasses.field(default_factory=dict)  # CPU seconds of this process, per job
     reused: list[str] = dataclasses.field(default_factory=list)  # files kept from an earlier run (--reuse)
 
 
@@ -81,7 +88,7 @@ def build_specs(mode: str, backend: str = "auto") -> dict[str, Any]:
             spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
         else:
             spec = build(quick if mode == "quick" else None)
-        specs[script] = with_backend(spec, backend)
+        specs[script] = with_adaptive(with_backend(spec, backend), script, mode)
     return specs
 
 
@@ -102,11 +109,110 @@ def with_backend(spec, backend: str):
     return spec if backend == "auto" else dataclasses.replace(spec, backend=backend)
 
 
-def expected_seconds(specs: dict[str, Any]) -> float:
-    """Rough wall time on this machine class, from the point-steps of every job."""
-    total = sum(point_steps(spec) for spec in specs.values())
-    n = max(jax.local_device_count(), 1)
-    return total * NS_PER_POINT_STEP_2CORES * 1e-9 * 2 / min(n, 2) + 60.0 * len(JOBS) * 0.2
+def with_adaptive(spec, script: str, mode: str):
+    """``spec`` with this job's adaptive sampling in ``mode`` (:data:`ADAPTIVE`), if it has one."""
+    from .._sweep.refinement import refinement_from
+
+    opt = ADAPTIVE.get(script, {}).get(mode)
+    return spec if opt is None else dataclasses.replace(spec, adaptive=refinement_from(opt))
+
+
+# --- the announced time: a cost model calibrated by a measured rate on this machine ------------------
+#
+# expected = SPEC_SECONDS + sum over jobs of (point-steps x work share) / rate + analysis / rate, where
+# ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate` just
+# before the announcement (a chaotic batch, every lane every step: the machine's speed), and the work
+# share of a job is the share of its point-steps a run really integrates, relative to that batch:
+# early exits (sinks, escapes) make it smaller, dt-refinement reruns and short tiles larger, and an
+# adaptive job integrates only its computed points or members (:func:`adaptive_share`). The shares
+# and the analysis's cost are measured on the reference machine (2 AMD EPYC cores) as a job's wall
+# time x the rate measured in the same run / its point-steps; they are properties of the figures'
+# dynamics, not of the machine, so another machine's speed enters only through ``rate``.
+
+#: Work share per job of a run without adaptivity (see above), by mode: measured, see the module notes.
+WORK_SHARE: dict[str, dict[str, float]] = {
+    "quick": {},
+    "full": {},
+}
+#: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves, measured
+#: side by side (benchmarks/map_fig6c.py --adaptive, benchmarks/ensemble_sequential.py, the full run).
+ADAPTIVE_WORK: dict[str, dict[str, float]] = {
+    "quick": {"fig6c_fractions.py": 0.6},
+    "full": {"fig6c_inertia_map.py": 0.15, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55},
+}
+#: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures), in
+#: point-step equivalents at the measured rate, and the seconds before the first job (building the specs:
+#: imports, equilibrium searches), by mode.
+ANALYSIS_STEPS = {"smoke": 2e8, "quick": 5e9, "full": 7e9}
+SPEC_SECONDS = {"smoke": 10.0, "quick": 20.0, "full": 20.0}
+#: Per job: fixed seconds outside its sweep (opening the file, writing its figures), at the reference rate.
+JOB_STEPS = 5e7
+
+
+def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 40.0, repeats: int = 3,
+                 cpu: bool = False):
+    """Point-steps per second this machine integrates: a batch of chaotic orbits (Sect. 3.2's start,
+    every lane runs every step, k = 3, dt = 2 ms, the maps' settings), best of ``repeats`` after a first call
+    that loads the kernel. About a second on 2 cores. With ``cpu``: also point-steps per CPU second
+    of this process (the best repeat's)."""
+    import time
+
+    import numpy as np
+
+    from .._paper import CHAOS_Y0
+    from .._sweep import Axis, SweepSpec
+    from .._sweep.tiles import TileRunner
+
+    spec = SweepSpec("rate", axes=(Axis.linspace("I_z", 0.2799, 0.2801, points),), y0=CHAOS_Y0, k=3, dt=2e-3,
+                     t_transient=0.0, t_measure=seconds, early_exit=False, refine=0, outputs=("regime", "lyapunov"),
+                     backend=check_backend(backend))
+    runner = TileRunner(spec)
+    flat = np.arange(points)
+    runner(flat[:runner.tile_size])
+    best, best_cpu = float("inf"), float("inf")
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        for i in range(0, points, runner.tile_size):
+            runner(flat[i:i + runner.tile_size])
+        best, best_cpu = min(best, time.perf_counter() - t), min(best_cpu, time.process_time() - c)
+    steps = points * round(seconds / spec.dt)
+    return (steps / best, steps / max(best_cpu, 1e-9)) if cpu else steps / best
+
+
+def adaptive_share(spec, script: str | None, mode: str) -> float:
+    """The share of a job's non-adaptive work its adaptive sampling integrates: measured for the report's
+    jobs (:data:`ADAPTIVE_WORK`); for another spec, its planned minimum (a Refinement's coarse grid and
+    guard; a Sequential's first round), which a map with few borders or cells decided early approaches."""
+    from .._sweep.refinement import Refinement
+
+    a = getattr(spec, "adaptive", None)
+    if a is None:
+        return 1.0
+    if script in ADAPTIVE_WORK.get(mode, {}):
+        return ADAPTIVE_WORK[mode][script]
+    if isinstance(a, Refinement):
+        steps = a.strides(len(spec.axes))
+        coarse = 1.0
+        for s, ax in zip(steps, spec.axes):
+            coarse *= min(1.0, (len(ax.values) // s + 1) / len(ax.values))
+        return min(1.0, coarse + a.guard)
+    return min(1.0, a.first / spec.ensemble.n)
+
+
+def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full") -> float:
+    """The announced wall time (the model above) of ``specs`` (script -> spec); ``rate`` from
+    :func:`measure_rate`, point-steps/s."""
+    return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode))
+                               for script, spec in specs.items()], rate, mode)
+
+
+def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
+    """The model on its inputs: per job (script, point-steps, adaptive share), the rate and the mode."""
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
+        raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
+    shares = WORK_SHARE.get(mode, {})
+    work = sum(steps * shares.get(script, 1.0) * share + JOB_STEPS for script, steps, share in jobs)
+    return SPEC_SECONDS.get(mode, 20.0) + (work + ANALYSIS_STEPS.get(mode, 0.0)) / rate
 
 
 def point_steps(spec) -> float:

@@ -15,7 +15,7 @@ import jax
 from .._errors import SweepError
 from .._sweep.scripts import run_spec
 from .analyse import analyse, render
-from .jobs import Context, build_specs, check_backend, expected_seconds, point_steps, sweeps_dir
+from .jobs import Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir
 
 def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[str, str]:
     paths = {}
@@ -24,7 +24,7 @@ def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[
         path = ctx.data / f"{stem}.h5"
         if ctx.mode != "full" and path.exists() and not reuse:
             path.unlink()  # quick results are cheap: never reuse a stale file unless asked to
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         if ctx.progress:
             print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
         # Resuming a file refuses one of another config (one line naming it) and completes a partial one;
@@ -34,6 +34,7 @@ def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[
         if not summary["complete"]:
             raise KeyboardInterrupt
         ctx.timings[stem] = time.perf_counter() - t
+        ctx.cpu[stem] = time.process_time() - c
         if reuse and summary["points"] == 0:
             ctx.reused.append(stem)
         paths[stem] = str(path)
@@ -72,26 +73,71 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         raise SweepError(f"mode must be 'quick' or 'full', got {mode!r}")
     check_backend(backend)
     outp = _prepare_out(out)  # fail on a bad path before the specs are even built
+    t_start = time.perf_counter()
     specs = specs if specs is not None else build_specs(mode, backend)
+    t_specs = time.perf_counter() - t_start
+    estimate = rate = cpu_rate = None
     if announce:
-        est = expected_seconds(specs)
-        print(f"helijax reproduce --{mode}: expected about {est / 60:.0f} min on this machine "
-              f"({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
-              if mode == "full" else f"helijax reproduce --{mode}: expected about {est / 60:.0f} min",
-              file=sys.stderr)
+        t = time.perf_counter()
+        # This machine's speed now: the model's only machine-dependent input.
+        rate, cpu_rate = measure_rate(backend, cpu=True)
+        estimate = expected_seconds(specs, rate, mode)
+        print(announcement(mode, out, estimate, rate, time.perf_counter() - t), file=sys.stderr)
     ctx = Context(mode, outp, outp / "data", outp / "figures", progress, backend)
+    ctx.timings["specs"] = t_specs
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
     t0 = time.perf_counter()
     paths = _run_jobs(ctx, specs, reuse)
+    t, c = time.perf_counter(), time.process_time()
     analyse(ctx, paths)
+    ctx.timings["analysis"] = time.perf_counter() - t
+    ctx.cpu["analysis"] = time.process_time() - c
     ctx.timings["total"] = time.perf_counter() - t0
+    if estimate is not None:
+        ctx.timings["announced estimate"] = estimate
+        ctx.timings["since the start"] = time.perf_counter() - t_start
+        _write_calibration(ctx, specs, rate, cpu_rate, estimate)
     text = render(ctx)
     report = outp / "report.md"
     tmp = report.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, report)
     return str(report)
+
+
+def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rate: float, estimate: float) -> None:
+    """``out/timings.json``: the estimate against what happened, and per job its measured work share
+    (wall time x rate / point-steps; and the same from CPU seconds, less sensitive to other users' load),
+    the numbers the cost model's tables hold (``_report.jobs``)."""
+    import json
+
+    from .jobs import adaptive_share
+
+    jobs = {}
+    for script, spec in specs.items():
+        stem = script[:-3]
+        if stem in ctx.timings:
+            ps = point_steps(spec)
+            jobs[script] = {"wall_s": ctx.timings[stem], "cpu_s": ctx.cpu.get(stem), "point_steps": ps,
+                            "work_share": ctx.timings[stem] * rate / ps if ps else None,
+                            "work_share_cpu": ctx.cpu.get(stem, 0.0) * cpu_rate / ps if ps else None,
+                            "adaptive_share_assumed": adaptive_share(spec, script, ctx.mode)}
+    out = {"mode": ctx.mode, "rate_point_steps_per_s": rate, "cpu_rate_point_steps_per_cpu_s": cpu_rate,
+           "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
+           "analysis_steps_cpu": ctx.cpu.get("analysis", 0.0) * cpu_rate,
+           "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
+           "analysis_s": ctx.timings.get("analysis"), "analysis_steps": ctx.timings.get("analysis", 0.0) * rate,
+           "load_average": os.getloadavg()[0], "jobs": jobs}
+    (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
+
+
+def announcement(mode: str, out: str, estimate: float, rate: float, probe_s: float) -> str:
+    """The line printed before a run: the expected time, and the rate it was computed from."""
+    where = (f" on this machine ({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
+             if mode == "full" else "")
+    return (f"helijax reproduce --{mode}: expected about {estimate / 60:.1f} min{where} "
+            f"(from {rate / 1e6:.0f} M point-steps/s measured in {probe_s:.1f} s)")
 
 
 def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto", reuse: bool = False) -> int:

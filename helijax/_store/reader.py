@@ -178,6 +178,8 @@ def _sweep_status(path: str) -> dict[str, Any]:
         "executor": run["executor"] if run else str(attrs.get("executor", "unknown")),
         "workers": int(run["workers"] if run else attrs.get("workers", 1)),
         "rate_tiles_s": None, "eta_s": None, "rate_window_s": None, "rate_tiles": 0,
+        # An adaptive sweep's rounds write no tiles until its plan is finished: where it stands instead.
+        "adaptive": str(attrs["adaptive_progress"]) if "adaptive_progress" in attrs and not done.all() else None,
     }
     if run:
         new = sum(t >= run["start"] for t in mtimes)
@@ -210,6 +212,8 @@ def format_status(st: Mapping[str, Any]) -> str:
     lines = [f"{st['path']}: {state}",
              f"progress: {st['tiles_done']}/{st['n_tiles']} tiles, {st['points_done']}/{st['n_points']} points "
              f"({pct:.1f} %)"]
+    if st.get("adaptive"):
+        lines.append(f"adaptive: {st['adaptive']}")
     if st["running"] and st["rate_window_s"] is None:
         lines.append("rate: the writer is starting or recovering the file; ETA unknown")
     elif st["running"]:

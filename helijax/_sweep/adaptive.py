@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .._analysis.sequential import OPEN
 from .refinement import MapPlan, Refinement
 from .rounds import EnsemblePlan
 
@@ -77,6 +78,26 @@ class _Computed:
         return out
 
 
+def progress_text(plan, rnd: int, done: int, todo: int, computed: int) -> str:
+    """Where an adaptive sweep stands, for ``helijax status`` (stored as the ``adaptive_progress`` attribute)."""
+    if isinstance(plan, MapPlan):
+        steps = sorted({max(s // 2 ** rnd, 1) for s in plan.r.strides(plan.nd)})
+        step = " x ".join(map(str, steps))
+        where = (f"refinement round {rnd} (level {min(rnd, plan.L)} of {plan.L}: cells of {step} steps)"
+                 if rnd else f"refinement round 0 (the coarse grid, every {step}-th point)")
+        total = f"{computed}/{plan.n} grid points computed so far ({100 * computed / max(plan.n, 1):.1f} %)"
+    else:
+        n = plan.rule.ns[min(rnd, len(plan.rule.ns) - 1)]
+        where = (f"sequential look {rnd + 1} of {len(plan.rule.ns)} (members up to {n} of {plan.M}, "
+                 f"{int(np.sum(plan.verdict == OPEN))} of {plan.P} cells still open)")
+        total = f"{computed}/{plan.P * plan.M} members run so far ({100 * computed / max(plan.P * plan.M, 1):.1f} %)"
+    return f"{where}: {done}/{todo} lanes of this round done; {total}"
+
+
+def _progress_attr(store, plan, rnd: int, done: int, todo: int, computed: int) -> None:
+    store.set_attrs(adaptive_progress=progress_text(plan, rnd, done, todo, computed))
+
+
 def run_adaptive(spec, store, runner, executor, names: set[str], fills: dict[str, Any], flag, bar,
                  progress: bool, t0: float) -> dict[str, Any]:
     """Compute the plan's rounds (resuming from the journal), then write every pending tile.
@@ -98,12 +119,16 @@ def run_adaptive(spec, store, runner, executor, names: set[str], fills: dict[str
         jobs = [(next_key + i, todo[a:a + ts]) for i, a in enumerate(range(0, todo.size, ts))]
         next_key += len(jobs)
         chunk = dict(jobs)
+        in_round = 0
+        _progress_attr(store, plan, rnd, in_round, int(todo.size), have.size)
         for key, data in executor(runner, jobs):
             flat = chunk[key]
             data = {k: v for k, v in data.items() if k in names}
             store.write_points(key, flat, data)
             have.add(flat, data)
             done += flat.size
+            in_round += flat.size
+            _progress_attr(store, plan, rnd, in_round, int(todo.size), have.size)
             bar.update(flat.size)
             if not progress:
                 print(f"{spec.name}: round {rnd} points {key} done ({flat.size} lanes, {done} this run, "
