@@ -59,13 +59,13 @@ def test_sequential_ensemble_rows_judge_each_claim_by_a_rule_exact_for_its_desig
     from helijax._report import fractions as FR
     from helijax._report.ensembles import map_fraction_rows
 
-    # The four marked cells of Fig. 6d on a 2 x 2 grid (their nearest cells), 4 members, a first round of 2.
-    ys = sorted({p[0] for p, *_ in paper.FIG6D.values()})[::2]
-    zs = sorted({p[1] for p, *_ in paper.FIG6D.values()})[::2]
+    # The four marked points of Fig. 6d on a 3 x 3 grid (d1 and d3 share their nearest cell), 4 members, a
+    # first round of 2, d4's cell a fixed ensemble.
+    ys, zs = [0.053, 0.239, 0.55], [0.1, 0.238, 0.5]
     spec = hj.SweepSpec("f", axes=(hj.Axis.of("I_y", ys), hj.Axis.of("I_z", zs)), params={"I_x": FIG6_IX},
                         y0=(0.0,) * 5, k=2, dt=2e-3, t_transient=10.0, t_measure=10.0,
                         ensemble=hj.Ensemble(n=4, scale=1e-3, seed=0),
-                        adaptive=hj.Sequential(outcome="chaotic", first=2, step=1))
+                        adaptive=hj.Sequential(outcome="chaotic", first=2, step=1, full_at=[paper.FIG6D_POINTS["d4"]]))
     out = str(tmp_path / "seq.h5")
     hj.run_sweep(spec, out, progress=False)
     ds = hj.load(out)
@@ -75,12 +75,17 @@ def test_sequential_ensemble_rows_judge_each_claim_by_a_rule_exact_for_its_desig
     assert seq == spec.adaptive and FR.sequential_of(bare) is None
     rows = map_fraction_rows(ds)
     region, cells = rows[0], rows[1:]
-    # The pooled claim: only the first round (2 members at each of 4 cells), whatever ran later.
-    assert re.search(r"M = 8\b", region.helijax) and "first round's 2 members per cell" in region.reason
+    # The pooled claim: only the first round (2 members at each of 9 cells), whatever ran later.
+    assert re.search(r"M = 18\b", region.helijax) and "first round's 2 members per cell" in region.reason
+    used = ds.members_used.values
     for (name, ((iy, iz), claim, _, _)), row in zip(paper.FIG6D.items(), cells):
+        i, j = int(np.argmin(np.abs(np.array(ys) - iy))), int(np.argmin(np.abs(np.array(zs) - iz)))
+        if (i, j) == (2, 2):  # d4, full_at: every member ran in the first round, a fixed design
+            assert used[i, j] == 4 and re.search(r"M = 4\b", row.helijax) and "fixed ensemble" in row.reason
+            assert int(ds.regime.isel(I_y=i, I_z=j).min()) >= 0  # no member left un-run
+            continue
         if claim == "chaotic":  # the stopping rule's own claim: its stored verdict and its z
-            code = int(ds.sequential_verdict.sel(I_y=ys[int(np.argmin(np.abs(np.array(ys) - iy)))],
-                                                 I_z=zs[int(np.argmin(np.abs(np.array(zs) - iz)))]).values)
+            code = int(ds.sequential_verdict.values[i, j])
             assert row.verdict == {1: "agrees", -1: "differs", 0: "mixed"}[code]
             assert "the sequential rule's verdict" in row.reason and "(sequential)" in row.helijax
         else:
@@ -90,7 +95,7 @@ def test_sequential_ensemble_rows_judge_each_claim_by_a_rule_exact_for_its_desig
     fixed = str(tmp_path / "fixed.h5")
     hj.run_sweep(dataclasses.replace(spec, adaptive=None), fixed, progress=False)
     frow = map_fraction_rows(hj.load(fixed))
-    assert re.search(r"M = 16\b", frow[0].helijax) and "sequentially" not in frow[0].reason
+    assert re.search(r"M = 36\b", frow[0].helijax) and "sequentially" not in frow[0].reason
     assert rep.Row is type(frow[0])
 
 
@@ -101,21 +106,25 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     specs = {"fig6c_inertia_map.py": J.with_adaptive(fig6c_inertia_map.build(200), "fig6c_inertia_map.py", "full"),
              "fig6c_fractions.py": J.with_adaptive(fig6c_fractions.build(24), "fig6c_fractions.py", "full")}
     assert isinstance(specs["fig6c_inertia_map.py"].adaptive, hj.Refinement)
+    assert isinstance(specs["fig6c_fractions.py"].adaptive, hj.Sequential)
     r = 3.0e7
     est = J.expected_seconds(specs, r, "full")
-    # By hand: 200 x 200 points x 500k steps, and 24 x 24 cells x 16 members x 500k steps.
-    map_steps, ens_steps = 200 * 200 * 500_000, 24 * 24 * 16 * 500_000
-    work = (map_steps * J.WORK_SHARE["full"].get("fig6c_inertia_map.py", 1.0) * J.ADAPTIVE_WORK["full"]["fig6c_inertia_map.py"]
-            + ens_steps * J.WORK_SHARE["full"].get("fig6c_fractions.py", 1.0) * J.ADAPTIVE_WORK["full"]["fig6c_fractions.py"]
-            + 2 * J.JOB_STEPS + J.ANALYSIS_STEPS["full"])
-    assert est == pytest.approx(J.SPEC_SECONDS["full"] + work / r, rel=1e-12)
-    # Twice the rate: the machine-dependent part halves; without the adaptivity, the map costs its share's inverse.
-    assert J.expected_seconds(specs, 2 * r, "full") - J.SPEC_SECONDS["full"] == pytest.approx(
-        (est - J.SPEC_SECONDS["full"]) / 2)
+    # By hand: the reference runs' seconds (at their own point-steps, 200 x 200 points x 500k steps and
+    # 24 x 24 cells x 16 members x 500k steps) x the adaptive shares, with the analysis, at the rate's ratio.
+    (t_map, s_map), (t_ens, s_ens) = J.JOB_SECONDS["full"]["fig6c_inertia_map.py"], J.JOB_SECONDS["full"]["fig6c_fractions.py"]
+    assert (s_map, s_ens) == (200 * 200 * 500_000, 24 * 24 * 16 * 500_000)
+    a_map, a_ens = J.ADAPTIVE_WORK["full"]["fig6c_inertia_map.py"], J.ADAPTIVE_WORK["full"]["fig6c_fractions.py"]
+    ref = t_map * a_map + t_ens * a_ens + J.ANALYSIS_SECONDS["full"]
+    assert est == pytest.approx(J.SPEC_SECONDS["full"] + ref * J.REFERENCE_RATE / r, rel=1e-12)
+    # Twice the rate: the machine-dependent part halves. Without the adaptivity the map costs its reference.
+    fixed = J.SPEC_SECONDS["full"]
+    assert J.expected_seconds(specs, 2 * r, "full") - fixed == pytest.approx((est - fixed) / 2)
     plain = {**specs, "fig6c_inertia_map.py": dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=None)}
-    extra = map_steps * J.WORK_SHARE["full"].get("fig6c_inertia_map.py", 1.0) * (
-        1 - J.ADAPTIVE_WORK["full"]["fig6c_inertia_map.py"])
-    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(extra / r)
+    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(t_map * (1 - a_map) * J.REFERENCE_RATE / r)
+    # Half the resolution: a quarter of the point-steps, a quarter of the reference seconds.
+    half = {"fig6c_inertia_map.py": fig6c_inertia_map.build(100)}
+    assert J.expected_seconds(half, J.REFERENCE_RATE, "full") == pytest.approx(
+        J.SPEC_SECONDS["full"] + t_map / 4 + J.ANALYSIS_SECONDS["full"])
     # A spec the tables do not know: the refinement's planned minimum, coarse grid (26 of 200 per axis) + guard.
     s = dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=hj.Refinement(coarse=8, guard=0.02))
     assert J.adaptive_share(s, "mine.py", "full") == pytest.approx((26 / 200) ** 2 + 0.02)
@@ -125,3 +134,16 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     assert "\n" not in str(e.value)
     line = __import__("helijax._report.reproduce", fromlist=["x"]).announcement("full", "o", 270.0, 4.1e7, 1.2)
     assert line.startswith("helijax reproduce --full: expected about 4.5 min") and "41 M point-steps/s" in line
+
+
+def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
+    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): quick
+    323 s and 356 s (two quiet runs), full 685 s (the issue-27 run), all without adaptivity."""
+    from helijax._report import jobs as J
+
+    for mode, measured in (("quick", (323.3 + 23.5, 356.0 + 27.0)), ("full", (685.0,))):
+        jobs = [(script, steps, 1.0) for script, (_, steps) in J.JOB_SECONDS[mode].items()]
+        assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
+        est = J.expected_from_work(jobs, J.REFERENCE_RATE, mode)
+        for m in measured:
+            assert abs(est / m - 1) <= 0.30, (mode, est, m)

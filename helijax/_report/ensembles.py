@@ -39,21 +39,26 @@ def map_fraction_rows(fm) -> list[Row]:
     """Rows of the ensemble map: the paper's regimes over the whole map, and its four marked points."""
     codes, valid = FR.outcomes(fm)
     fsets = sweep_settings(fm)
-    # A sequential ensemble (issue 27): its own claim by the stopping rule, the others on the first round.
+    # A sequential ensemble (issue 27): a full_at cell's claims on all its members (a fixed design), the
+    # rule's own claim elsewhere by its verdict, every other and every pooled claim on the first round.
     seq = FR.sequential_of(fm)
-    fixed, note = FR.first_round(valid, seq), FR.first_round_note(seq)
+    (c1, v1), note = FR.first_round(codes, valid, seq), FR.first_round_note(seq)
     rows = [FR.region_row(Row, "Fig. 6c map (ensembles): orbits end in the paper's regimes",
-                          "chaotic, periodic/quasi-periodic or stable everywhere", codes, fixed, FR.PAPER_REGIMES,
+                          "chaotic, periodic/quasi-periodic or stable everywhere", c1, v1, FR.PAPER_REGIMES,
                           fsets)]
     rows[0].reason += note
     coords = (fm.I_y.values, fm.I_z.values)
     for name, ((iy, iz), claim, _, _) in paper.FIG6D.items():
         label, claimed = f"Fig. 6c map at ({iy}, {iz}) (ensembles)", [R[claim.upper()]]
-        if FR.is_sequential_claim(seq, claimed):
+        if FR.is_fixed_cell(seq, coords, (iy, iz)):
+            rows.append(FR.cell_row(Row, label, claim, coords, (iy, iz), codes, valid, claimed, fsets))
+            rows[-1].reason += ("; the ensemble was sampled sequentially, but this cell ran every member as a "
+                                "fixed ensemble (chosen before any ran: Sequential full_at)")
+        elif FR.is_sequential_claim(seq, claimed):
             rows.append(FR.sequential_cell_row(Row, label, claim, fm, coords, (iy, iz), codes, valid, claimed,
                                                fsets, seq))
         else:
-            rows.append(FR.cell_row(Row, label, claim, coords, (iy, iz), codes, fixed, claimed, fsets))
+            rows.append(FR.cell_row(Row, label, claim, coords, (iy, iz), c1, v1, claimed, fsets))
             rows[-1].reason += note
     return rows
 

@@ -70,12 +70,22 @@ def sequential_of(ds):
     return refinement_from(a) if isinstance(a, dict) and a.get("kind") == "sequential" else None
 
 
-def first_round(valid: np.ndarray, seq) -> np.ndarray:
-    """``valid`` (..., member) restricted to the first round's members of a sequential ensemble
+def first_round(codes: np.ndarray, valid: np.ndarray, seq) -> tuple[np.ndarray, np.ndarray]:
+    """``codes`` and ``valid`` (..., member) cut to the first round's members of a sequential ensemble
     (every cell ran them, whatever its outcomes: a fixed sample); unchanged for a fixed ensemble."""
     if seq is None:
-        return valid
-    return valid & (np.arange(valid.shape[-1]) < seq.first)
+        return codes, valid
+    return codes[..., :seq.first], valid[..., :seq.first]
+
+
+def is_fixed_cell(seq, coords: Sequence[np.ndarray], point: Sequence[float]) -> bool:
+    """Whether the cell nearest ``point`` ran every member as a fixed ensemble (``Sequential(full_at=...)``)."""
+    if seq is None or not seq.full_at:
+        return False
+    shape = tuple(len(c) for c in coords)
+    flat = np.ravel_multi_index([int(np.argmin(np.abs(np.asarray(c, float) - x))) for c, x in zip(coords, point)],
+                                shape)
+    return bool(np.isin(flat, seq.fixed_cells(coords)))
 
 
 def first_round_note(seq) -> str:

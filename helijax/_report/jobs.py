@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import SweepError
+from .._paper import FIG6D_POINTS
 from .._sweep.scripts import load_sweep_script
 from .tables import Row
 
@@ -36,10 +37,13 @@ JOBS: tuple[tuple[str, int | None], ...] = (
 #: the Fig. 6c ensemble map runs its members in rounds until each cell's claim P(chaotic) > 1/2 is decided
 #: (in every mode: the report's rows read a sequential file by the rules of _report.fractions).
 #: Smoke mode's 4 members get a first round of 2, so that the sequential path runs in the tests too.
+#: The cells of the four marked points run every member (``full_at``): the report judges them by claims
+#: other than the rule's (sink, periodic, quasi-periodic), which need the fixed ensemble.
 ADAPTIVE: dict[str, dict[str, dict[str, Any]]] = {
     "fig6c_inertia_map.py": {"full": {"kind": "refinement", "coarse": 8, "compare": "regime", "guard": 0.02}},
     "fig4_basin.py": {"full": {"kind": "refinement", "coarse": 8, "compare": "attractor", "guard": 0.02}},
-    "fig6c_fractions.py": {m: {"kind": "sequential", "outcome": "chaotic", "threshold": 0.5, **rounds}
+    "fig6c_fractions.py": {m: {"kind": "sequential", "outcome": "chaotic", "threshold": 0.5, **rounds,
+                               "full_at": [list(p) for p in FIG6D_POINTS.values()]}
                            for m, rounds in (("quick", {"first": 6, "step": 6}), ("full", {"first": 6, "step": 6}),
                                              ("smoke", {"first": 2, "step": 1}))},
 }
@@ -119,34 +123,51 @@ def with_adaptive(spec, script: str, mode: str):
 
 # --- the announced time: a cost model calibrated by a measured rate on this machine ------------------
 #
-# expected = SPEC_SECONDS + sum over jobs of (point-steps x work share) / rate + analysis / rate, where
-# ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate` just
-# before the announcement (a chaotic batch, every lane every step: the machine's speed), and the work
-# share of a job is the share of its point-steps a run really integrates, relative to that batch:
-# early exits (sinks, escapes) make it smaller, dt-refinement reruns and short tiles larger, and an
-# adaptive job integrates only its computed points or members (:func:`adaptive_share`). The shares
-# and the analysis's cost are measured on the reference machine (2 AMD EPYC cores) as a job's wall
-# time x the rate measured in the same run / its point-steps; they are properties of the figures'
-# dynamics, not of the machine, so another machine's speed enters only through ``rate``.
+# expected = SPEC_SECONDS + (sum over jobs of its reference seconds, scaled to the job's point-steps and
+# adaptive share, + the analysis's reference seconds) x REFERENCE_RATE / rate.
+#
+# ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate`
+# just before the announcement (a chaotic batch, every lane every step): the model's only
+# machine-dependent input. A job's reference seconds are a quiet run of it on the reference machine
+# (2 AMD EPYC cores) without adaptivity, where the probe measured REFERENCE_RATE; they carry what
+# point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads). A job
+# at another resolution scales with its point-steps; an adaptive job by the share of that work it
+# integrates (:func:`adaptive_share`: measured side by side for the report's jobs). A re-calibration:
+# a quiet run's ``timings.json`` (written next to the report) holds the rate and every job's seconds.
 
-#: Work share per job of a run without adaptivity (see above), by mode: measured, see the module notes.
-WORK_SHARE: dict[str, dict[str, float]] = {
-    "quick": {},
-    "full": {},
+#: The probe's rate on the reference machine, quiet (point-steps/s).
+REFERENCE_RATE = 4.0e7
+#: Per mode and job: (seconds of a quiet non-adaptive run on the reference machine, its point-steps).
+#: quick: the mean of two quiet quick runs before issue 27 (/tmp/before, /tmp/after: 323 s and 356 s);
+#: full: the issue-27 run's three large jobs (the Fig. 6c map 250 s, fig6c_fractions 130 s, the Fig. 4 map
+#: 94 s), the jobs whose spec is the quick one's at their quick seconds, the others scaled from quick
+#: (provisional: to be replaced by a quiet full run's timings.json).
+JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
+    "full": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (94.0, 8e9), "fig4b_trajectories.py": (3.7, 2.1e6),
+             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (20.0, 3e8), "fig6b_Iy.py": (8.0, 3e8),
+             "fig6c_inertia_map.py": (250.0, 2e10), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
+             "fig7_switch_on.py": (10.0, 7.68e7), "fig6a_fractions.py": (40.0, 9.76e8),
+             "fig6b_fractions.py": (30.0, 9.28e8), "fig6c_fractions.py": (130.0, 4.608e9),
+             "fig7_control_probability.py": (45.0, 9.216e8), "fig6d_fractions.py": (9.8, 2.56e8)},
+    "quick": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (12.7, 1.15e8), "fig4b_trajectories.py": (3.7, 2.1e6),
+              "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (13.9, 3e7), "fig6b_Iy.py": (1.1, 3e7),
+              "fig6c_inertia_map.py": (11.2, 2e8), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
+              "fig7_switch_on.py": (2.3, 9.6e6), "fig6a_fractions.py": (25.4, 4.96e8),
+              "fig6b_fractions.py": (15.0, 3.84e8), "fig6c_fractions.py": (43.2, 8e8),
+              "fig7_control_probability.py": (14.2, 2.304e8), "fig6d_fractions.py": (9.8, 2.56e8)},
 }
+#: A job the tables do not know: reference seconds per point-step (the Fig. 6c map's), and a fixed cost.
+SECONDS_PER_STEP, JOB_FIXED_SECONDS = 250.0 / 2e10, 2.0
 #: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves, measured
-#: side by side (benchmarks/map_fig6c.py --adaptive, benchmarks/ensemble_sequential.py, the full run).
+#: side by side in one process (CPU seconds; benchmarks/map_fig6c.py --adaptive for the Fig. 6c map).
 ADAPTIVE_WORK: dict[str, dict[str, float]] = {
     "quick": {"fig6c_fractions.py": 0.6},
-    "full": {"fig6c_inertia_map.py": 0.15, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55},
+    "full": {"fig6c_inertia_map.py": 0.142, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55},
 }
-#: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures), in
-#: point-step equivalents at the measured rate, and the seconds before the first job (building the specs:
-#: imports, equilibrium searches), by mode.
-ANALYSIS_STEPS = {"smoke": 2e8, "quick": 5e9, "full": 7e9}
-SPEC_SECONDS = {"smoke": 10.0, "quick": 20.0, "full": 20.0}
-#: Per job: fixed seconds outside its sweep (opening the file, writing its figures), at the reference rate.
-JOB_STEPS = 5e7
+#: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
+#: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 116.0, "full": 116.0}
+SPEC_SECONDS = {"smoke": 10.0, "quick": 25.0, "full": 25.0}
 
 
 def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 40.0, repeats: int = 3,
@@ -206,13 +227,20 @@ def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full") -> 
                                for script, spec in specs.items()], rate, mode)
 
 
+def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
+    """A job's seconds on the reference machine: its reference run scaled to ``steps`` point-steps, times the
+    adaptive ``share`` of that work it integrates."""
+    ref = JOB_SECONDS.get(mode, {}).get(script)
+    base = steps * SECONDS_PER_STEP + JOB_FIXED_SECONDS if ref is None else ref[0] * steps / ref[1]
+    return base * share
+
+
 def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
-    """The model on its inputs: per job (script, point-steps, adaptive share), the rate and the mode."""
+    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
-    shares = WORK_SHARE.get(mode, {})
-    work = sum(steps * shares.get(script, 1.0) * share + JOB_STEPS for script, steps, share in jobs)
-    return SPEC_SECONDS.get(mode, 20.0) + (work + ANALYSIS_STEPS.get(mode, 0.0)) / rate
+    ref = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs)
+    return SPEC_SECONDS.get(mode, 23.0) + (ref + ANALYSIS_SECONDS.get(mode, 100.0)) * REFERENCE_RATE / rate
 
 
 def point_steps(spec) -> float:

@@ -107,27 +107,27 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
 
 
 def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rate: float, estimate: float) -> None:
-    """``out/timings.json``: the estimate against what happened, and per job its measured work share
-    (wall time x rate / point-steps; and the same from CPU seconds, less sensitive to other users' load),
-    the numbers the cost model's tables hold (``_report.jobs``)."""
+    """``out/timings.json``: the estimate against what happened, and per job its seconds here and scaled to the
+    reference machine (x rate / REFERENCE_RATE) beside the model's, the numbers the cost model's tables hold
+    (``_report.jobs``; CPU seconds too, less sensitive to other users' load)."""
     import json
 
-    from .jobs import adaptive_share
+    from .jobs import REFERENCE_RATE, adaptive_share, job_seconds
 
     jobs = {}
+    scale = rate / REFERENCE_RATE  # seconds here -> seconds on the reference machine
     for script, spec in specs.items():
         stem = script[:-3]
         if stem in ctx.timings:
-            ps = point_steps(spec)
+            ps, share = point_steps(spec), adaptive_share(spec, script, ctx.mode)
             jobs[script] = {"wall_s": ctx.timings[stem], "cpu_s": ctx.cpu.get(stem), "point_steps": ps,
-                            "work_share": ctx.timings[stem] * rate / ps if ps else None,
-                            "work_share_cpu": ctx.cpu.get(stem, 0.0) * cpu_rate / ps if ps else None,
-                            "adaptive_share_assumed": adaptive_share(spec, script, ctx.mode)}
+                            "reference_s": ctx.timings[stem] * scale,
+                            "model_reference_s": job_seconds(script, ps, share, ctx.mode),
+                            "adaptive_share_assumed": share}
     out = {"mode": ctx.mode, "rate_point_steps_per_s": rate, "cpu_rate_point_steps_per_cpu_s": cpu_rate,
-           "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
-           "analysis_steps_cpu": ctx.cpu.get("analysis", 0.0) * cpu_rate,
+           "reference_rate": REFERENCE_RATE, "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
            "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
-           "analysis_s": ctx.timings.get("analysis"), "analysis_steps": ctx.timings.get("analysis", 0.0) * rate,
+           "analysis_s": ctx.timings.get("analysis"), "analysis_reference_s": ctx.timings.get("analysis", 0.0) * scale,
            "load_average": os.getloadavg()[0], "jobs": jobs}
     (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
 

@@ -36,7 +36,7 @@ from .rounds import EnsemblePlan
 def make_plan(spec):
     if isinstance(spec.adaptive, Refinement):
         return MapPlan(spec.adaptive, spec.shape)
-    return EnsemblePlan(spec.adaptive, spec.shape, spec.ensemble.n)
+    return EnsemblePlan(spec.adaptive, spec.shape, spec.ensemble.n, spec.adaptive.fixed_cells([a.values for a in spec.axes]))
 
 
 class _Computed:

@@ -155,6 +155,8 @@ def refinement_from(value: Any) -> Any:
 
             if isinstance(d.get("outcome"), list):
                 d["outcome"] = tuple(d["outcome"])
+            if "full_at" in d:
+                d["full_at"] = tuple(tuple(p) for p in d["full_at"])
             return Sequential(**d)
         raise SweepError(f"adaptive: unknown kind {kind!r} (refinement or sequential)")
     return value

@@ -11,6 +11,12 @@ ensemble's own, in order: a cell that used 6 members used members 0..5 of the fi
 (:mod:`helijax._sweep.adaptive`). The file holds every member slot; members not run hold the
 fill (regime -1, not counted), ``members_used`` and ``sequential_verdict`` say per cell how
 many ran and what the rule concluded.
+
+``full_at`` names points (in axis units) whose nearest cells run the whole budget in the first
+round, a fixed design chosen before any member ran: claims about those cells other than the
+rule's own (another regime, another threshold) then read the fixed ensemble's members, with
+the ordinary fixed-size interval (the report's Fig. 6d cells). Their ``sequential_verdict`` is
+the fixed-size verdict on all members.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import numpy as np
 
 from .._errors import SweepError
 from .._analysis.regimes import Regime, member_outcomes
-from .._analysis.sequential import AGREES, DIFFERS, MIXED, OPEN, looks, stopping_rule
+from .._analysis.sequential import AGREES, DIFFERS, MIXED, OPEN, fixed_verdict, looks, stopping_rule
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +44,7 @@ class Sequential:
         first: members of the first round at every cell (>= 1, at most the ensemble's n).
         step: members added per later round at the cells still open (>= 1).
         alpha: the false-verdict rate the rule is calibrated to (0 < alpha < 0.5).
+        full_at: points (one coordinate per axis) whose nearest cells run every member (module docstring).
     """
 
     outcome: str | tuple[str, ...] = "chaotic"
@@ -45,8 +52,17 @@ class Sequential:
     first: int = 6
     step: int = 6
     alpha: float = 0.05
+    full_at: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self):
+        try:
+            pts = tuple(tuple(float(x) for x in p) for p in self.full_at)
+        except (TypeError, ValueError):
+            raise SweepError(f"Sequential full_at must be points (one number per axis each), got {self.full_at!r}") \
+                from None
+        if any(not all(math.isfinite(x) for x in p) for p in pts):
+            raise SweepError(f"Sequential full_at points must be finite, got {list(pts)}")
+        object.__setattr__(self, "full_at", pts)
         names = [r.name.lower() for r in Regime]
         outs = (self.outcome,) if isinstance(self.outcome, str) else tuple(self.outcome)
         bad = [o for o in outs if o not in names]
@@ -73,7 +89,8 @@ class Sequential:
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "sequential", "outcome": self.outcome if isinstance(self.outcome, str) else list(self.outcome),
-                "threshold": self.threshold, "first": self.first, "step": self.step, "alpha": self.alpha}
+                "threshold": self.threshold, "first": self.first, "step": self.step, "alpha": self.alpha,
+                **({"full_at": [list(p) for p in self.full_at]} if self.full_at else {})}
 
     def check(self, spec) -> None:
         """One-line errors before any computation."""
@@ -85,6 +102,19 @@ class Sequential:
                              f"round of {self.first} members")
         if "regime" not in spec.outputs:
             raise SweepError("Sequential needs the 'regime' output")
+        for p in self.full_at:
+            if len(p) != len(spec.axes):
+                raise SweepError(f"Sequential full_at point {list(p)} has {len(p)} coordinates for a sweep of "
+                                 f"{len(spec.axes)} axes")
+
+    def fixed_cells(self, values) -> np.ndarray:
+        """Flat indices of the cells nearest to ``full_at`` (the cells that run every member), on the grid
+        of the axes' ``values`` (one array per axis)."""
+        shape = tuple(len(v) for v in values)
+        idx = [[int(np.argmin(np.abs(np.asarray(v, float) - x))) for v, x in zip(values, p)]
+               for p in self.full_at]
+        return np.unique([np.ravel_multi_index(i, shape) for i in idx]).astype(np.int64) if idx else \
+            np.zeros(0, np.int64)
 
     def rule(self, budget: int):
         return stopping_rule(looks(self.first, self.step, budget), self.threshold, self.alpha)
@@ -93,8 +123,9 @@ class Sequential:
 class EnsemblePlan:
     """The rounds of a sequential ensemble over flat lane indices (``lane = point * M + member``)."""
 
-    def __init__(self, seq: Sequential, shape: tuple[int, ...], members: int):
+    def __init__(self, seq: Sequential, shape: tuple[int, ...], members: int, fixed: np.ndarray | None = None):
         self.seq, self.shape, self.M = seq, tuple(shape), int(members)
+        self.fixed = np.zeros(0, np.int64) if fixed is None else np.asarray(fixed, np.int64)
         self.P = math.prod(shape)
         self.rule = seq.rule(self.M)
         self.codes = [int(Regime[o.upper()]) for o in seq.outcomes]
@@ -113,7 +144,11 @@ class EnsemblePlan:
             return None
         a = self.rule.ns[self.look - 1] if self.look else 0
         b = self.rule.ns[self.look]
-        return (open_[:, None] * self.M + np.arange(a, b)[None, :]).ravel()
+        lanes = (open_[:, None] * self.M + np.arange(a, b)[None, :]).ravel()
+        if self.look == 0 and self.fixed.size and b < self.M:  # the fixed cells' other members, in round 0
+            rest = (self.fixed[:, None] * self.M + np.arange(b, self.M)[None, :]).ravel()
+            lanes = np.sort(np.r_[lanes, rest])
+        return lanes
 
     def take(self, flat: np.ndarray, data: Mapping[str, np.ndarray]) -> None:
         flat = np.asarray(flat, np.int64)
@@ -124,6 +159,11 @@ class EnsemblePlan:
         np.add.at(self.n, pt, counted)
         self.computed[flat] = True
         cells = np.unique(pt)
+        if self.look == 0 and self.fixed.size:  # every member ran: the fixed-size verdict, decided now
+            f = self.fixed
+            self.verdict[f] = fixed_verdict(self.count[f], self.n[f], self.seq.threshold)
+            self.used[f] = self.M
+            cells = np.setdiff1d(cells, f)
         v = self.rule.decide(self.count[cells], self.n[cells], self.look)
         stop = v != OPEN
         self.verdict[cells[stop]] = v[stop]
@@ -138,6 +178,9 @@ class EnsemblePlan:
         s = self.seq
         claim = " or ".join(s.outcomes)
         desc = f"P({claim}) > {s.threshold:g}: " + self.rule.describe()
+        if self.fixed.size:
+            desc += (f"; {self.fixed.size} cells (full_at) ran every member as a fixed ensemble, their verdict "
+                     "the fixed-size rule's")
         datasets = {
             "members_used": (dims, self.used.reshape(self.shape), {
                 "units": "1", "long_name": "ensemble members run at the cell (the rest of the budget was not needed)",

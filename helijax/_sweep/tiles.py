@@ -90,7 +90,12 @@ class TileRunner:
             else np.asarray(x)[idx], r))
         out = {k: np.asarray(v)[:len(flat)].copy() for k, v in out.items()}
         if self.spec.ensemble is not None:
-            out.update(member_features(jax.tree_util.tree_map(np.asarray, r), params, self.spec.model))
+            # Padded to a power of two too: an adaptive ensemble's rounds have any size, and each new
+            # size would compile the transient and attractor analyses anew (seconds each).
+            pad = lambda x: np.asarray(x)[idx] if np.ndim(x) > 0 else x  # noqa: E731
+            feats = member_features(jax.tree_util.tree_map(pad, r), jax.tree_util.tree_map(pad, params),
+                                    self.spec.model)
+            out.update({k: np.asarray(v)[:len(flat)].copy() for k, v in feats.items()})
         self._on_equilibrium(out, params)
         return out
 
