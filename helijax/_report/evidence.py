@@ -45,7 +45,9 @@ def summarise_map(ds) -> dict[str, int]:
     band = np.asarray(zero_band(se, float(cfg["t_measure"])))
     examined = (flags & int(EvidenceFlag.EXAMINED)) > 0
     qp = examined & np.all(np.abs(lam) <= band, axis=-1)
+    inherited = 0
     if "computed" in ds:  # an adaptive map (issue 27): an inherited point is a copy of its block's corner, not a run
+        inherited = int(np.sum(qp & (ds.computed.values == 0)))
         qp &= ds.computed.values > 0
     category = {int(Regime.QUASI_PERIODIC): "torus", int(Regime.PERIODIC): "periodic", int(Regime.SINK): "sink",
                 int(Regime.CHAOTIC): "chaotic"}
@@ -60,6 +62,8 @@ def summarise_map(ds) -> dict[str, int]:
         else:
             out[category.get(int(r), "failed")] += 1
         out["aliased"] += bool(np.isfinite(f) and f >= 0.25 / sample_dt)
+    if inherited:
+        out["inherited"] = inherited
     return out
 
 
@@ -107,6 +111,9 @@ def quasi_periodic_rows(summary: Mapping[str, int], row_cls, settings: str) -> l
               f"only the tori are quasi-periodic by the evidence (rule: Wilson 95 % interval of their share "
               f"against 1/2); {summary['aliased']} points have their strongest line above a quarter of the "
               "sampling rate, where no structure is claimed")
+    if summary.get("inherited"):
+        reason += (f"; an adaptive map: its {summary['inherited']} inherited quasi-periodic points are copies of "
+                   "their blocks' corners, not runs, and are not counted")
     return [row_cls(claim="Fig. 6c map: the quasi-periodic (green) region, by the evidence of its orbits",
                     paper="quasi-periodic (L1 = L2 = 0)", helijax=got,
                     settings=settings,
