@@ -136,6 +136,17 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     assert line.startswith("helijax reproduce --full: expected about 4.5 min") and "41 M point-steps/s" in line
 
 
+def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
+    from helijax._report import jobs as J
+    from helijax.sweeps import fig6c_inertia_map
+
+    spec = fig6c_inertia_map.build(200)
+    assert J.with_adaptive(spec, "fig6c_inertia_map.py", "quick") is spec  # quick maps are too coarse to gain
+    assert J.with_adaptive(spec, "fig6c_inertia_map.py", "full").adaptive == hj.Refinement(coarse=8, guard=0.02)
+    monkeypatch.setenv("HELIJAX_NO_ADAPTIVE", "1")
+    assert J.with_adaptive(spec, "fig6c_inertia_map.py", "full") is spec
+
+
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
     """At the reference rate, the model gives the reference runs' measured times back (within 30 %): quick
     323 s and 356 s (two quiet runs), full 685 s (the issue-27 run), all without adaptivity."""

@@ -114,9 +114,17 @@ def with_backend(spec, backend: str):
 
 
 def with_adaptive(spec, script: str, mode: str):
-    """``spec`` with this job's adaptive sampling in ``mode`` (:data:`ADAPTIVE`), if it has one."""
+    """``spec`` with this job's adaptive sampling in ``mode`` (:data:`ADAPTIVE`), if it has one.
+
+    ``HELIJAX_NO_ADAPTIVE=1`` in the environment leaves every job as its script builds it (the
+    non-adaptive reproduction, to compare verdicts and times with; a file of the other kind is then
+    refused on resume, as any other config)."""
+    import os
+
     from .._sweep.refinement import refinement_from
 
+    if os.environ.get("HELIJAX_NO_ADAPTIVE") == "1":
+        return spec
     opt = ADAPTIVE.get(script, {}).get(mode)
     return spec if opt is None else dataclasses.replace(spec, adaptive=refinement_from(opt))
 
