@@ -53,6 +53,24 @@ def test_tiny_helicopter_map_adaptive_equals_brute_force_and_status_shows_its_ro
     assert "adaptive:" not in format_status(sweep_status(adapt))  # finished: the ordinary lines
 
 
+def test_sequential_row_helpers_pick_the_design_each_claim_needs():
+    from helijax._analysis.regimes import Regime as R
+    from helijax._report import fractions as FR
+
+    seq = hj.Sequential(outcome="chaotic", first=2, step=1, full_at=[(0.5, 0.9)])
+    codes, valid = np.arange(2 * 3 * 4).reshape(2, 3, 4), np.ones((2, 3, 4), bool)
+    c1, v1 = FR.first_round(codes, valid, seq)
+    assert c1.shape == (2, 3, 2) and np.array_equal(c1, codes[..., :2]) and v1.all()
+    assert FR.first_round(codes, valid, None)[0] is codes  # a fixed ensemble: every member
+    assert FR.is_sequential_claim(seq, [R.CHAOTIC]) and not FR.is_sequential_claim(seq, [R.SINK])
+    assert not FR.is_sequential_claim(seq, [R.CHAOTIC], threshold=0.25) and not FR.is_sequential_claim(None, [R.CHAOTIC])
+    coords = (np.array([0.0, 0.6]), np.array([0.0, 0.5, 1.0]))
+    assert FR.is_fixed_cell(seq, coords, (0.45, 0.95)) and not FR.is_fixed_cell(seq, coords, (0.0, 0.95))
+    assert seq.fixed_cells(coords).tolist() == [5] and not FR.is_fixed_cell(None, coords, (0.5, 0.9))
+    assert "first round's 2 members per cell" in FR.first_round_note(seq) and FR.first_round_note(None) == ""
+
+
+@pytest.mark.slow  # tier 2 (README): two small ensemble sweeps, their analyses compiled at several batch sizes
 def test_sequential_ensemble_rows_judge_each_claim_by_a_rule_exact_for_its_design(tmp_path):
     from helijax import _paper as paper
     from helijax import _report as rep
