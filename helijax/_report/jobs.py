@@ -8,9 +8,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-import jax
-
 from .._errors import SweepError
+from .._paper import FIG6D_POINTS
 from .._sweep.scripts import load_sweep_script
 from .tables import Row
 
@@ -33,10 +32,21 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig7_control_probability.py", 2),
     ("fig6d_fractions.py", 32),
 )
-#: Measured cost of a point-step of the native backend on this machine class
-#: (2 AMD EPYC cores, float64, k = 2-3, every point run in full; early exits
-#: make sweeps cheaper): used only to announce the expected time of --full.
-NS_PER_POINT_STEP_2CORES = 100.0
+#: Adaptive sampling per job (issue 27), by mode. A map of one orbit per point is refined where its
+#: labels change (the 200 x 200 maps of --full; the quick 20 x 20 / 24 x 24 grids are too coarse to gain);
+#: the Fig. 6c ensemble map runs its members in rounds until each cell's claim P(chaotic) > 1/2 is decided
+#: (in every mode: the report's rows read a sequential file by the rules of _report.fractions).
+#: Smoke mode's 4 members get a first round of 2, so that the sequential path runs in the tests too.
+#: The cells of the four marked points run every member (``full_at``): the report judges them by claims
+#: other than the rule's (sink, periodic, quasi-periodic), which need the fixed ensemble.
+ADAPTIVE: dict[str, dict[str, dict[str, Any]]] = {
+    "fig6c_inertia_map.py": {"full": {"kind": "refinement", "coarse": 8, "compare": "regime", "guard": 0.02}},
+    "fig4_basin.py": {"full": {"kind": "refinement", "coarse": 8, "compare": "attractor", "guard": 0.02}},
+    "fig6c_fractions.py": {m: {"kind": "sequential", "outcome": "chaotic", "threshold": 0.5, **rounds,
+                               "full_at": [list(p) for p in FIG6D_POINTS.values()]}
+                           for m, rounds in (("quick", {"first": 6, "step": 6}), ("full", {"first": 6, "step": 6}),
+                                             ("smoke", {"first": 2, "step": 1}))},
+}
 
 
 def sweeps_dir() -> Path:
@@ -63,6 +73,7 @@ class Context:
     rows: list[Row] = dataclasses.field(default_factory=list)
     sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
+    cpu: dict[str, float] = dataclasses.field(default_factory=dict)  # CPU seconds of this process, per job
     reused: list[str] = dataclasses.field(default_factory=list)  # files kept from an earlier run (--reuse)
 
 
@@ -81,7 +92,7 @@ def build_specs(mode: str, backend: str = "auto") -> dict[str, Any]:
             spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))
         else:
             spec = build(quick if mode == "quick" else None)
-        specs[script] = with_backend(spec, backend)
+        specs[script] = with_adaptive(with_backend(spec, backend), script, mode)
     return specs
 
 
@@ -102,11 +113,142 @@ def with_backend(spec, backend: str):
     return spec if backend == "auto" else dataclasses.replace(spec, backend=backend)
 
 
-def expected_seconds(specs: dict[str, Any]) -> float:
-    """Rough wall time on this machine class, from the point-steps of every job."""
-    total = sum(point_steps(spec) for spec in specs.values())
-    n = max(jax.local_device_count(), 1)
-    return total * NS_PER_POINT_STEP_2CORES * 1e-9 * 2 / min(n, 2) + 60.0 * len(JOBS) * 0.2
+def with_adaptive(spec, script: str, mode: str):
+    """``spec`` with this job's adaptive sampling in ``mode`` (:data:`ADAPTIVE`), if it has one.
+
+    ``HELIJAX_NO_ADAPTIVE=1`` in the environment leaves every job as its script builds it (the
+    non-adaptive reproduction, to compare verdicts and times with; a file of the other kind is then
+    refused on resume, as any other config)."""
+    import os
+
+    from .._sweep.refinement import refinement_from
+
+    if os.environ.get("HELIJAX_NO_ADAPTIVE") == "1":
+        return spec
+    opt = ADAPTIVE.get(script, {}).get(mode)
+    return spec if opt is None else dataclasses.replace(spec, adaptive=refinement_from(opt))
+
+
+# --- the announced time: a cost model calibrated by a measured rate on this machine ------------------
+#
+# expected = SPEC_SECONDS + (sum over jobs of its reference seconds, scaled to the job's point-steps and
+# adaptive share, + the analysis's reference seconds) x REFERENCE_RATE / rate.
+#
+# ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate`
+# just before the announcement (a chaotic batch, every lane every step): the model's only
+# machine-dependent input. A job's reference seconds are a quiet run of it on the reference machine
+# (2 AMD EPYC cores) without adaptivity, where the probe measured REFERENCE_RATE; they carry what
+# point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads). A job
+# at another resolution scales with its point-steps; an adaptive job by the share of that work it
+# integrates (:func:`adaptive_share`: measured side by side for the report's jobs). A re-calibration:
+# a quiet run's ``timings.json`` (written next to the report) holds the rate and every job's seconds.
+
+#: The probe's rate on the reference machine, quiet (point-steps/s).
+REFERENCE_RATE = 4.0e7
+#: Per mode and job: (seconds of a quiet non-adaptive run on the reference machine, its point-steps).
+#: quick: the mean of two quiet quick runs before issue 27 (/tmp/before, /tmp/after: 323 s and 356 s);
+#: full: the issue-27 run's three large jobs (the Fig. 6c map 250 s, fig6c_fractions 130 s, the Fig. 4 map
+#: 94 s), the jobs whose spec is the quick one's at their quick seconds, the others scaled from quick
+#: (provisional: to be replaced by a quiet full run's timings.json).
+JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
+    "full": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (94.0, 8e9), "fig4b_trajectories.py": (3.7, 2.1e6),
+             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (20.0, 3e8), "fig6b_Iy.py": (8.0, 3e8),
+             "fig6c_inertia_map.py": (250.0, 2e10), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
+             "fig7_switch_on.py": (10.0, 7.68e7), "fig6a_fractions.py": (40.0, 9.76e8),
+             "fig6b_fractions.py": (30.0, 9.28e8), "fig6c_fractions.py": (130.0, 4.608e9),
+             "fig7_control_probability.py": (45.0, 9.216e8), "fig6d_fractions.py": (9.8, 2.56e8)},
+    "quick": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (12.7, 1.15e8), "fig4b_trajectories.py": (3.7, 2.1e6),
+              "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (13.9, 3e7), "fig6b_Iy.py": (1.1, 3e7),
+              "fig6c_inertia_map.py": (11.2, 2e8), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
+              "fig7_switch_on.py": (2.3, 9.6e6), "fig6a_fractions.py": (25.4, 4.96e8),
+              "fig6b_fractions.py": (15.0, 3.84e8), "fig6c_fractions.py": (43.2, 8e8),
+              "fig7_control_probability.py": (14.2, 2.304e8), "fig6d_fractions.py": (9.8, 2.56e8)},
+}
+#: A job the tables do not know: reference seconds per point-step (the Fig. 6c map's), and a fixed cost.
+SECONDS_PER_STEP, JOB_FIXED_SECONDS = 250.0 / 2e10, 2.0
+#: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves, measured
+#: side by side in one process (CPU seconds; benchmarks/map_fig6c.py --adaptive for the Fig. 6c map).
+ADAPTIVE_WORK: dict[str, dict[str, float]] = {
+    "quick": {"fig6c_fractions.py": 0.6},
+    "full": {"fig6c_inertia_map.py": 0.142, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55},
+}
+#: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
+#: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 116.0, "full": 116.0}
+SPEC_SECONDS = {"smoke": 10.0, "quick": 25.0, "full": 25.0}
+
+
+def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 40.0, repeats: int = 3,
+                 cpu: bool = False):
+    """Point-steps per second this machine integrates: a batch of chaotic orbits (Sect. 3.2's start,
+    every lane runs every step, k = 3, dt = 2 ms, the maps' settings), best of ``repeats`` after a first call
+    that loads the kernel. About a second on 2 cores. With ``cpu``: also point-steps per CPU second
+    of this process (the best repeat's)."""
+    import time
+
+    import numpy as np
+
+    from .._paper import CHAOS_Y0
+    from .._sweep import Axis, SweepSpec
+    from .._sweep.tiles import TileRunner
+
+    spec = SweepSpec("rate", axes=(Axis.linspace("I_z", 0.2799, 0.2801, points),), y0=CHAOS_Y0, k=3, dt=2e-3,
+                     t_transient=0.0, t_measure=seconds, early_exit=False, refine=0, outputs=("regime", "lyapunov"),
+                     backend=check_backend(backend))
+    runner = TileRunner(spec)
+    flat = np.arange(points)
+    runner(flat[:runner.tile_size])
+    best, best_cpu = float("inf"), float("inf")
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        for i in range(0, points, runner.tile_size):
+            runner(flat[i:i + runner.tile_size])
+        best, best_cpu = min(best, time.perf_counter() - t), min(best_cpu, time.process_time() - c)
+    steps = points * round(seconds / spec.dt)
+    return (steps / best, steps / max(best_cpu, 1e-9)) if cpu else steps / best
+
+
+def adaptive_share(spec, script: str | None, mode: str) -> float:
+    """The share of a job's non-adaptive work its adaptive sampling integrates: measured for the report's
+    jobs (:data:`ADAPTIVE_WORK`); for another spec, its planned minimum (a Refinement's coarse grid and
+    guard; a Sequential's first round), which a map with few borders or cells decided early approaches."""
+    from .._sweep.refinement import Refinement
+
+    a = getattr(spec, "adaptive", None)
+    if a is None:
+        return 1.0
+    if script in ADAPTIVE_WORK.get(mode, {}):
+        return ADAPTIVE_WORK[mode][script]
+    if isinstance(a, Refinement):
+        steps = a.strides(len(spec.axes))
+        coarse = 1.0
+        for s, ax in zip(steps, spec.axes):
+            coarse *= min(1.0, (len(ax.values) // s + 1) / len(ax.values))
+        return min(1.0, coarse + a.guard)
+    return min(1.0, a.first / spec.ensemble.n)
+
+
+def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full") -> float:
+    """The announced wall time (the model above) of ``specs`` (script -> spec); ``rate`` from
+    :func:`measure_rate`, point-steps/s."""
+    return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode))
+                               for script, spec in specs.items()], rate, mode)
+
+
+def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
+    """A job's seconds on the reference machine: its reference run scaled to ``steps`` point-steps, times the
+    adaptive ``share`` of that work it integrates."""
+    ref = JOB_SECONDS.get(mode, {}).get(script)
+    base = steps * SECONDS_PER_STEP + JOB_FIXED_SECONDS if ref is None else ref[0] * steps / ref[1]
+    return base * share
+
+
+def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
+    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
+        raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
+    ref = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs)
+    return SPEC_SECONDS.get(mode, 23.0) + (ref + ANALYSIS_SECONDS.get(mode, 100.0)) * REFERENCE_RATE / rate
 
 
 def point_steps(spec) -> float:

@@ -1,0 +1,178 @@
+"""Adaptive sweeps on the helicopter itself, small enough for tier 1 (issue 27): a refined Fig. 6c-style
+map against brute force, and ``helijax status`` while its rounds run; the sequential Fig. 6c ensemble's
+report rows (each claim judged by a rule exact for the design); the reproduction's time estimate."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+
+import helijax as hj
+from helijax._paper import FIG6_IX
+from helijax._sweep.tiles import TileRunner
+from helijax._store.reader import format_status, sweep_status
+
+
+def tiny_map(**kw):
+    # 40 s orbits from the origin over the whole Fig. 6c square: the sink wedge, the spin-up and a few
+    # periodic/chaotic cells already separate (13 x 13, coarse step 4: three refinement levels).
+    return hj.SweepSpec("tiny", axes=(hj.Axis.linspace("I_y", 0.01, 1.0, 13), hj.Axis.linspace("I_z", 0.01, 1.0, 13)),
+                        params={"I_x": FIG6_IX}, y0=(0.0,) * 5, k=2, dt=2e-3, t_transient=20.0, t_measure=20.0, **kw)
+
+
+def test_tiny_helicopter_map_adaptive_equals_brute_force_and_status_shows_its_round(tmp_path):
+    brute, adapt = str(tmp_path / "brute.h5"), str(tmp_path / "adaptive.h5")
+    hj.run_sweep(tiny_map(), brute, progress=False)
+    seen = []
+
+    def watching(runner, jobs):  # the in-process executor, reading the file's status between chunks
+        for key, flat in jobs:
+            seen.append(format_status(sweep_status(adapt)))
+            yield key, runner(flat)
+
+    spec = tiny_map(adaptive=hj.Refinement(coarse=4, guard=0.1))
+    hj.run_sweep(spec, adapt, progress=False, executor=watching)
+    b, a = hj.load(brute), hj.load(adapt)
+    comp = a.computed.values > 0
+    assert 0 < comp.sum() < comp.size  # it saved work
+    labels = np.unique(b.regime.values)
+    assert len(labels) >= 3  # the brute-force map has borders to find
+    # Computed points are the brute force's own runs, bit for bit; inherited ones got the right label.
+    np.testing.assert_array_equal(a.lyapunov.values[comp], b.lyapunov.values[comp])
+    np.testing.assert_array_equal(a.regime.values, b.regime.values)
+    # And a computed point is what one lane computes on its own.
+    flat = np.flatnonzero(comp.ravel())[:5]
+    np.testing.assert_array_equal(TileRunner(tiny_map())(flat)["regime"], a.regime.values.ravel()[flat])
+    # helijax status, during the rounds: which round, its progress, the share computed so far.
+    assert seen[0].splitlines()[2].startswith("adaptive: refinement round 0 (the coarse grid, every 4-th point): 0/")
+    later = [s for s in seen if "refinement round 2 (level 2 of" in s]
+    assert later and "grid points computed so far" in later[0] and "/169" in later[0]
+    assert "adaptive:" not in format_status(sweep_status(adapt))  # finished: the ordinary lines
+
+
+def test_sequential_row_helpers_pick_the_design_each_claim_needs():
+    from helijax._analysis.regimes import Regime as R
+    from helijax._report import fractions as FR
+
+    seq = hj.Sequential(outcome="chaotic", first=2, step=1, full_at=[(0.5, 0.9)])
+    codes, valid = np.arange(2 * 3 * 4).reshape(2, 3, 4), np.ones((2, 3, 4), bool)
+    c1, v1 = FR.first_round(codes, valid, seq)
+    assert c1.shape == (2, 3, 2) and np.array_equal(c1, codes[..., :2]) and v1.all()
+    assert FR.first_round(codes, valid, None)[0] is codes  # a fixed ensemble: every member
+    assert FR.is_sequential_claim(seq, [R.CHAOTIC]) and not FR.is_sequential_claim(seq, [R.SINK])
+    assert not FR.is_sequential_claim(seq, [R.CHAOTIC], threshold=0.25) and not FR.is_sequential_claim(None, [R.CHAOTIC])
+    coords = (np.array([0.0, 0.6]), np.array([0.0, 0.5, 1.0]))
+    assert FR.is_fixed_cell(seq, coords, (0.45, 0.95)) and not FR.is_fixed_cell(seq, coords, (0.0, 0.95))
+    assert seq.fixed_cells(coords).tolist() == [5] and not FR.is_fixed_cell(None, coords, (0.5, 0.9))
+    assert "first round's 2 members per cell" in FR.first_round_note(seq) and FR.first_round_note(None) == ""
+
+
+@pytest.mark.slow  # tier 2 (README): two small ensemble sweeps, their analyses compiled at several batch sizes
+def test_sequential_ensemble_rows_judge_each_claim_by_a_rule_exact_for_its_design(tmp_path):
+    from helijax import _paper as paper
+    from helijax import _report as rep
+    from helijax._report import fractions as FR
+    from helijax._report.ensembles import map_fraction_rows
+
+    # The four marked points of Fig. 6d on a 3 x 3 grid (d1 and d3 share their nearest cell), 4 members, a
+    # first round of 2, d4's cell a fixed ensemble.
+    ys, zs = [0.053, 0.239, 0.55], [0.1, 0.238, 0.5]
+    spec = hj.SweepSpec("f", axes=(hj.Axis.of("I_y", ys), hj.Axis.of("I_z", zs)), params={"I_x": FIG6_IX},
+                        y0=(0.0,) * 5, k=2, dt=2e-3, t_transient=10.0, t_measure=10.0,
+                        ensemble=hj.Ensemble(n=4, scale=1e-3, seed=0),
+                        adaptive=hj.Sequential(outcome="chaotic", first=2, step=1, full_at=[paper.FIG6D_POINTS["d4"]]))
+    out = str(tmp_path / "seq.h5")
+    hj.run_sweep(spec, out, progress=False)
+    ds = hj.load(out)
+    seq = FR.sequential_of(ds)
+    bare = ds.copy()
+    bare.attrs = {}
+    assert seq == spec.adaptive and FR.sequential_of(bare) is None
+    rows = map_fraction_rows(ds)
+    region, cells = rows[0], rows[1:]
+    # The pooled claim: only the first round (2 members at each of 9 cells), whatever ran later.
+    assert re.search(r"M = 18\b", region.helijax) and "first round's 2 members per cell" in region.reason
+    used = ds.members_used.values
+    for (name, ((iy, iz), claim, _, _)), row in zip(paper.FIG6D.items(), cells):
+        i, j = int(np.argmin(np.abs(np.array(ys) - iy))), int(np.argmin(np.abs(np.array(zs) - iz)))
+        if (i, j) == (2, 2):  # d4, full_at: every member ran in the first round, a fixed design
+            assert used[i, j] == 4 and re.search(r"M = 4\b", row.helijax) and "fixed ensemble" in row.reason
+            assert int(ds.regime.isel(I_y=i, I_z=j).min()) >= 0  # no member left un-run
+            continue
+        if claim == "chaotic":  # the stopping rule's own claim: its stored verdict and its z
+            code = int(ds.sequential_verdict.values[i, j])
+            assert row.verdict == {1: "agrees", -1: "differs", 0: "mixed"}[code]
+            assert "the sequential rule's verdict" in row.reason and "(sequential)" in row.helijax
+        else:
+            assert "first round's 2 members" in row.reason and re.search(r"M = 2\b", row.helijax)
+    assert "sampled sequentially" in FR.ensemble_text(ds) and "members run" in FR.ensemble_text(ds)
+    # A fixed ensemble's rows are unchanged: no note, every member.
+    fixed = str(tmp_path / "fixed.h5")
+    hj.run_sweep(dataclasses.replace(spec, adaptive=None), fixed, progress=False)
+    frow = map_fraction_rows(hj.load(fixed))
+    assert re.search(r"M = 36\b", frow[0].helijax) and "sequentially" not in frow[0].reason
+    assert rep.Row is type(frow[0])
+
+
+def test_the_time_estimate_is_its_model_on_the_measured_rate():
+    from helijax._report import jobs as J
+    from helijax.sweeps import fig6c_fractions, fig6c_inertia_map
+
+    specs = {"fig6c_inertia_map.py": J.with_adaptive(fig6c_inertia_map.build(200), "fig6c_inertia_map.py", "full"),
+             "fig6c_fractions.py": J.with_adaptive(fig6c_fractions.build(24), "fig6c_fractions.py", "full")}
+    assert isinstance(specs["fig6c_inertia_map.py"].adaptive, hj.Refinement)
+    assert isinstance(specs["fig6c_fractions.py"].adaptive, hj.Sequential)
+    r = 3.0e7
+    est = J.expected_seconds(specs, r, "full")
+    # By hand: the reference runs' seconds (at their own point-steps, 200 x 200 points x 500k steps and
+    # 24 x 24 cells x 16 members x 500k steps) x the adaptive shares, with the analysis, at the rate's ratio.
+    (t_map, s_map), (t_ens, s_ens) = J.JOB_SECONDS["full"]["fig6c_inertia_map.py"], J.JOB_SECONDS["full"]["fig6c_fractions.py"]
+    assert (s_map, s_ens) == (200 * 200 * 500_000, 24 * 24 * 16 * 500_000)
+    a_map, a_ens = J.ADAPTIVE_WORK["full"]["fig6c_inertia_map.py"], J.ADAPTIVE_WORK["full"]["fig6c_fractions.py"]
+    ref = t_map * a_map + t_ens * a_ens + J.ANALYSIS_SECONDS["full"]
+    assert est == pytest.approx(J.SPEC_SECONDS["full"] + ref * J.REFERENCE_RATE / r, rel=1e-12)
+    # Twice the rate: the machine-dependent part halves. Without the adaptivity the map costs its reference.
+    fixed = J.SPEC_SECONDS["full"]
+    assert J.expected_seconds(specs, 2 * r, "full") - fixed == pytest.approx((est - fixed) / 2)
+    plain = {**specs, "fig6c_inertia_map.py": dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=None)}
+    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(t_map * (1 - a_map) * J.REFERENCE_RATE / r)
+    # Half the resolution: a quarter of the point-steps, a quarter of the reference seconds.
+    half = {"fig6c_inertia_map.py": fig6c_inertia_map.build(100)}
+    assert J.expected_seconds(half, J.REFERENCE_RATE, "full") == pytest.approx(
+        J.SPEC_SECONDS["full"] + t_map / 4 + J.ANALYSIS_SECONDS["full"])
+    # A spec the tables do not know: the refinement's planned minimum, coarse grid (26 of 200 per axis) + guard.
+    s = dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=hj.Refinement(coarse=8, guard=0.02))
+    assert J.adaptive_share(s, "mine.py", "full") == pytest.approx((26 / 200) ** 2 + 0.02)
+    assert J.adaptive_share(specs["fig6c_fractions.py"], "mine.py", "full") == pytest.approx(6 / 16)
+    with pytest.raises(hj.SweepError, match="needs a measured rate > 0") as e:
+        J.expected_seconds(specs, 0.0, "full")
+    assert "\n" not in str(e.value)
+    line = __import__("helijax._report.reproduce", fromlist=["x"]).announcement("full", "o", 270.0, 4.1e7, 1.2)
+    assert line.startswith("helijax reproduce --full: expected about 4.5 min") and "41 M point-steps/s" in line
+
+
+def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
+    from helijax._report import jobs as J
+    from helijax.sweeps import fig6c_inertia_map
+
+    spec = fig6c_inertia_map.build(200)
+    assert J.with_adaptive(spec, "fig6c_inertia_map.py", "quick") is spec  # quick maps are too coarse to gain
+    assert J.with_adaptive(spec, "fig6c_inertia_map.py", "full").adaptive == hj.Refinement(coarse=8, guard=0.02)
+    monkeypatch.setenv("HELIJAX_NO_ADAPTIVE", "1")
+    assert J.with_adaptive(spec, "fig6c_inertia_map.py", "full") is spec
+
+
+def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
+    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): quick
+    323 s and 356 s (two quiet runs), full 685 s (the issue-27 run), all without adaptivity."""
+    from helijax._report import jobs as J
+
+    for mode, measured in (("quick", (323.3 + 23.5, 356.0 + 27.0)), ("full", (685.0,))):
+        jobs = [(script, steps, 1.0) for script, (_, steps) in J.JOB_SECONDS[mode].items()]
+        assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
+        est = J.expected_from_work(jobs, J.REFERENCE_RATE, mode)
+        for m in measured:
+            assert abs(est / m - 1) <= 0.30, (mode, est, m)
