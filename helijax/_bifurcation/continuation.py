@@ -655,7 +655,8 @@ def _save_groups(path: str, fmt: str, prefix: str, items: Sequence, datasets: tu
             for key, val in attrs_of(item).items():
                 g.attrs[key] = val
             for name in datasets:
-                g.create_dataset(name, data=np.asarray(getattr(item, name)))
+                if getattr(item, name, None) is not None:  # a cycle curve's periods/angles/multipliers
+                    g.create_dataset(name, data=np.asarray(getattr(item, name)))
 
 
 def save_branches(path: str, branches: Sequence[Branch], attrs: dict | None = None) -> None:
@@ -667,16 +668,25 @@ def save_branches(path: str, branches: Sequence[Branch], attrs: dict | None = No
                             "events_json": json.dumps([e.describe() for e in b.events])}, attrs)
 
 
+#: The datasets of a cycle curve (``cycle_curves.CycleCurve``) stored beside a curve's points, states and residual.
+CYCLE_CURVE_DATASETS = ("periods", "angles", "multipliers")
+
+
 def save_curves(path: str, curves: Sequence[Curve], attrs: dict | None = None) -> None:
-    """Write two-parameter curves to an HDF5 "curves" file (``helijax plot MAP.h5 --overlay`` reads it)."""
+    """Write two-parameter curves to an HDF5 "curves" file (``helijax plot MAP.h5 --overlay`` reads it).
+
+    Equilibrium curves (``Curve``) and cycle curves (``CycleCurve``: period doubling, Neimark-Sacker,
+    fold of cycles, with their periods, angles and multipliers) may share one file.
+    """
     import json
 
-    _save_groups(path, CURVES_FORMAT, "curve", curves, ("points", "states", "residual"),
+    _save_groups(path, CURVES_FORMAT, "curve", curves, ("points", "states", "residual") + CYCLE_CURVE_DATASETS,
                  lambda c: {"kind": c.kind, "end": c.end, "parameters": json.dumps(list(c.parameters))}, attrs)
 
 
 def load_curves(path: str) -> list[dict[str, Any]]:
-    """The curves of a curves file as dicts (kind, parameters, points, states, residual, end).
+    """The curves of a curves file as dicts (kind, parameters, points, states, residual, end; a cycle curve's
+    periods, angles and multipliers too).
 
     Arguments:
         path: a curves file (written by ``helijax continue ... --curves FILE``, i.e. ``save_curves``).
@@ -694,5 +704,5 @@ def load_curves(path: str) -> list[dict[str, Any]]:
                                     f"{h.attrs.get('helijax_format')!r})")
         return [{"kind": str(g.attrs["kind"]), "end": str(g.attrs["end"]),
                  "parameters": tuple(json.loads(g.attrs["parameters"])),
-                 **{n: g[n][()] for n in ("points", "states", "residual")}}
+                 **{n: g[n][()] for n in ("points", "states", "residual") + CYCLE_CURVE_DATASETS if n in g}}
                 for _, g in sorted(h.items())]

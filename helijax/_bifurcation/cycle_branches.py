@@ -88,8 +88,11 @@ class CycleBranch(eqx.Module):
     nontrivial one lies inside the unit circle, ``residual[i]`` the shooting
     residual. ``events`` in branch order. ``end`` says why the branch stops:
     ``"span"``, ``"max_steps"``, ``"corrector failed"``, ``"state bound"``,
-    ``"period bound"`` (a homoclinic approach) or ``"equilibrium"`` (the
-    cycle shrank onto an equilibrium: a Hopf point).
+    ``"period bound"`` (a homoclinic approach), ``"equilibrium"`` (the
+    cycle shrank onto an equilibrium: a Hopf point) or ``"closed"`` (the
+    branch came back to its first cycle: a closed branch, an isola or a
+    period-doubling bubble, traced once; its last point is the first cycle
+    again, possibly at another phase).
     """
 
     parameter: str = eqx.field(static=True)
@@ -409,6 +412,7 @@ def _trace(prob: _Problem, u, tau, parameter, box, ds, ds_min, ds_max, max_steps
     us.append(u), taus.append(tau), Ms.append(M), res.append(r)
     end = "max_steps"
     h = ds
+    loop = _Loop(np.asarray(u[-2:])[::-1], prob.split(u)[0][0])
     while len(us) < max_steps + 1:
         X, T, p = prob.split(us[-1])
         x_ref, f_ref = X[0], prob.field(X[0], p)
@@ -435,10 +439,15 @@ def _trace(prob: _Problem, u, tau, parameter, box, ds, ds_min, ds_max, max_steps
         if np.max(np.abs(prob.field(X1[0], p1))) * T1 <= COLLAPSE_TOL * (1 + np.max(np.abs(X1[0]))):
             end = "equilibrium"
             break
+        if loop.closes(np.asarray(u1[-2:])[::-1], float(np.linalg.norm(u1 - us[-2])),
+                       lambda: orbit_distance(prob.f, prob.t, _set(prob.args, prob.fld, jnp.asarray(p1)),
+                                              X1[0], T1, prob.spec.steps, loop.x_first)):
+            end = "closed"
+            break
         h = min(ds_max, h * 1.5) if k <= 3 else (h * 0.7 if k >= 7 else h)
         h = max(h, ds_min)
     # The last point outside the span (or past a bound) is dropped, as in the equilibrium branches.
-    keep = len(us) if end == "max_steps" or end == "corrector failed" else len(us) - 1
+    keep = len(us) if end in ("max_steps", "corrector failed", "closed") else len(us) - 1
     us, taus, Ms, res = us[:keep], taus[:keep], Ms[:keep], res[:keep]
     mus = []
     for uu, MM in zip(us, Ms):
@@ -453,6 +462,54 @@ def _trace(prob: _Problem, u, tau, parameter, box, ds, ds_min, ds_max, max_steps
     evs = tuple(_events(prob, us, taus, dss, refs, mus)) if events and len(us) > 1 else ()
     return CycleBranch(parameter, params, states, periods, mus, stable, np.asarray(res), evs, end,
                        prob.spec.steps, prob.spec.segments)
+
+
+class _Loop:
+    """Whether a branch or curve has come back to its first cycle (host side, one per trace).
+
+    Cheap test first: the step's chord in the scaled (parameters, period) passes within a fifth of its
+    length of the first point's, after the trace has gone ten chords; then the orbit: the first cycle's
+    state lies within two chords of the current cycle's orbit (any phase: a period-doubled cycle comes
+    back as the same orbit shifted by half its period).
+    """
+
+    def __init__(self, first: np.ndarray, x_first: np.ndarray):
+        self.first, self.x_first = np.asarray(first, float), np.asarray(x_first, float)
+        self.prev, self.travelled = self.first, 0.0
+
+    def closes(self, here: np.ndarray, chord: float, distance: Callable[[], float]) -> bool:
+        prev, self.prev = self.prev, np.asarray(here, float)
+        step = float(np.linalg.norm(self.prev - prev))
+        self.travelled += step
+        if not (self.travelled > 10 * step and _passes(self.first, prev, self.prev)):
+            return False
+        return distance() <= 2 * chord + 1e-6 * (1 + float(np.max(np.abs(self.x_first))))
+
+
+def _passes(target: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the segment a-b passes within a fifth of its length of ``target``."""
+    d = b - a
+    L2 = float(np.dot(d, d))
+    if not L2 > 0:
+        return False
+    s = float(np.clip(np.dot(target - a, d) / L2, 0.0, 1.0))
+    return float(np.linalg.norm(a + s * d - target)) <= 0.2 * np.sqrt(L2)
+
+
+@eqx.filter_jit
+def _orbit(f, t, args, x, T, steps):
+    return _start_segments(f, t, args, x, T, steps, 1)
+
+
+def orbit_distance(f: Callable, t: float, args: PyTree, x: Float[ArrayLike, " n"], T: float, steps: int,
+                   y: Float[ArrayLike, " n"]) -> float:
+    """The distance from ``y`` to the cycle through ``x`` of period ``T`` (its ``steps`` RK4 points joined by chords)."""
+    P = np.asarray(_orbit(f, t, args, jnp.asarray(x, float), jnp.asarray(T, float), int(steps)))
+    A, B = P, np.roll(P, -1, axis=0)
+    d = B - A
+    y = np.asarray(y, float)
+    s = np.clip(np.einsum("ij,ij->i", y - A, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(A + s[:, None] * d - y, axis=1)))
 
 
 def _events(prob: _Problem, us, taus, dss, refs, mus) -> list[CycleEvent]:
