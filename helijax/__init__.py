@@ -86,6 +86,8 @@ from ._bifurcation.cycle_branches import CycleEvent as CycleEvent  # noqa: E402
 from ._bifurcation.cycle_branches import continue_cycle as continue_cycle  # noqa: E402
 from ._bifurcation.cycle_branches import load_cycle_branches as load_cycle_branches  # noqa: E402
 from ._bifurcation.cycle_branches import save_cycle_branches as save_cycle_branches  # noqa: E402
+from ._bifurcation.cycle_curves import CycleCurve as CycleCurve  # noqa: E402
+from ._bifurcation.cycle_curves import continue_cycle_curve as continue_cycle_curve  # noqa: E402
 from ._analysis.attractors import Features as Features  # noqa: E402
 from ._analysis.attractors import attractor_outputs as attractor_outputs  # noqa: E402
 from ._analysis.attractors import features as attractor_features  # noqa: E402
@@ -105,6 +107,7 @@ __all__ = [
     "Curve",
     "Cycle",
     "CycleBranch",
+    "CycleCurve",
     "CycleError",
     "CycleEvent",
     "CycleStatus",
@@ -151,6 +154,7 @@ __all__ = [
     "continue_all",
     "continue_curve",
     "continue_cycle",
+    "continue_cycle_curve",
     "continue_equilibrium",
     "divergence",
     "euler_rates",

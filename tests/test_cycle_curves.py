@@ -74,42 +74,37 @@ def one_line(exc) -> str:
 
 
 # ---------------------------------------------------------------------------
-# Exact curves (fast)
+# Exact curves (fast: each starts from the exact event, one compile)
 # ---------------------------------------------------------------------------
 
+def event(kind, parameter, state, period, angle):
+    return CycleEvent(kind, parameter, np.asarray(state, float), period, np.zeros(len(state), complex), angle,
+                      (parameter, parameter), (0.0, 0.0), 0, True)
+
+
 def test_neimark_sacker_curve_is_exact():
-    """From an NS event at (a, b) = (0, 0): the curve a = b^2, angle 2 pi w2 / w1, |mu| = 1, T = 2 pi / w1."""
-    ev = CycleEvent("neimark_sacker", 0.0, np.array([1.0, 0.0, 0.0]), 2 * np.pi, np.zeros(3, complex), 0.6 * np.pi,
-                    (0.0, 0.0), (0.0, 0.0), 0, True)
+    """From the NS point (a, b) = (0, 0): the curve a = b^2, angle 2 pi w2 / w1, |mu| = 1, T = 2 pi / w1."""
+    ev = event("neimark_sacker", 0.0, [1.0, 0.0, 0.0], 2 * np.pi, 0.6 * np.pi)
     cc = continue_cycle_curve(torus, ev, {"a": 0.0, "b": 0.0}, ("b", "a"), (0.0, 0.8), spec=S, dp_max=0.05)
     P = np.asarray(cc.points)
     assert cc.kind == "neimark_sacker" and cc.end == "box" and len(cc) > 10 and P[-1, 0] > 0.8
     w1 = 1.0 + 0.2 * P[:, 0]
-    # RK4 with 200 steps per period: the discrete flow's NS curve lies O(h^4) ~ 1e-7 from the exact one.
+    # RK4 with 200 steps per period: the discrete flow's NS curve lies O(h^4) ~ 1e-8 from the exact one.
     assert np.max(np.abs(P[:, 1] - P[:, 0] ** 2)) < 1e-6
     assert np.max(np.abs(cc.angles - 2 * np.pi * (0.3 + 0.1 * P[:, 0]) / w1)) < 1e-6
     assert np.max(np.abs(cc.periods - 2 * np.pi / w1)) < 1e-6
     assert np.max(cc.condition) < 1e-9  # the recomputed multipliers: a pair on the unit circle
     assert np.max(cc.residual) < 1e-9
-    # The other way from the start, and through the crossing helper.
-    back = continue_cycle_curve(torus, ev, {"a": 0.0, "b": 0.0}, ("b", "a"), (0.0, -0.5), spec=S, dp_max=0.05)
-    assert back.end == "box" and np.asarray(back.points)[-1, 0] < -0.5
     (a_at,) = cycle_curve_points(cc, 0.5, axis=0)
     assert abs(a_at - 0.25) < 1e-3  # a chord's interpolation error
 
 
 def test_period_doubling_curve_is_exact(tmp_path):
-    """One-parameter PD at a = 0 (b = 0), located by continue_cycle; its curve a = b^2 with mu = -1; HDF5 round trip."""
-    p = {"a": -0.2, "b": 0.0}
-    c = find_cycle(mobius, [1.0, 0.0, 0.0], p, period_guess=6.0, spec=S)
-    assert abs(c.multipliers[1] + np.exp(-0.2 * 2 * np.pi)) < 1e-6  # -exp(nu T)
-    b = continue_cycle(mobius, c, p, "a", (-0.2, 0.1), spec=S, dp_max=0.02)
-    (pd,) = [e for e in b.events if e.kind == "period_doubling"]
-    assert abs(pd.parameter) < 1e-6
-    cc = continue_cycle_curve(mobius, pd, {"a": pd.parameter, "b": 0.0}, ("b", "a"), (0.0, 0.6), spec=S,
-                              dp_max=0.05)
+    """From the PD point (a, b) = (0, 0): the curve a = b^2 with a multiplier at -1; HDF5 round trip."""
+    ev = event("period_doubling", 0.0, [1.0, 0.0, 0.0], 2 * np.pi, np.pi)
+    cc = continue_cycle_curve(mobius, ev, {"a": 0.0, "b": 0.0}, ("b", "a"), (0.0, -0.6), spec=S, dp_max=0.05)
     P = np.asarray(cc.points)
-    assert cc.kind == "period_doubling" and cc.end == "box" and len(cc) > 8
+    assert cc.kind == "period_doubling" and cc.end == "box" and len(cc) > 8 and P[-1, 0] < -0.6
     assert np.max(np.abs(P[:, 1] - P[:, 0] ** 2)) < 1e-6
     assert np.max(cc.condition) < 1e-9 and np.allclose(cc.angles, np.pi)
     assert np.max(np.abs(cc.periods - 2 * np.pi / (1 + 0.2 * P[:, 0]))) < 1e-6
@@ -122,14 +117,9 @@ def test_period_doubling_curve_is_exact(tmp_path):
 
 
 def test_fold_of_cycles_curve_is_exact():
-    """The isola's fold at lam = sqrt(sigma) (continue_cycle), continued in sigma: lam^2 = sigma, a multiplier at +1."""
-    q = {"lam": 0.0, "sig": 0.25}
-    c = find_cycle(isola, [1.5, 0.0], q, spec=S)
-    b = continue_cycle(isola, c, q, "lam", (0.0, 1.0), spec=S, dp_max=0.02)
-    (fo,) = [e for e in b.events if e.kind == "fold"]
-    assert abs(fo.parameter - 0.5) < 1e-7
-    cc = continue_cycle_curve(isola, fo, {"lam": fo.parameter, "sig": 0.25}, ("sig", "lam"), (0.25, 0.6), spec=S,
-                              dp_max=0.02)
+    """The isola's fold at (sigma, lam) = (0.25, 0.5), r = 1, continued in sigma: lam^2 = sigma, a multiplier at +1."""
+    ev = event("fold", 0.5, [1.0, 0.0], np.pi, 0.0)
+    cc = continue_cycle_curve(isola, ev, {"lam": 0.5, "sig": 0.25}, ("sig", "lam"), (0.25, 0.6), spec=S, dp_max=0.02)
     P = np.asarray(cc.points)
     assert cc.kind == "cycle_fold" and cc.end == "box" and len(cc) > 8
     assert np.max(np.abs(P[:, 1] ** 2 - P[:, 0])) < 1e-7
@@ -138,35 +128,31 @@ def test_fold_of_cycles_curve_is_exact():
 
 
 def test_closed_branch_is_traced_once():
-    """The period-doubling bubble: the doubled cycle from the PD at a = -sqrt(sigma) comes back as the same orbit."""
+    """The period-doubling bubble: switched at the PD a = -sqrt(sigma), the doubled cycle comes back as the same orbit."""
     sig = 0.04
-    p = {"a": -0.5, "b": 0.0, "sig": sig}
-    c = find_cycle(mobius, [1.0, 0.0, 0.0], p, period_guess=6.0, spec=S)
-    b = continue_cycle(mobius, c, p, "a", (-0.5, 0.0), spec=S, dp_max=0.01)
-    (pd,) = [e for e in b.events if e.kind == "period_doubling"]
-    assert abs(pd.parameter + np.sqrt(sig)) < 1e-6
-    S2 = hj.Shooting(steps=400)
-    bub = continue_cycle(mobius, pd, {**p, "a": pd.parameter}, "a", (-0.5, 0.5), spec=S2, dp_max=0.01, max_steps=400)
+    p = {"a": -0.2, "b": 0.0, "sig": sig}
+    pd = event("period_doubling", -0.2, [1.0, 0.0, 0.0], 2 * np.pi, np.pi)
+    bub = continue_cycle(mobius, pd, p, "a", (-0.5, 0.5), spec=S, dp_max=0.01, ds_max=0.01, ds=0.005,
+                         max_steps=600)
     assert bub.end == "closed", bub.end
+    assert len(bub) < 300  # traced once, not up to max_steps
     a = np.asarray(bub.params)
-    assert len(bub) < 200  # once round, not max_steps
     assert abs(a.max() - np.sqrt(sig)) < 1e-3 and abs(a.min() + np.sqrt(sig)) < 1e-3
     assert np.allclose(bub.periods, 4 * np.pi, rtol=1e-6)  # the doubled cycle: 2 T
-    # Its amplitude xi^2 = sigma - a^2 (the turning frame's stable cycle): |u|, |z| at most sqrt(sigma).
-    turns = [e for e in bub.events if e.kind == "fold"]
-    assert len(turns) == 2, [(e.kind, e.parameter) for e in bub.events]  # each end of the bubble once
-    assert sorted(round(e.parameter / np.sqrt(sig), 4) for e in turns) == [-1.0, 1.0]
+    # The bubble x^2 = sigma - a^2 in the turning frame: u = rho - 1 on the section runs over +-sqrt(sigma - a^2).
+    u = np.asarray(bub.states)[:, 0] - 1.0
+    assert np.max(np.abs(u ** 2 + a ** 2 - sig)) < 1e-4 and u.min() < -0.19 and u.max() > 0.19
+    assert bub.stable.all() and bub.events == ()  # its ends are pitchforks of the doubled system: no crossing
 
 
 def test_bad_input_gets_a_one_line_error():
-    ev = CycleEvent("neimark_sacker", 0.0, np.array([1.0, 0.0, 0.0]), 2 * np.pi, np.zeros(3, complex), 0.6 * np.pi,
-                    (0.0, 0.0), (0.0, 0.0), 0, True)
+    ev = event("neimark_sacker", 0.0, [1.0, 0.0, 0.0], 2 * np.pi, 0.6 * np.pi)
     a = {"a": 0.0, "b": 0.0}
     cases = [
         (dict(parameters=("b", "aa")), "unknown parameter 'aa'"),
         (dict(parameters=("b", "b")), "two different names"),
         (dict(span=(0.3, 0.8)), "span starts at 0.3"),
-        (dict(args={"a": 0.1, "b": 0.0}), "event's parameter"),
+        (dict(args={"a": 0.1, "b": 0.3}, span=(0.3, 0.8)), "event's parameter"),
         (dict(event=ev.__class__("branch_point", *[getattr(ev, k) for k in ("parameter", "state", "period",
                                  "multipliers", "angle", "bracket", "test_values", "index", "refined")])),
          "only period_doubling"),
@@ -201,3 +187,108 @@ def test_bad_input_gets_a_one_line_error():
     with pytest.raises(CycleError) as e:
         continue_cycle(isola, ev, q, "lamda", (0.0, 1.0))
     assert "unknown parameter 'lamda'" in one_line(e)
+
+
+# ---------------------------------------------------------------------------
+# Through the one-parameter continuation, and published systems (slow)
+# ---------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_curves_from_located_events_pass_through_independent_branches():
+    """PD (mobius) and fold (isola) located by continue_cycle, continued in b / sigma; at other b and sigma
+    continue_cycle alone locates the same points on the curves."""
+    p = {"a": -0.2, "b": 0.0}
+    c = find_cycle(mobius, [1.0, 0.0, 0.0], p, period_guess=6.0, spec=S)
+    b = continue_cycle(mobius, c, p, "a", (-0.2, 0.1), spec=S, dp_max=0.02)
+    (pd,) = [e for e in b.events if e.kind == "period_doubling"]
+    cc = continue_cycle_curve(mobius, pd, {"a": pd.parameter, "b": 0.0}, ("b", "a"), (0.0, 0.6), spec=S, dp_max=0.05)
+    for bv in (0.25, 0.5):
+        q = {"a": -0.2, "b": bv}
+        br = continue_cycle(mobius, find_cycle(mobius, [1.0, 0.0, 0.0], q, period_guess=6.0, spec=S), q, "a",
+                            (-0.2, 0.4), spec=S, dp_max=0.02)
+        (e,) = [x for x in br.events if x.kind == "period_doubling"]
+        (a_curve,) = cycle_curve_points(cc, bv)
+        assert abs(e.parameter - a_curve) < 2e-3 and abs(e.parameter - bv ** 2) < 1e-6
+    q = {"lam": 0.0, "sig": 0.25}
+    b = continue_cycle(isola, find_cycle(isola, [1.5, 0.0], q, spec=S), q, "lam", (0.0, 1.0), spec=S, dp_max=0.02)
+    (fo,) = [e for e in b.events if e.kind == "fold"]
+    cc = continue_cycle_curve(isola, fo, {"lam": fo.parameter, "sig": 0.25}, ("sig", "lam"), (0.25, 0.6), spec=S,
+                              dp_max=0.02)
+    assert np.max(np.abs(np.asarray(cc.points)[:, 1] ** 2 - np.asarray(cc.points)[:, 0])) < 1e-7
+
+
+TOR = dict(beta=0.5, gamma=-0.6, r=0.6, a3=0.32858, b3=0.93358, nu=-0.9, eps=0.001)
+
+
+def tor(t, u, p):
+    x, y, z = u[0], u[1], u[2]
+    return jnp.stack([(-(p["beta"] + p["nu"]) * x + p["beta"] * y - p["a3"] * x ** 3 + p["b3"] * (y - x) ** 3) / p["r"],
+                      p["beta"] * x - (p["beta"] + p["gamma"]) * y - z - p["b3"] * (y - x) ** 3,
+                      y + p["eps"]])
+
+
+def tor_events(gamma):
+    """The MatCont tor demo's cycle branch from its Hopf point at this gamma: its located events."""
+    pr = {**TOR, "gamma": gamma}
+    b = hj.continue_equilibrium(tor, [0.00125, -0.001, 0.00052502], pr, "nu", (-0.9, -0.5))
+    (hopf,) = [e for e in b.events if e.kind == "hopf"]
+    return continue_cycle(tor, hopf, {**pr, "nu": hopf.parameter}, "nu", (-0.65, -0.55), max_steps=300).events
+
+
+@pytest.mark.slow
+def test_tor_neimark_sacker_and_period_doubling_curves_pass_through_one_parameter_points():
+    """MatCont's tor demo (gamma = -0.6: NS at nu = -0.5957506, PD at -0.6146817) continued in (gamma, nu);
+    at gamma = -0.61 and -0.59 the one-parameter events of independent branches lie on the curves."""
+    evs = {e.kind: e for e in tor_events(-0.6)}
+    curves = {}
+    for kind in ("neimark_sacker", "period_doubling"):
+        e = evs[kind]
+        curves[kind] = [continue_cycle_curve(tor, e, {**TOR, "nu": e.parameter}, ("gamma", "nu"), (-0.6, end),
+                                             dp_max=2e-3, max_steps=200, box=((-0.62, -0.58), (-0.7, -0.5)))
+                        for end in (-0.62, -0.58)]
+        for c in curves[kind]:
+            assert c.end == "box", (kind, c.end)
+            assert np.max(c.condition) < 1e-8 and np.max(c.residual) < 1e-8
+        if kind == "neimark_sacker":
+            for c in curves[kind]:
+                assert np.all((c.angles > 0) & (c.angles < np.pi))
+    for g in (-0.61, -0.59):
+        got = {e.kind: e for e in tor_events(g)}
+        for kind in ("neimark_sacker", "period_doubling"):
+            on = np.concatenate([cycle_curve_points(c, g) for c in curves[kind]])
+            assert len(on) >= 1 and np.min(np.abs(on - got[kind].parameter)) < 2e-4, (kind, g, on, got[kind].parameter)
+
+
+def rossler(t, y, p):
+    return jnp.stack([-y[1] - y[2], y[0] + p["a"] * y[1], p["b"] + y[2] * (y[0] - p["c"])])
+
+
+@pytest.mark.slow
+def test_rossler_period_doubling_curve_in_b_and_c():
+    """Rössler's first period doubling (a = b = 0.2, c ~ 2.83) continued in (b, c); continue_cycle at b = 0.3
+    and 0.4 locates its period doubling on the curve."""
+    import jax
+
+    from helijax._bifurcation.continuation import _as_arrays
+    from helijax._tangent import rk4_step
+
+    def settle(f, p, y0, t_end, dt=1e-2):
+        a = _as_arrays(p)
+        n = int(round(t_end / dt))
+        return np.asarray(jax.jit(lambda y: jax.lax.fori_loop(0, n, lambda i, y: rk4_step(f, 0.0, y, a, dt), y))(
+            jnp.asarray(y0, float)))
+
+    def pd_at(bv):
+        p = {"a": 0.2, "b": bv, "c": 2.5}
+        y = settle(rossler, p, [1.0, 1.0, 1.0], 300.0)
+        br = continue_cycle(rossler, find_cycle(rossler, y, p), p, "c", (2.5, 3.6))
+        return [e for e in br.events if e.kind == "period_doubling"][0]
+
+    pd = pd_at(0.2)
+    cc = continue_cycle_curve(rossler, pd, {"a": 0.2, "b": 0.2, "c": pd.parameter}, ("b", "c"), (0.2, 0.45),
+                              dp_max=0.01, max_steps=200)
+    assert cc.end == "box" and np.max(cc.condition) < 1e-8
+    for bv in (0.3, 0.4):
+        e = pd_at(bv)
+        (c_on,) = cycle_curve_points(cc, bv)
+        assert abs(c_on - e.parameter) < 2e-3, (bv, c_on, e.parameter)

@@ -1,4 +1,4 @@
-"""``helijax continue``: branches of equilibria in one parameter, their fold/Hopf points, and curves in two."""
+"""``helijax continue``: branches of equilibria or cycles in one parameter, their bifurcations, and curves in two."""
 
 from __future__ import annotations
 
@@ -17,10 +17,16 @@ examples:
   helijax continue --I_x 0.29 --I_y 0.55 --I_z 0.5 --parameter I_z --span 0.01 1 --stable-only \\
       --curve I_y 0.01 1 --curves curves.h5 --out branches.h5
   helijax plot fig6c.h5 --overlay curves.h5
+  # the cycle through a state (e.g. a sweep's final_state) continued in I_z, and its NS / PD / fold of
+  # cycles continued in I_y (the curves go to the same --curves file; --out gets the cycle branches)
+  helijax continue --I_x 0.29 --I_y 0.1 --I_z 0.18 --parameter I_z --span 0.06 0.18 \
+      --cycle-y0 WX WY WZ A B --curve I_y 0.01 0.35 --curves cycle_curves.h5
 
 Without --y0, every equilibrium that find_equilibria finds at the start is continued, in one batched call.
 Events: fold (a real eigenvalue crosses 0, the branch turns), hopf (a complex pair crosses the imaginary
 axis; l1 < 0 supercritical, l1 > 0 subcritical), branch_point (det J changes sign without a turn).
+With --cycle-y0: fold (of cycles: a multiplier through +1), period_doubling (through -1), neimark_sacker
+(a complex pair through the unit circle, with its angle); a branch that comes back to its first cycle ends "closed".
 """
 
 
@@ -39,6 +45,10 @@ def add_parser(sub, add_model_options) -> None:
     p.add_argument("--y0", type=float, nargs=5, default=None, metavar=("WX", "WY", "WZ", "A", "B"),
                    help="one equilibrium to continue (default: every one find_equilibria finds)")
     p.add_argument("--stable-only", action="store_true", help="continue only the stable equilibria found")
+    p.add_argument("--cycle-y0", type=float, nargs=5, default=None, metavar=("WX", "WY", "WZ", "A", "B"),
+                   help="continue the cycle through (near) this state instead of equilibria (find_cycle, then "
+                   "continue_cycle; with --curve its fold/PD/NS points are continued in the second parameter)")
+    p.add_argument("--cycle-steps", type=int, default=256, help="RK4 steps per period of the cycles (default %(default)s)")
     p.add_argument("--n-starts", type=int, default=1024, help="Newton starts of the search (default %(default)s)")
     p.add_argument("--curve", nargs=3, default=None, metavar=("NAME", "LO", "HI"),
                    help="continue every refined fold/Hopf point in a second parameter NAME over [LO, HI]")
@@ -92,6 +102,8 @@ def cmd_continue(args, params) -> int:
     # t = inf: a switched controller in its on state, as find_equilibria evaluates it (Eq. 16 with Eq. 19).
     kw = dict(t=float("inf"), ds=args.ds, ds_max=args.ds_max, max_steps=args.max_steps, max_norm=args.max_norm)
     ends = [e for e in (lo, hi) if e != v0]
+    if args.cycle_y0 is not None:
+        return _cycles(args, params, v0, (lo, hi), ends, (cname, clo, chi, cv) if args.curve is not None else None)
 
     t0 = time.perf_counter()
     if args.y0 is not None:
@@ -180,3 +192,70 @@ def _print(out: dict[str, Any], branches) -> None:
     for key in ("branches_file", "curves_file"):
         if key in out:
             print(f"wrote {out[key]}")
+
+
+def _cycles(args, params, v0: float, span, ends, curve) -> int:
+    """``--cycle-y0``: the cycle's branch in ``--parameter``, and its bifurcations' curves in the ``--curve`` parameter."""
+    from .continuation import save_curves
+    from .cycle_branches import continue_cycle, save_cycle_branches
+    from .cycle_curves import continue_cycle_curve
+    from .shooting import CycleError, CycleStatus, Shooting, find_cycle
+    from .._model import parse_state, vector_field
+
+    if args.cycle_steps < 8:
+        raise CycleError(f"--cycle-steps must be >= 8, got {args.cycle_steps}")
+    spec = Shooting(steps=args.cycle_steps)
+    y0 = parse_state(args.cycle_y0, "--cycle-y0")
+    t0 = time.perf_counter()
+    c = find_cycle(vector_field, y0, params, spec=spec)
+    if not c.converged:
+        raise CycleError(f"no cycle through --cycle-y0 at {args.parameter} = {v0:g} "
+                         f"(find_cycle: {CycleStatus.describe(c.status)})")
+    dp = abs(span[1] - span[0]) / 200
+    branches = [continue_cycle(vector_field, c, params, args.parameter, (v0, e), spec=spec, dp_max=dp, ds_max=1.0,
+                               max_steps=args.max_steps) for e in ends]
+    curves = []
+    if curve is not None:
+        cname, clo, chi, cvv = curve
+        for b in branches:
+            for e in b.events:
+                if e.kind not in ("fold", "period_doubling", "neimark_sacker") or not e.refined:
+                    continue
+                pe = params.replace(**{args.parameter: e.parameter})
+                for end in [x for x in (clo, chi) if x != cvv]:
+                    curves.append(continue_cycle_curve(vector_field, e, pe, (cname, args.parameter), (cvv, end),
+                                                       spec=spec, box=((clo, chi), span), max_steps=args.max_steps))
+    wall = time.perf_counter() - t0
+    out: dict[str, Any] = {"parameters": params.describe(), "parameter": args.parameter, "span": list(span),
+                           "start_value": v0, "wall_s": wall, "cycle": c.describe(),
+                           "cycle_branches": [{k: v for k, v in b.describe().items() if k not in ("params", "periods",
+                                                                                                   "stable")}
+                                              for b in branches],
+                           "curves": [cc.describe() for cc in curves]}
+    if args.out:
+        save_cycle_branches(args.out, branches, {"parameters": params.describe(), "span": list(span)})
+        out["branches_file"] = args.out
+    if curve is not None:
+        save_curves(args.curves, curves, {"parameters": params.describe()})
+        out["curves_file"] = args.curves
+    if args.json:
+        print(json.dumps(out, allow_nan=True))
+        return 0
+    name = args.parameter
+    print(f"cycle at {name} = {v0:g}: period {float(c.period):.6f}, max nontrivial |mu| {float(c.max_multiplier):.6f} "
+          f"({'stable' if bool(c.stable) else 'unstable'}); continued over [{span[0]:g}, {span[1]:g}] ({wall:.1f} s)")
+    for b in branches:
+        p = np.asarray(b.params)
+        print(f"  toward {name} = {p[-1]:.6g}: {len(b)} cycles, ends: {b.end}")
+        for e in b.events:
+            extra = f", angle {e.angle:.4f}" if e.kind == "neimark_sacker" else ""
+            print(f"    {e.kind:<16} {name} = {e.parameter:.8g}, T = {e.period:.6f}{extra}"
+                  f"{'' if e.refined else '  (not refined)'}")
+    for cc in out["curves"]:
+        print(f"  {cc['kind']} curve in ({', '.join(cc['parameters'])}): {cc['n_points']} points from "
+              f"({cc['first'][0]:.4f}, {cc['first'][1]:.4f}) to ({cc['last'][0]:.4f}, {cc['last'][1]:.4f}), "
+              f"ends: {cc['end']}")
+    for key in ("branches_file", "curves_file"):
+        if key in out:
+            print(f"wrote {out[key]}")
+    return 0

@@ -204,8 +204,10 @@ def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = Non
     fig = regime_map(map_ds)
     ax = fig.axes[0]
     draw_curves(ax, curves, "I_y", "I_z")
+    cyc = any(getattr(c, "kind", None) in ("neimark_sacker", "cycle_fold", "period_doubling") for c in curves)
     ax.set_title(f"Regime map ({map_ds.sizes['I_y']} x {map_ds.sizes['I_z']}, from the origin) and the fold curves "
-                 f"of E1\nat I_x = {IX}: E1 is stable between them")
+                 f"of E1\nat I_x = {IX}: E1 is stable between them" + ("; curves of the slow cycles' bifurcations"
+                                                                      if cyc else ""))
     if agreement is not None:
         from ..plot import _legend
 
@@ -243,23 +245,35 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
     mp = load(map_path)
     iy, iz, reg = mp.I_y.values, mp.I_z.values, mp.regime.transpose("I_y", "I_z").values
     branches, curves = fig6c_curves()
-    save_curves(str(ctx.data / "fig6c_curves.h5"), curves, {"I_x": IX, "seed": list(SEED)})
     light = ctx.mode == "smoke"
     fs = mp.final_state.transpose("I_y", "I_z", "state").values if "final_state" in mp else None
     rows = bifurcation_rows(iy, iz, reg, branches, curves, row_cls, f"{len(iy)}x{len(iz)} map",
                             extra_iy=() if light else (0.8,), n_line=2 if light else 7,
                             n_starts=64 if light else 256, final_state=fs)
+    cyc = []
+    if not light:  # issue 22: the cycles' curves and the Fig. 6a line (smoke runs skip them: minutes of shooting)
+        import time
+
+        t = time.perf_counter()
+        cc = cycle_curves(ctx.mode)
+        cyc = cc["curves"]
+        rows += cycle_rows(iy, iz, reg, cc, row_cls, f"{len(iy)}x{len(iz)} map, regimes from the exponents")
+        ctx.timings["cycle_curves"] = time.perf_counter() - t
+    save_curves(str(ctx.data / "fig6c_curves.h5"), curves + cyc, {"I_x": IX, "seed": list(SEED)})
     ctx.rows.extend(rows)
     agr = border_agreement(iy, iz, reg, curves)
     try:
-        png = overlay_figure(mp, curves, str(ctx.figs / "fig6c_regime_map_curves.png"), agr)
+        png = overlay_figure(mp, curves + cyc, str(ctx.figs / "fig6c_regime_map_curves.png"), agr)
     except ImportError as exc:  # matplotlib missing: the rows are still written
         print(f"helijax: no bifurcation figure ({exc})", file=sys.stderr)
         return
     ctx.sections.append(("Fig. 6c: bifurcation curves over the regime map",
                          "Fold curves of E1 (continued in I_y from the folds of E1's I_z branch at I_y = "
-                         f"{SEED[0]}). Circles: sink specks (orbits that ended on equilibria far from the hover); "
-                         "crosses: border cells of the sink region more than one grid cell from a curve.",
+                         f"{SEED[0]})"
+                         + (f"; the Neimark-Sacker and fold-of-cycles curves of the slow cycle at {CYCLE_SEED} "
+                            "(continue_cycle_curve)" if cyc else "")
+                         + ". Circles: sink specks (orbits that ended on equilibria far from the hover); "
+                         "crosses: border cells of the sink region more than one grid cell from a fold curve of E1.",
                          [os.path.relpath(png, ctx.out)]))
 
 
@@ -422,3 +436,183 @@ def _between_curves(curves: list, y: float, z: float) -> bool:
     """Whether (y, z) lies between the lower and the upper fold curve at I_y = y (False outside their I_y range)."""
     zs = _curve_values(curves, y)
     return len(zs) >= 2 and zs[0] < z < zs[-1]
+
+
+# ---------------------------------------------------------------------------
+# Cycles (issue 22): the curves of cycle bifurcations over the map, and the Fig. 6a line
+# ---------------------------------------------------------------------------
+
+#: A slow attracting cycle of the map's small-I_y corner (tests/test_cycles.py), whose branch down in I_z has
+#: the Neimark-Sacker point and the fold of cycles that are continued in I_y.
+CYCLE_SEED = (0.10, 0.20)
+#: The Fig. 6a line (I_y = 0.233) at its first periodic point inside the printed window, from the origin.
+LINE = (0.233, 0.232)
+CYCLE_BOX = ((0.01, 0.35), (0.01, 0.40))
+#: Per report mode: RK4 steps per period, the largest I_y step along a curve, the largest I_z step along a branch.
+CYCLE_MODES = {"smoke": (64, 0.05, 1e-2), "quick": (128, 1e-2, 2e-3), "full": (256, 2e-3, 1e-3)}
+
+
+def _settle(p, y0, t_end: float, dt: float = 2e-3) -> np.ndarray:
+    """The state after ``t_end`` s of plain RK4 steps (the map's step) from ``y0``."""
+    import jax
+    import jax.numpy as jnp
+
+    from .._bifurcation.continuation import _as_arrays
+    from .._tangent import rk4_step
+
+    n = int(round(t_end / dt))
+    a = _as_arrays(p)
+    return np.asarray(jax.jit(lambda y: jax.lax.fori_loop(0, n, lambda i, y: rk4_step(vector_field, 0.0, y, a, dt),
+                                                          y))(jnp.asarray(y0, float)))
+
+
+def cycle_curves(mode: str = "quick") -> dict[str, Any]:
+    """The Neimark-Sacker and fold-of-cycles curves of the seed cycle in (I_y, I_z), and the Fig. 6a line's cycle.
+
+    The seed cycle (after 1000 s from the origin at ``CYCLE_SEED``) is continued down in I_z; its first NS
+    point and fold of cycles are continued in I_y both ways (``continue_cycle_curve``). The line's cycle
+    (1000 s from the origin at ``LINE``) is continued both ways in I_z, and the branch is switched at its
+    first period doubling above (the doubled cycle, followed until it closes or leaves the span).
+    """
+    import time
+
+    from .._bifurcation.cycle_branches import continue_cycle
+    from .._bifurcation.cycle_curves import continue_cycle_curve
+    from .._bifurcation.shooting import Shooting, find_cycle
+
+    steps, dy, dz = CYCLE_MODES[mode]
+    spec = Shooting(steps=steps)
+    t0 = time.perf_counter()
+    p = HeliParams(I_x=IX, I_y=CYCLE_SEED[0], I_z=CYCLE_SEED[1])
+    c = find_cycle(vector_field, _settle(p, np.zeros(5), 1000.0), p, spec=spec)
+    down = continue_cycle(vector_field, c, p, "I_z", (CYCLE_SEED[1], 0.06), spec=spec, dp_max=dz, ds_max=1.0,
+                          max_steps=400)
+    first = {}
+    for e in down.events:
+        if e.refined and e.kind in ("neimark_sacker", "fold") and e.kind not in first:
+            first[e.kind] = e
+    curves = []
+    for kind, e in first.items():
+        pe = p.replace(I_z=float(e.parameter))
+        for end in CYCLE_BOX[0]:
+            curves.append(continue_cycle_curve(vector_field, e, pe, ("I_y", "I_z"), (CYCLE_SEED[0], end), spec=spec,
+                                               dp_max=dy, ds_max=0.5, max_steps=400, box=CYCLE_BOX))
+    t_curves = time.perf_counter() - t0
+    pl = HeliParams(I_x=IX, I_y=LINE[0], I_z=LINE[1])
+    cl = find_cycle(vector_field, _settle(pl, np.zeros(5), 1000.0), pl, spec=spec)
+    line = [continue_cycle(vector_field, cl, pl, "I_z", (LINE[1], end), spec=spec, dp_max=dz / 2, ds_max=1.0,
+                           max_steps=400) for end in (IZ_WINDOW_SPAN[1], IZ_WINDOW_SPAN[0])]
+    pd = [e for e in line[0].events if e.kind == "period_doubling" and e.refined][:1]
+    doubled = (continue_cycle(vector_field, pd[0], pl, "I_z", IZ_WINDOW_SPAN, spec=Shooting(steps=2 * steps),
+                              dp_max=dz / 4, ds_max=1.0, max_steps=600) if pd else None)
+    return {"seed_cycle": c, "seed_branch": down, "curves": curves, "line_cycle": cl, "line": line,
+            "doubled": doubled, "settings": f"shooting, {steps} RK4 steps per period; curves: continue_cycle_curve, "
+            f"I_y steps <= {dy:g}; branches: I_z steps <= {dz:g}", "wall_s": {"curves": t_curves,
+                                                                             "line": time.perf_counter() - t0 - t_curves}}
+
+
+#: The I_z span of the Fig. 6a line's cycle branches.
+IZ_WINDOW_SPAN = (0.20, 0.26)
+
+
+def _stable_runs(b) -> list[tuple[float, float]]:
+    st, p = np.asarray(b.stable), np.asarray(b.params)
+    runs, k = [], 0
+    while k < len(st):
+        if st[k]:
+            j = k
+            while j + 1 < len(st) and st[j + 1]:
+                j += 1
+            runs.append((float(min(p[k], p[j])), float(max(p[k], p[j]))))
+            k = j + 1
+        else:
+            k += 1
+    return runs
+
+
+def cycle_rows(iy, iz, reg, cc: dict[str, Any], row_cls, map_label: str) -> list:
+    """Report rows: which region each cycle curve bounds and how well; what the Fig. 6a line's cycle does."""
+    from .._paper import IZ_CHAOS
+    from .floquet import region_border
+
+    rows = []
+    valid = reg >= 0
+    by_kind: dict[str, list] = {}
+    for c in cc["curves"]:
+        by_kind.setdefault(c.kind, []).append(c)
+    for kind, cs in by_kind.items():
+        lo = min(float(np.min(np.asarray(c.points)[:, 0])) for c in cs)
+        hi = max(float(np.max(np.asarray(c.points)[:, 0])) for c in cs)
+        in_range = ((iy >= lo) & (iy <= hi))[:, None] & np.ones(len(iz), bool)[None]
+        below = np.zeros(reg.shape, bool)
+        if kind == "cycle_fold":
+            region = valid & (reg != int(Regime.UNBOUNDED))
+            below[:, 1:] = reg[:, :-1] == int(Regime.UNBOUNDED)
+            what, paper = "the lower border of the bounded wedge (cells above unbounded ones)", \
+                "the wedge's lower edge over the unbounded (purple) region (no mechanism named)"
+        else:
+            region = valid & (reg == int(Regime.PERIODIC))
+            below[:, 1:] = (reg[:, :-1] != int(Regime.PERIODIC)) & valid[:, :-1]
+            what, paper = "the lower border of the periodic region", "periodic (yellow) region (no mechanism named)"
+        agr = region_border(iy, iz, region, valid, cs, near=in_range & below)
+        pts = np.concatenate([np.asarray(c.points) for c in cs])
+        cond = max(float(np.max(c.condition)) for c in cs)
+        extra = ""
+        if kind == "neimark_sacker":
+            ang = np.concatenate([np.asarray(c.angles) for c in cs])
+            extra = (f", angle {ang.min():.3f}..{ang.max():.3f} rad (a torus is born below it: the slow cycle is "
+                     "unstable through a complex pair there)")
+        per = np.concatenate([np.asarray(c.periods) for c in cs])
+        ends = ", ".join(sorted({c.end for c in cs}))
+        rows.append(row_cls(
+            f"Fig. 6c: the {kind.replace('_', ' ')} curve of the slow cycles (I_x = {IX})", paper,
+            f"{len(pts)} points, I_y {lo:.3f}..{hi:.3f}, I_z {pts[:, 1].min():.4f}..{pts[:, 1].max():.4f}, period "
+            f"{per.min():.3f}..{per.max():.3f} s{extra}; ends: {ends}; max | |mu| - 1 | or |mu -+ 1| along it "
+            f"{cond:.1e}. {agr['within']} of {agr['n_border']} cells of {what} over its I_y range lie within one "
+            f"grid cell ({100 * agr['fraction']:.1f} %, 95 % interval {100 * agr['wilson95'][0]:.1f}-"
+            f"{100 * agr['wilson95'][1]:.1f} %)",
+            cc["settings"] + f"; {map_label}", "agrees" if agr["fraction"] >= 0.9 else "differs",
+            "" if agr["fraction"] >= 0.9 else f"the map's border lies farther than one cell from the curve at "
+            f"{agr['n_border'] - agr['within']} cells: the regime from the origin changes away from the bifurcation "
+            "(a slowly attracting or coexisting attractor)"))
+    # The Fig. 6a line.
+    up, dn = cc["line"]
+    runs = sorted(_stable_runs(up) + _stable_runs(dn))
+    stable = (min(r[0] for r in runs), max(r[1] for r in runs)) if runs else None
+    evs = sorted([e for b in (up, dn) for e in b.events if e.refined], key=lambda e: e.parameter)
+    ev_txt = ", ".join(f"{e.kind.replace('_', ' ')} at {e.parameter:.5f}" for e in evs)
+    w0, w1 = IZ_CHAOS
+    cover = 0.0 if stable is None else max(0.0, min(stable[1], w1) - max(stable[0], w0)) / (w1 - w0)
+    pds = [e for e in up.events if e.kind == "period_doubling" and e.refined][:1]
+    d = cc["doubled"]
+    route = "no period doubling above the start"
+    sub = None
+    if pds and d is not None:
+        dp = np.asarray(d.params)
+        below = float(np.median(dp)) < pds[0].parameter
+        sub = below and not np.asarray(d.stable).any()
+        route = (f"the period doubling at {pds[0].parameter:.5f} is "
+                 + ("subcritical: the doubled cycle exists below it and is unstable" if sub else
+                    "supercritical" if not below else "with a doubled cycle below it")
+                 + f" (its branch spans I_z {dp.min():.5f}..{dp.max():.5f}, ends {d.end!r}"
+                 + (f", stable on {[(round(a, 5), round(b, 5)) for a, b in _stable_runs(d)]}" if _stable_runs(d) else "")
+                 + ")")
+    ns = [e for e in evs if e.kind == "neimark_sacker" and w0 <= e.parameter <= w1]
+    i = int(np.argmin(np.abs(iy - LINE[0])))
+    inwin = (iz >= w0) & (iz <= w1)
+    labels = [Regime(int(r)).name.lower() if r >= 0 else "not computed" for r in reg[i, inwin]]
+    counts = ", ".join(f"{k} {labels.count(k)}" for k in sorted(set(labels)))
+    verdict = "neither a cascade nor a torus breakdown of this cycle" if (sub and not ns) else "see the events"
+    rows.append(row_cls(
+        f"Fig. 6a line (I_y = {LINE[0]}): what the cycle does as I_z enters the chaotic window [{w0}, {w1}]",
+        "chaotic window (route to chaos not named)",
+        f"the attracting cycle from the origin at I_z = {LINE[1]} (T = {float(cc['line_cycle'].period):.4f} s) is "
+        f"attracting on I_z {stable[0]:.5f}..{stable[1]:.5f} ({100 * cover:.0f} % of the window); events: {ev_txt}; "
+        f"{route}; {'a Neimark-Sacker point in the window' if ns else 'no Neimark-Sacker point'}: {verdict}. "
+        f"The map's column I_y = {iy[i]:.4f} in the window: {counts}" if stable else "no attracting cycle found",
+        cc["settings"], "unresolved",
+        "the cycle is lost by a subcritical period doubling and a fold of cycles (a hard loss, no cascade); the "
+        "chaotic orbits from the origin inside its stable range coexist with it, so the window's chaos is another "
+        "attractor: how it is born (a crisis?) is not decided here" if sub else
+        "the route is not decided by this cycle's branch"))
+    return rows
