@@ -37,7 +37,7 @@ import helijax as hj
 from helijax._bifurcation.continuation import save_curves
 from helijax._bifurcation.cycle_curves import continue_cycle_curve, cycle_curve_points
 from helijax._paper import FIG6_IX
-from helijax._report.floquet import region_border
+from helijax._report.bifurcation import region_border
 from _common import cpu_model, finish
 
 R = hj.Regime

@@ -189,6 +189,45 @@ def test_bad_input_gets_a_one_line_error():
     assert "unknown parameter 'lamda'" in one_line(e)
 
 
+def test_cycle_curves_share_the_curves_file_and_the_overlay(tmp_path):
+    """A cycle curve and an equilibrium curve in one curves file; load_curves + draw_curves draw both, by kind."""
+    pytest.importorskip("matplotlib")
+    import xarray as xr
+
+    from helijax import plot
+
+    iy = np.linspace(0.1, 0.4, 4)
+    pts = np.stack([iy, 0.5 * iy], 1)
+    cyc = hj.CycleCurve("neimark_sacker", ("I_y", "I_z"), pts, np.zeros((4, 5)), np.full(4, 0.5), np.full(4, 0.4),
+                        np.ones((4, 5), complex), np.zeros(4), "box", 256, 1)
+    eq = hj.Curve("fold", ("I_y", "I_z"), jnp.asarray(pts[:, ::-1]), jnp.zeros((4, 5)), jnp.zeros(4), "box")
+    path = str(tmp_path / "c.h5")
+    save_curves(path, [eq, cyc])
+    back = load_curves(path)
+    assert [d["kind"] for d in back] == ["fold", "neimark_sacker"]
+    assert "periods" not in back[0] and np.array_equal(back[1]["angles"], np.full(4, 0.4))
+    ds = xr.Dataset({"regime": (("I_y", "I_z"), np.zeros((4, 4), np.int8),
+                                {"flag_values": np.arange(7, dtype=np.int8), "flag_meanings": hj.Regime.flag_meanings()})},
+                    coords={"I_y": iy, "I_z": iy})
+    fig = plot.regime_map(ds)
+    plot.draw_curves(fig.axes[0], back, "I_y", "I_z")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "fold curve" in labels and "neimark_sacker curve" in labels
+
+
+def test_cli_cycle_options_bad_input(capsys):
+    from helijax.cli import main
+
+    rc = main(["continue", "--I_y", "0.1", "--I_z", "0.18", "--parameter", "I_z", "--span", "0.06", "0.18",
+               "--cycle-y0", "1", "1", "1", "0", "0", "--cycle-steps", "4"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--cycle-steps must be >= 8" in err and err.count("\n") == 1
+    rc = main(["continue", "--I_y", "0.1", "--I_z", "0.18", "--parameter", "I_z", "--span", "0.06", "0.18",
+               "--cycle-y0", "1", "1", "1", "0", "0", "--curve", "I_yy", "0.01", "0.35", "--curves", "x.h5"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "unknown parameter 'I_yy'" in err and err.count("\n") == 1
+
+
 # ---------------------------------------------------------------------------
 # Through the one-parameter continuation, and published systems (slow)
 # ---------------------------------------------------------------------------

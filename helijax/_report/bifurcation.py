@@ -533,7 +533,6 @@ def _stable_runs(b) -> list[tuple[float, float]]:
 def cycle_rows(iy, iz, reg, cc: dict[str, Any], row_cls, map_label: str) -> list:
     """Report rows: which region each cycle curve bounds and how well; what the Fig. 6a line's cycle does."""
     from .._paper import IZ_CHAOS
-    from .floquet import region_border
 
     rows = []
     valid = reg >= 0
@@ -616,3 +615,38 @@ def cycle_rows(iy, iz, reg, cc: dict[str, Any], row_cls, map_label: str) -> list
         "attractor: how it is born (a crisis?) is not decided here" if sub else
         "the route is not decided by this cycle's branch"))
     return rows
+
+
+def region_border(iy: np.ndarray, iz: np.ndarray, region: np.ndarray, valid: np.ndarray, curves: list,
+                  near: np.ndarray | None = None) -> dict[str, Any]:
+    """The border cells of a region of a 2-D map within one grid cell of the curves, with a Wilson interval.
+
+    A border cell is a valid cell of the region with a valid 4-neighbour outside it; ``near`` (a mask)
+    restricts the count to the part of the border a curve could bound. Distances are in grid steps per
+    axis to the curves' polylines (as :func:`border_agreement` measures E1's fold curves).
+    """
+    from .._analysis.stats import wilson
+
+    region, valid = np.asarray(region, bool), np.asarray(valid, bool)
+    border = np.zeros(region.shape, bool)
+    for ax in (0, 1):
+        for sh in (1, -1):
+            edge = np.zeros(region.shape, bool)
+            idx = [slice(None)] * 2
+            idx[ax] = 0 if sh == 1 else -1
+            edge[tuple(idx)] = True
+            border |= region & valid & np.roll(valid, sh, axis=ax) & ~edge & ~np.roll(region, sh, axis=ax)
+    if near is not None:
+        border &= np.asarray(near, bool)
+    dy, dz = float(np.mean(np.diff(iy))), float(np.mean(np.diff(iz)))
+    I, J = np.nonzero(border)
+    P = np.stack([iy[I] / dy, iz[J] / dz], 1)
+    segs = [np.asarray(c["points"] if isinstance(c, dict) else c.points) / [dy, dz] for c in curves]
+    A = np.concatenate([q[:-1] for q in segs if len(q) > 1])
+    B = np.concatenate([q[1:] for q in segs if len(q) > 1])
+    dist = (np.concatenate([_point_segment_distance(P[k:k + 512], A, B) for k in range(0, len(P), 512)])
+            if len(P) else np.zeros(0))
+    within = int(np.sum(dist <= 1.0))
+    lo, hi = wilson(within, len(P)) if len(P) else (0.0, 1.0)
+    return {"n_border": int(len(P)), "within": within, "fraction": within / len(P) if len(P) else float("nan"),
+            "wilson95": [float(lo), float(hi)], "cells": (I, J), "distance": dist}
