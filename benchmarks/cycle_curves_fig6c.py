@@ -43,7 +43,7 @@ from _common import cpu_model, finish
 R = hj.Regime
 BOX = ((0.01, 0.35), (0.01, 0.40))
 SPEC = hj.Shooting(steps=256)
-CURVE_KW = dict(dp_max=2e-3, ds_max=0.5, max_steps=400, box=BOX, spec=SPEC)
+CURVE_KW = dict(dp_max=2e-3, ds_max=0.5, max_steps=800, box=BOX, spec=SPEC)
 
 
 def column_cycle(iy_val, iy, iz, fs, fq):
@@ -152,23 +152,22 @@ def main(argv=None) -> dict:
 
     # 2. The Fig. 6a line's period doublings.
     if not a.no_pd:
-        i = int(np.argmin(np.abs(iy - 0.233)))
-        j = int(np.argmin(np.abs(iz - 0.232)))
-        pl = hj.HeliParams(I_x=FIG6_IX, I_y=float(iy[i]), I_z=0.22)
-        from cycles_fig6a import settle
+        from helijax._report.bifurcation import LINE, _settle
 
-        y = settle(pl, fs[i, j], 300.0)
-        cl = hj.find_cycle(hj.vector_field, y, pl, spec=SPEC)
+        # The line's attracting cycle after 1000 s from the origin at its first periodic point in the window
+        # (as the report's rows), continued both ways in I_z.
+        pl = hj.HeliParams(I_x=FIG6_IX, I_y=LINE[0], I_z=LINE[1])
+        cl = hj.find_cycle(hj.vector_field, _settle(pl, np.zeros(5), 1000.0), pl, spec=SPEC)
         pds = []
-        for span in ((0.22, 0.26), (0.22, 0.20)):
-            bl = hj.continue_cycle(hj.vector_field, cl, pl, "I_z", span, spec=SPEC, dp_max=1e-3, ds_max=1.0,
+        for span in ((LINE[1], 0.26), (LINE[1], 0.20)):
+            bl = hj.continue_cycle(hj.vector_field, cl, pl, "I_z", span, spec=SPEC, dp_max=5e-4, ds_max=1.0,
                                    max_steps=400)
             pds += [e for e in bl.events if e.kind == "period_doubling" and e.refined][:1]
-        print(f"2. Fig. 6a line I_y = {float(pl.I_y):.4f}: cycle T {float(cl.period):.4f} at I_z = 0.22; period "
+        print(f"2. Fig. 6a line I_y = {float(pl.I_y):.4f}: cycle T {float(cl.period):.4f} at I_z = {LINE[1]}; period "
               f"doublings at I_z = {[round(e.parameter, 5) for e in pds]}", flush=True)
         out["line_pd"] = [e.describe() for e in pds]
         for k, e in enumerate(pds):
-            parts = trace(e, pl, f"period_doubling {k}")
+            parts = trace(e, pl.replace(I_z=float(e.parameter)), f"period_doubling {k}")
             curves.append(join(parts))
             walls[f"period_doubling_{k}"] = sum(w for _, w in parts)
     t_curves = time.perf_counter() - t0

@@ -269,7 +269,14 @@ def tor(t, u, p):
 def tor_events(gamma):
     """The MatCont tor demo's cycle branch from its Hopf point at this gamma: its located events."""
     pr = {**TOR, "gamma": gamma}
-    b = hj.continue_equilibrium(tor, [0.00125, -0.001, 0.00052502], pr, "nu", (-0.9, -0.5))
+    # The equilibrium at nu = -0.9: y = -eps; x solves the first equation (Newton); z the second.
+    y, x = -pr["eps"], 0.0
+    for _ in range(50):
+        g = -(pr["beta"] + pr["nu"]) * x + pr["beta"] * y - pr["a3"] * x ** 3 + pr["b3"] * (y - x) ** 3
+        dg = -(pr["beta"] + pr["nu"]) - 3 * pr["a3"] * x ** 2 - 3 * pr["b3"] * (y - x) ** 2
+        x -= g / dg
+    z = pr["beta"] * x - (pr["beta"] + pr["gamma"]) * y - pr["b3"] * (y - x) ** 3
+    b = hj.continue_equilibrium(tor, [x, y, z], pr, "nu", (-0.9, -0.5))
     (hopf,) = [e for e in b.events if e.kind == "hopf"]
     return continue_cycle(tor, hopf, {**pr, "nu": hopf.parameter}, "nu", (-0.65, -0.55), max_steps=300).events
 

@@ -38,8 +38,10 @@ from .shooting import COLLAPSE_TOL, CycleError, Shooting, _start_segments, _syst
 
 #: The kinds of curves, by the CycleEvent kind they start from.
 CURVE_KINDS = {"period_doubling": "period_doubling", "neimark_sacker": "neimark_sacker", "fold": "cycle_fold"}
-#: A Neimark-Sacker curve stops where its angle comes within this of 0 (1:1 resonance) or pi (1:2).
-RESONANCE_ANGLE = 1e-2
+#: A Neimark-Sacker curve stops where its angle comes within this of 0 (1:1 resonance) or pi (1:2); the point
+#: that came that close is dropped: there the pair nearly merges (with the trivial multiplier too, at 1:1),
+#: and the eigenvalues recomputed from M are no better than the square root of their error.
+RESONANCE_ANGLE = 0.05
 
 
 class CycleCurve(eqx.Module):
@@ -52,8 +54,9 @@ class CycleCurve(eqx.Module):
     (trivial first, as in :class:`.shooting.Cycle`), ``residual`` the max-norm of the extended system.
     ``end`` says why the curve stops: ``"box"`` (it left the box; its first point past the edge is
     kept), ``"max_steps"``, ``"corrector failed"``, ``"closed"`` (it came back to its first point: a
-    closed curve, traced once), ``"resonance 1:1"`` / ``"resonance 1:2"`` (a Neimark-Sacker angle
-    reached 0 or pi: the curve meets a fold or a period-doubling curve), ``"period bound"``,
+    closed curve, traced once), ``"resonance 1:1"`` / ``"resonance 1:2"`` (a Neimark-Sacker angle came
+    within ``RESONANCE_ANGLE`` of 0 or pi: the curve meets a fold or a period-doubling curve; that last
+    point is not kept), ``"period bound"``,
     ``"equilibrium"`` (the cycle shrank onto an equilibrium).
     """
 
@@ -389,7 +392,7 @@ def _trace(cv: _Curve, z, tau, DF, M, r, c, parameters, box, ds, ds_min, ds_max,
             break
         h = min(ds_max, h * 1.5) if k <= 3 else (h * 0.7 if k >= 7 else h)
         h = max(h, ds_min)
-    keep = len(zs) - 1 if end in ("period bound", "equilibrium") else len(zs)
+    keep = len(zs) - 1 if end in ("period bound", "equilibrium") or end.startswith("resonance") else len(zs)
     zs, Ms, res = zs[:keep], Ms[:keep], res[:keep]
     parts = [cv.split(zz) for zz in zs]
     pts = np.array([pp[2] for pp in parts])

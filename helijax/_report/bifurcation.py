@@ -448,8 +448,10 @@ CYCLE_SEED = (0.10, 0.20)
 #: The Fig. 6a line (I_y = 0.233) at its first periodic point inside the printed window, from the origin.
 LINE = (0.233, 0.232)
 CYCLE_BOX = ((0.01, 0.35), (0.01, 0.40))
-#: Per report mode: RK4 steps per period, the largest I_y step along a curve, the largest I_z step along a branch.
-CYCLE_MODES = {"smoke": (64, 0.05, 1e-2), "quick": (128, 1e-2, 2e-3), "full": (256, 2e-3, 1e-3)}
+#: Per report mode: RK4 steps per period, the largest I_y step along a curve, the largest I_z step along a branch,
+#: the largest arclength step of a curve (in the scaled unknowns, states included) and its most steps.
+CYCLE_MODES = {"smoke": (64, 0.05, 1e-2, 2.0, 60), "quick": (128, 1e-2, 2e-3, 2.0, 200),
+               "full": (256, 2e-3, 1e-3, 0.5, 800)}
 
 
 def _settle(p, y0, t_end: float, dt: float = 2e-3) -> np.ndarray:
@@ -480,7 +482,7 @@ def cycle_curves(mode: str = "quick") -> dict[str, Any]:
     from .._bifurcation.cycle_curves import continue_cycle_curve
     from .._bifurcation.shooting import Shooting, find_cycle
 
-    steps, dy, dz = CYCLE_MODES[mode]
+    steps, dy, dz, ds_max, n_max = CYCLE_MODES[mode]
     spec = Shooting(steps=steps)
     t0 = time.perf_counter()
     p = HeliParams(I_x=IX, I_y=CYCLE_SEED[0], I_z=CYCLE_SEED[1])
@@ -496,7 +498,7 @@ def cycle_curves(mode: str = "quick") -> dict[str, Any]:
         pe = p.replace(I_z=float(e.parameter))
         for end in CYCLE_BOX[0]:
             curves.append(continue_cycle_curve(vector_field, e, pe, ("I_y", "I_z"), (CYCLE_SEED[0], end), spec=spec,
-                                               dp_max=dy, ds_max=0.5, max_steps=400, box=CYCLE_BOX))
+                                               dp_max=dy, ds_max=ds_max, max_steps=n_max, box=CYCLE_BOX))
     t_curves = time.perf_counter() - t0
     pl = HeliParams(I_x=IX, I_y=LINE[0], I_z=LINE[1])
     cl = find_cycle(vector_field, _settle(pl, np.zeros(5), 1000.0), pl, spec=spec)
@@ -587,21 +589,26 @@ def cycle_rows(iy, iz, reg, cc: dict[str, Any], row_cls, map_label: str) -> list
     route = "no period doubling above the start"
     sub = None
     if pds and d is not None:
-        dp = np.asarray(d.params)
+        dp, dst = np.asarray(d.params), np.asarray(d.stable)
         below = float(np.median(dp)) < pds[0].parameter
-        sub = below and not np.asarray(d.stable).any()
+        # Subcritical: the attracting cycle meets, at its period doubling, a doubled cycle that exists on its
+        # stable side and is unstable there (no attracting doubled cycle takes over: no cascade starts).
+        sub = below and not dst[:5].any()
+        runs = _stable_runs(d)
         route = (f"the period doubling at {pds[0].parameter:.5f} is "
-                 + ("subcritical: the doubled cycle exists below it and is unstable" if sub else
-                    "supercritical" if not below else "with a doubled cycle below it")
-                 + f" (its branch spans I_z {dp.min():.5f}..{dp.max():.5f}, ends {d.end!r}"
-                 + (f", stable on {[(round(a, 5), round(b, 5)) for a, b in _stable_runs(d)]}" if _stable_runs(d) else "")
-                 + ")")
+                 + ("subcritical (the doubled cycle exists below it and is unstable near it)" if sub else
+                    "supercritical (the doubled cycle exists above it)" if not below else
+                    "followed by an attracting doubled cycle below it")
+                 + f"; the doubled branch spans I_z {dp.min():.5f}..{dp.max():.5f} and ends {d.end!r}"
+                 + (f", attracting only on {', '.join(f'{a:.5f}..{b:.5f}' for a, b in runs)}" if runs else
+                    ", nowhere attracting"))
     ns = [e for e in evs if e.kind == "neimark_sacker" and w0 <= e.parameter <= w1]
     i = int(np.argmin(np.abs(iy - LINE[0])))
     inwin = (iz >= w0) & (iz <= w1)
     labels = [Regime(int(r)).name.lower() if r >= 0 else "not computed" for r in reg[i, inwin]]
-    counts = ", ".join(f"{k} {labels.count(k)}" for k in sorted(set(labels)))
+    counts = ", ".join(f"{k} {labels.count(k)}" for k in sorted(set(labels))) or "no cell in the window"
     verdict = "neither a cascade nor a torus breakdown of this cycle" if (sub and not ns) else "see the events"
+    both = 0 if stable is None else int(np.sum((reg[i] == int(Regime.CHAOTIC)) & (iz >= stable[0]) & (iz <= stable[1])))
     rows.append(row_cls(
         f"Fig. 6a line (I_y = {LINE[0]}): what the cycle does as I_z enters the chaotic window [{w0}, {w1}]",
         "chaotic window (route to chaos not named)",
@@ -610,9 +617,10 @@ def cycle_rows(iy, iz, reg, cc: dict[str, Any], row_cls, map_label: str) -> list
         f"{route}; {'a Neimark-Sacker point in the window' if ns else 'no Neimark-Sacker point'}: {verdict}. "
         f"The map's column I_y = {iy[i]:.4f} in the window: {counts}" if stable else "no attracting cycle found",
         cc["settings"], "unresolved",
-        "the cycle is lost by a subcritical period doubling and a fold of cycles (a hard loss, no cascade); the "
-        "chaotic orbits from the origin inside its stable range coexist with it, so the window's chaos is another "
-        "attractor: how it is born (a crisis?) is not decided here" if sub else
+        "the cycle is lost by a subcritical period doubling and a fold of cycles (a hard loss, no cascade)"
+        + (f"; {both} chaotic cells of the map's column lie inside its attracting range, so there the chaos from the "
+           "origin coexists with it (another attractor)" if both else "")
+        + "; how the chaotic attractor is born (a crisis?) is not decided here" if sub else
         "the route is not decided by this cycle's branch"))
     return rows
 
