@@ -42,6 +42,11 @@ CURVE_KINDS = {"period_doubling": "period_doubling", "neimark_sacker": "neimark_
 #: that came that close is dropped: there the pair nearly merges (with the trivial multiplier too, at 1:1),
 #: and the eigenvalues recomputed from M are no better than the square root of their error.
 RESONANCE_ANGLE = 0.05
+#: A curve stops (``end == "inaccurate"``) where ``|M f(x) - f(x)| / |f(x)|`` passes this: the discrete flow no
+#: longer keeps the field invariant along the cycle, so its cycle is not the flow's (raise ``steps``). On the
+#: helicopter's period-doubling curves, 256 steps per period reach 1e-3..1e-1 where the period grows past ~2 s,
+#: while a refinement to 1024 steps leaves a shooting residual of 1e-2..5 there.
+MAX_DEFECT = 1e-4
 
 
 class CycleCurve(eqx.Module):
@@ -54,7 +59,8 @@ class CycleCurve(eqx.Module):
     (trivial first, as in :class:`.shooting.Cycle`), ``residual`` the max-norm of the extended system.
     ``end`` says why the curve stops: ``"box"`` (it left the box; its first point past the edge is
     kept), ``"max_steps"``, ``"corrector failed"``, ``"closed"`` (it came back to its first point: a
-    closed curve, traced once), ``"resonance 1:1"`` / ``"resonance 1:2"`` (a Neimark-Sacker angle came
+    closed curve, traced once), ``"inaccurate"`` (the flow's invariance defect ``|M f - f| / |f|`` passed
+    ``MAX_DEFECT``: too few RK4 steps for this cycle; that point is not kept), ``"resonance 1:1"`` / ``"resonance 1:2"`` (a Neimark-Sacker angle came
     within ``RESONANCE_ANGLE`` of 0 or pi: the curve meets a fold or a period-doubling curve; that last
     point is not kept), ``"period bound"``,
     ``"equilibrium"`` (the cycle shrank onto an equilibrium).
@@ -377,6 +383,10 @@ def _trace(cv: _Curve, z, tau, DF, M, r, c, parameters, box, ds, ds_min, ds_max,
         if not T1 <= max_period:
             end = "period bound"
             break
+        f1 = cv.field(X1[0], p1)
+        if not np.linalg.norm(M @ f1 - f1) <= MAX_DEFECT * np.linalg.norm(f1):
+            end = "inaccurate"
+            break
         if np.max(np.abs(cv.field(X1[0], p1))) * T1 <= COLLAPSE_TOL * (1 + np.max(np.abs(X1[0]))):
             end = "equilibrium"
             break
@@ -392,7 +402,8 @@ def _trace(cv: _Curve, z, tau, DF, M, r, c, parameters, box, ds, ds_min, ds_max,
             break
         h = min(ds_max, h * 1.5) if k <= 3 else (h * 0.7 if k >= 7 else h)
         h = max(h, ds_min)
-    keep = len(zs) - 1 if end in ("period bound", "equilibrium") or end.startswith("resonance") else len(zs)
+    keep = len(zs) - 1 if end in ("period bound", "equilibrium", "inaccurate") or end.startswith("resonance") \
+        else len(zs)
     zs, Ms, res = zs[:keep], Ms[:keep], res[:keep]
     parts = [cv.split(zz) for zz in zs]
     pts = np.array([pp[2] for pp in parts])
