@@ -115,6 +115,17 @@ class Event(eqx.Module):
     of the two branch points whose test values ``test_values`` have opposite
     signs; ``refined`` is False where the extended-system Newton failed or
     converged farther than one chord from the bracket, and ``parameter`` is then the secant estimate.
+
+    Attributes:
+        kind: ``"fold"``, ``"branch_point"`` or ``"hopf"`` (static).
+        parameter: the parameter's value at the point.
+        state: the equilibrium there.
+        coefficient: l1 at a Hopf point, the fold's normal-form coefficient ``a``, NaN at a branch point.
+        frequency: ``omega_0`` at a Hopf point (the imaginary part of the crossing pair), 0 at a fold.
+        bracket: the parameter values of the two branch points whose test values differ in sign.
+        test_values: the test function's values there.
+        index: the index on the branch of the point before the bracket.
+        refined: whether the extended-system Newton located the point.
     """
 
     kind: str = eqx.field(static=True)
@@ -146,7 +157,8 @@ class Branch(eqx.Module):
 
     ``params[i]``, ``states[i]`` is the i-th point; ``eigenvalues[i]`` its
     Jacobian eigenvalues (descending real part), ``stable[i]`` whether all lie
-    in the open left half-plane. ``events`` in branch order; ``end`` says why
+    in the open left half-plane, ``residual[i]`` the max-norm of ``f`` there
+    after correction. ``events`` in branch order; ``end`` says why
     the branch stops (``"span"``: left the parameter span, ``"max_steps"``,
     ``"state bound"``: |y| passed ``max_norm``, ``"corrector failed"``).
     """
@@ -540,6 +552,14 @@ class Curve(eqx.Module):
     extended system (fold: ``f, J v``; Hopf: ``f`` and the eigenvalue on the
     axis) re-evaluated by helijax. A curve that ends at the box (``end ==
     "box"``) keeps its first point past the box's edge.
+
+    Attributes:
+        kind: ``"fold"`` or ``"hopf"`` (static).
+        parameters: the two parameters' names (static).
+        points: the curve in their plane, one point per row.
+        states: the equilibrium at each point.
+        residual: the extended system's max-norm at each point.
+        end: why the curve stopped, e.g. ``"box"`` or ``"max_steps"`` (static).
     """
 
     kind: str = eqx.field(static=True)

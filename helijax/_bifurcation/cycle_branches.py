@@ -51,6 +51,18 @@ class CycleEvent(eqx.Module):
     points whose test values ``test_values`` have opposite signs;
     ``refined`` is False where the location did not converge (the values are
     then the last iterate's).
+
+    Attributes:
+        kind: ``"fold"``, ``"branch_point"``, ``"period_doubling"`` or ``"neimark_sacker"`` (static).
+        parameter: the parameter's value at the point.
+        state: a point of the cycle there.
+        period: the cycle's period.
+        multipliers: its Floquet multipliers.
+        angle: the argument of the crossing complex pair (Neimark-Sacker), else 0 or pi.
+        bracket: the parameter values of the two branch points whose test values differ in sign.
+        test_values: the test function's values there.
+        index: the index on the branch of the point before the bracket.
+        refined: whether the location converged.
     """
 
     kind: str = eqx.field(static=True)
@@ -92,7 +104,9 @@ class CycleBranch(eqx.Module):
     cycle shrank onto an equilibrium: a Hopf point) or ``"closed"`` (the
     branch came back to its first cycle: a closed branch, an isola or a
     period-doubling bubble, traced once; its last point is the first cycle
-    again, possibly at another phase).
+    again, possibly at another phase). ``steps`` (RK4 steps per period) and
+    ``segments`` (shooting segments) are the discretisation every cycle of the
+    branch was computed with.
     """
 
     parameter: str = eqx.field(static=True)

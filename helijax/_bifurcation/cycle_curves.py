@@ -63,7 +63,9 @@ class CycleCurve(eqx.Module):
     ``MAX_DEFECT``: too few RK4 steps for this cycle; that point is not kept), ``"resonance 1:1"`` / ``"resonance 1:2"`` (a Neimark-Sacker angle came
     within ``RESONANCE_ANGLE`` of 0 or pi: the curve meets a fold or a period-doubling curve; that last
     point is not kept), ``"period bound"``,
-    ``"equilibrium"`` (the cycle shrank onto an equilibrium).
+    ``"equilibrium"`` (the cycle shrank onto an equilibrium). ``kind`` is ``"period_doubling"``,
+    ``"neimark_sacker"`` or ``"cycle_fold"``; ``steps`` (RK4 steps per period) and ``segments``
+    (shooting segments) are the discretisation of every point.
     """
 
     kind: str = eqx.field(static=True)

@@ -13,6 +13,7 @@ import numpy as np
 
 from . import _backend  # noqa: F401  (first: a headless backend where there is no display)
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from .._store import RUNS_FORMAT, load  # noqa: E402
@@ -105,7 +106,11 @@ CURVE_STYLES: dict[str, dict[str, Any]] = {"fold": {"color": "black", "linestyle
                                            "hopf": {"color": "magenta", "linestyle": "--"},
                                            "neimark_sacker": {"color": "cyan", "linestyle": "--"},
                                            "cycle_fold": {"color": "black", "linestyle": "-."},
-                                           "period_doubling": {"color": "white", "linestyle": ":"}}
+                                           # white shows on every regime colour; the black edge shows it on the
+                                           # legend's white background too
+                                           "period_doubling": {"color": "white", "linestyle": ":",
+                                                               "path_effects": [patheffects.withStroke(
+                                                                   linewidth=2.6, foreground="black")]}}
 
 
 def draw_curves(ax, curves: Sequence[Any], x_name: str | None = None, y_name: str | None = None) -> None:
