@@ -45,14 +45,35 @@ SCRIPT = os.path.join(HERE, "..", "sweeps", "fig6c_inertia_map.py")
 R = hj.Regime
 
 
-def make_map(path: str, resolution: int) -> float:
+def make_map(path: str, resolution: int, floquet: bool = True) -> dict:
+    """The map with the evidence and (``floquet``) the Floquet output computed in its tiles; the wall times of
+    the tiles' evidence and Floquet steps measured inside the same run (side by side, same load)."""
+    from helijax._sweep.tiles import TileRunner
+
     spec = load_sweep_script(SCRIPT)(resolution)
-    spec = dataclasses.replace(spec, outputs=tuple(spec.outputs) + tuple(o for o in EVIDENCE_OUTPUTS
-                                                                         if o not in spec.outputs))
-    s = hj.run_spec(spec, path, progress=False, config_text=open(SCRIPT, encoding="utf-8").read())
+    want = tuple(spec.outputs) + tuple(o for o in EVIDENCE_OUTPUTS + ("floquet",) * floquet if o not in spec.outputs)
+    spec = dataclasses.replace(spec, outputs=tuple(o for o in want if floquet or o != "floquet"))
+    spent = {"evidence": 0.0, "floquet": 0.0}
+    saved = {k: getattr(TileRunner, "_" + k) for k in spent}
+
+    def timed(name):
+        def step(self, *a):
+            t = time.perf_counter()
+            try:
+                return saved[name](self, *a)
+            finally:
+                spent[name] += time.perf_counter() - t
+        return step
+    for k in spent:
+        setattr(TileRunner, "_" + k, timed(k))
+    try:
+        s = hj.run_spec(spec, path, progress=False, config_text=open(SCRIPT, encoding="utf-8").read())
+    finally:
+        for k, v in saved.items():
+            setattr(TileRunner, "_" + k, v)
     if not s["complete"]:
         raise SystemExit(f"{path}: the map did not complete")
-    return float(s["wall_s"])
+    return {"wall_s": float(s["wall_s"]), "evidence_s": spent["evidence"], "floquet_s": spent["floquet"]}
 
 
 def margin_check(path: str, fq, n_sample: int, seed: int) -> dict:

@@ -592,7 +592,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     up to ``spec.max_windows`` windows; the last window's evidence counts.
     Returns NumPy arrays per lane: ``frequency``, ``amplitude`` (n_peaks),
     ``base_frequency`` (2), ``flags`` (:class:`EvidenceFlag` without the
-    exponent-dependent CONFLICT bit), ``converging``, ``k01``, ``t_evidence``.
+    exponent-dependent CONFLICT bit), ``converging``, ``k01``, ``t_evidence``, and
+    ``state_end`` (b, n) / ``t_state_end``: each lane's state and time at the end of its last window
+    (lanes not examined: ``y_end``, ``t_end``).
     """
     from .._engine import _take, resolve_backend
 
@@ -603,7 +605,8 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     P = spec.n_peaks
     out = {"frequency": np.full((b, P), np.nan), "amplitude": np.full((b, P), np.nan),
            "base_frequency": np.full((b, 2), np.nan), "flags": np.zeros(b, np.int16),
-           "converging": np.zeros(b, bool), "k01": np.full(b, np.nan), "t_evidence": np.zeros(b)}
+           "converging": np.zeros(b, bool), "k01": np.full(b, np.nan), "t_evidence": np.zeros(b),
+           "state_end": np.asarray(y_end, float).copy(), "t_state_end": np.asarray(t_end, float) + np.zeros(b)}
     todo = np.arange(b) if lanes is None else np.asarray(lanes, int)
     if todo.size == 0:
         return out
@@ -641,6 +644,9 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         todo = todo[ev["converging"] & ok]
         if todo.size == 0:
             break
+    # Where the orbit ended: an orbit still converging was run on for up to max_windows windows, so its
+    # end lies closer to its attractor than the Lyapunov run's (the Floquet search starts there).
+    out["state_end"], out["t_state_end"] = y, t
     return out
 
 

@@ -76,6 +76,8 @@ from .shooting import CycleError, CycleStatus, Shooting, _first_return, find_cyc
 
 #: The labels whose lanes are examined.
 EXAMINED = (Regime.PERIODIC, Regime.QUASI_PERIODIC, Regime.UNDETERMINED)
+#: The statuses after which a period hint is tried (floquet_outputs' ``period_hint``).
+RETRY = (CycleStatus.NO_RETURN, CycleStatus.NEWTON_FAILED, CycleStatus.PERIOD_RUNAWAY, CycleStatus.NONFINITE)
 #: The stability margin's factor on the trivial multiplier's error, and its floor (see the module's docstring).
 MARGIN_FACTOR = 10.0
 MARGIN_FLOOR = 1e-9
@@ -98,6 +100,8 @@ OUTPUTS = {
     "cycle_convergence_time": ("s", "-T / ln max|mu| of an attracting cycle (inf: not attracting)"),
     "regime": ("1", "the regime re-decided by the multipliers (helijax._bifurcation.floquet)"),
 }
+#: ``floquet_verdict``'s codes (:func:`redecide`).
+VERDICTS = {0: "no_cycle", 1: "attracting", 2: "complex_unstable", 3: "real_unstable", 4: "marginal"}
 
 
 def _lane_args(args: PyTree, in_axes: PyTree, L: int):
@@ -189,6 +193,7 @@ def floquet_outputs(
     in_axes: PyTree = None,
     evidence: Int[ArrayLike, " L"] | None = None,
     lanes: Int[ArrayLike, " m"] | None = None,
+    period_hint: Float[ArrayLike, " L"] | None = None,
     t: float = 0.0,
     steps: int = STEPS,
     h_max: float = 2e-3,
@@ -208,6 +213,8 @@ def floquet_outputs(
         in_axes: which leaves of ``args`` carry the lane axis (0 or None per leaf, e.g. ``hj.batch_axes(args)``).
         evidence: (L,) ``regime_evidence`` bits (:class:`EvidenceFlag`), or None.
         lanes: which lanes to examine (default: every lane labelled periodic, quasi-periodic or undetermined).
+        period_hint: (L,) a period to try where the first return gives none or Newton fails from it (NaN: none),
+            e.g. ``1 / frequency[:, 0]``, the evidence's strongest line.
         t: the time at which the field is evaluated.
         steps: fewest RK4 steps per period, doubled until the step is at most ``h_max``.
         h_max: the largest RK4 step of the shooting and of the first-return search (the sweep's dt).
@@ -242,6 +249,10 @@ def floquet_outputs(
         sel = np.zeros(L, bool)
         sel[li] = True
     sel &= np.all(np.isfinite(Y), axis=1)
+    if period_hint is not None:
+        hint = np.asarray(period_hint, dtype=float)
+        if hint.shape != (L,):
+            raise CycleError(f"period_hint must have one period per lane, shape ({L},), got {hint.shape}")
     take = _lane_args(_as_arrays(args), in_axes, L)
     run = _Runner(f, t, Y, take, sp, steps, h_max, chunk, list(devices or jax.local_devices()))
 
@@ -260,13 +271,14 @@ def floquet_outputs(
                 (mus[idx, 1:].real < -1 - MARGIN_FLOOR) & (np.abs(mus[idx, 1:].imag) <= COMPLEX_TOL), axis=1)
         if neg.any():
             j = idx[neg]
-            o2 = {k: v.copy() for k, v in out.items()}
-            mu2 = mus.copy()
-            run.search(j, 2 * out["floquet_period"][j], o2, mu2)
-            better = j[(o2["floquet_status"][j] == CycleStatus.CONVERGED) & (o2["floquet_max_abs"][j] < 1)]
-            for k in out:
-                out[k][better] = o2[k][better]
-            mus[better] = mu2[better]
+            run.retry(j, 2 * out["floquet_period"][j], out, mus, attracting_only=True)
+        if period_hint is not None:
+            # No return near the start (an orbit still winding about a slowly attracting cycle, far from it), or
+            # Newton failed from the return's period: once more from the hinted period.
+            with np.errstate(invalid="ignore"):
+                again = idx[np.isin(out["floquet_status"][idx], RETRY) & np.isfinite(hint[idx]) & (hint[idx] > 0)]
+            if len(again):
+                run.retry(again, hint[again], out, mus)
         run.refine(idx, out, mus)
     new, verdict = redecide(np.where(sel, reg, -1), out["floquet_status"], mus, out["floquet_trivial_error"], ev,
                             out["floquet_error"])
@@ -321,6 +333,21 @@ class _Runner:
         for pos, v in self._map(fn, idx):
             T[pos] = v
         return T
+
+    def retry(self, idx, Tg, out, mus, attracting_only: bool = False) -> None:
+        """Search the lanes ``idx`` again from the periods ``Tg``; a lane keeps the new result where it converged
+        (to an attracting cycle, with ``attracting_only``), else its old one, its cycle's state included."""
+        o2 = {k: v.copy() for k, v in out.items()}
+        mu2, states, coarse = mus.copy(), self.states.copy(), self.coarse.copy()
+        self.search(idx, Tg, o2, mu2)
+        ok = o2["floquet_status"][idx] == CycleStatus.CONVERGED
+        if attracting_only:
+            ok &= o2["floquet_max_abs"][idx] < 1
+        better, worse = idx[ok], idx[~ok]
+        for k in out:
+            out[k][better] = o2[k][better]
+        mus[better] = mu2[better]
+        self.states[worse], self.coarse[worse] = states[worse], coarse[worse]
 
     def refine(self, idx, out, mus) -> None:
         """The cycles within REFINE_BAND of the circle again with twice the steps: floquet_error, finer values."""

@@ -30,6 +30,18 @@ MAJORITY = 0.5
 SAMPLE_DT = 0.062
 
 
+def evidence_label(ds):
+    """The regime of each point as the evidence decided it: ``regime`` itself, or, in a map that carries the
+    Floquet output (which re-decides ``regime``), the exponents' label refined by the stored evidence."""
+    import numpy as np
+
+    from .._analysis.regimes import refine_regime
+
+    if "regime_exponents" not in ds:
+        return ds.regime.values
+    return refine_regime(ds.regime_exponents.values, np.maximum(ds.regime_evidence.values, 0))[0]
+
+
 def summarise_map(ds) -> dict[str, int]:
     """:func:`summarise`'s counts for a map file that carries the evidence: among its points whose exponents say
     quasi-periodic (L1 and L2 in the zero band, the orbit bounded), what the evidence made of each."""
@@ -41,7 +53,7 @@ def summarise_map(ds) -> dict[str, int]:
 
     cfg = json.loads(ds.attrs["config_json"])
     lam, se = ds.lyapunov.values[..., :2], ds.lyapunov_stderr.values[..., :2]
-    reg, flags = ds.regime.values, ds.regime_evidence.values.astype(int)
+    reg, flags = evidence_label(ds), ds.regime_evidence.values.astype(int)
     band = np.asarray(zero_band(se, float(cfg["t_measure"])))
     examined = (flags & int(EvidenceFlag.EXAMINED)) > 0
     qp = examined & np.all(np.abs(lam) <= band, axis=-1)
@@ -115,8 +127,11 @@ def add_evidence_rows(ctx, row_cls, ds, settings: str) -> None:
     """Append the evidence rows of this run's Fig. 6c map ``ds`` to a report context (the ``helijax reproduce`` hook)."""
     if "regime_evidence" not in ds:  # a map written without the evidence (a reused old file): no rows
         return
+    from .floquet import add_floquet_rows  # issue 22: the same points re-decided by the Floquet multipliers
+
     summary = summarise_map(ds)
     if summary["points"] == 0:
+        add_floquet_rows(ctx, row_cls, ds, settings)
         return
     ctx.rows.extend(quasi_periodic_rows(summary, row_cls, settings))
     n, k = summary["points"], summary["torus"]
@@ -126,3 +141,4 @@ def add_evidence_rows(ctx, row_cls, ds, settings: str) -> None:
                          f"cycles), and {summary['converging'] + summary['conflict']} cannot be decided from the "
                          "evidence budget (see the regime evidence in the docs). "
                          "`benchmarks/evidence_fig6c.py` does the same at 200 x 200.", []))
+    add_floquet_rows(ctx, row_cls, ds, settings)

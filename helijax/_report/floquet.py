@@ -68,6 +68,9 @@ def refloquet_file(path: str | os.PathLike, out: str | os.PathLike | None = None
     p = HeliParams(**{**cfg["params"], **swept})
     kernel.setdefault("h_max", float(cfg["dt"]))
     t0 = time.perf_counter()
+    if "frequency" in ds and "period_hint" not in kernel:  # the evidence's strongest line, where no return is found
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kernel["period_hint"] = 1.0 / ds["frequency"].transpose(*dims, "peak").values.reshape(-1, ds.sizes["peak"])[:, 0]
     o = floquet_outputs(vector_field, fs, p, reg.ravel(), in_axes=batch_axes(p),
                         evidence=None if ev is None else np.where(ev < 0, 0, ev), **kernel)
     wall = time.perf_counter() - t0
@@ -140,3 +143,91 @@ def region_border(iy: np.ndarray, iz: np.ndarray, region: np.ndarray, valid: np.
     lo, hi = wilson(within, len(P)) if len(P) else (0.0, 1.0)
     return {"n_border": int(len(P)), "within": within, "fraction": within / len(P) if len(P) else float("nan"),
             "wilson95": [float(lo), float(hi)], "cells": (I, J), "distance": dist}
+
+
+#: The verdict rule of the quasi-periodic (green) region by the multipliers: it is quasi-periodic if most of
+#: the points its exponents call quasi-periodic keep the label (no attracting cycle found, two base frequencies):
+#: the Wilson 95 % interval of that share lies above 1/2 (agrees), below it (differs), or straddles it.
+MAJORITY = 0.5
+
+
+def floquet_counts(ds) -> dict[str, Any]:
+    """The re-decided counts of a map that carries the Floquet output (``regime_exponents`` and ``floquet_*``).
+
+    ``green``: the points the exponents call quasi-periodic (the paper's green region), by their regime after
+    the evidence and the multipliers; ``qu``: the points the evidence left quasi-periodic or undetermined
+    (the ones the multipliers are there to decide), before and after (:func:`regime_counts`); ``why``: what
+    the search found at the ``qu`` points left undetermined (CycleStatus names, or the verdict).
+    """
+    from .evidence import evidence_label
+
+    before = np.asarray(evidence_label(ds))
+    after = np.asarray(ds.regime.values)
+    rexp = np.asarray(ds.regime_exponents.values)
+    st = np.asarray(ds.floquet_status.values)
+    verdict = np.asarray(ds.floquet_verdict.values)
+    qu = np.isin(before, [Regime.QUASI_PERIODIC, Regime.UNDETERMINED])
+    green = rexp == Regime.QUASI_PERIODIC
+    left = qu & (after == Regime.UNDETERMINED)
+    from .._bifurcation.floquet import VERDICTS
+
+    why: dict[str, int] = {}
+    for v, s in zip(verdict[left], st[left]):
+        k = VERDICTS[int(v)] if v > 0 else (CycleStatus.describe(s) if s >= 0 else "not_examined")
+        why[k] = why.get(k, 0) + 1
+    found = (verdict == 1) & qu
+    conv = np.asarray(ds.cycle_convergence_time.values)[found]
+    return {"green": regime_counts(rexp, after, green), "qu": regime_counts(before, after, qu), "why": why,
+            "convergence_time_median": float(np.median(conv)) if conv.size else float("nan"),
+            "periodic_found": int(found.sum())}
+
+
+def add_floquet_rows(ctx, row_cls, ds, settings: str) -> None:
+    """The report rows of this run's Fig. 6c map from its own Floquet output (none for a map without it)."""
+    if "floquet_status" not in ds or "regime_exponents" not in ds:
+        return
+    c = floquet_counts(ds)
+    g, q = c["green"], c["qu"]
+
+    def share(block, name):
+        v = block["after"].get(name)
+        if v is None:
+            return f"0 (0 % [0, {100 * wilson(0, max(block['n'], 1))[1]:.0f}])"
+        return f"{v['count']} ({100 * v['share']:.0f} % [{100 * v['wilson95'][0]:.0f}, {100 * v['wilson95'][1]:.0f}])"
+    rule = ("the rule (helijax._bifurcation.floquet): an attracting cycle found at the orbit (every nontrivial "
+            "|mu| < 1 by more than the error margin) makes the point periodic, however slowly it attracts; "
+            "quasi_periodic stays only where no attracting cycle is found and the evidence shows two base "
+            "frequencies; shares with Wilson 95 % intervals")
+    if g["n"]:
+        qp = g["after"].get("quasi_periodic", {"count": 0})["count"]
+        lo, hi = (float(v) for v in wilson(qp, g["n"]))
+        verdict = "agrees" if lo > MAJORITY else "differs" if hi < MAJORITY else "unresolved"
+        ctx.rows.append(row_cls(
+            claim="Fig. 6c map: the quasi-periodic (green) region, by the Floquet multipliers",
+            paper="quasi-periodic (L1 = L2 = 0)",
+            helijax=(f"of {g['n']} points labelled quasi-periodic by L1 = L2 = 0: periodic (an attracting cycle) "
+                     f"{share(g, 'periodic')}, quasi-periodic {share(g, 'quasi_periodic')}, undetermined "
+                     f"{share(g, 'undetermined')}"
+                     + "".join(f", {k} {v['count']}" for k, v in g["after"].items()
+                               if k not in ("periodic", "quasi_periodic", "undetermined"))),
+            settings=settings, verdict=verdict,
+            reason=rule + f"; verdict: the quasi-periodic share's interval against {MAJORITY:g}"))
+    if q["n"]:
+        und = q["after"].get("undetermined", {"count": 0})["count"]
+        lo, hi = (float(v) for v in wilson(und, q["n"]))
+        why = ", ".join(f"{k} {v}" for k, v in sorted(c["why"].items(), key=lambda kv: -kv[1]))
+        ctx.rows.append(row_cls(
+            claim="Fig. 6c map: its quasi-periodic and undetermined points decided by the multipliers",
+            paper="(not in the paper; issue 22's target: at most 10 % stay undetermined)",
+            helijax=(f"of {q['n']} points the exponents and evidence left quasi-periodic or undetermined: periodic "
+                     f"{share(q, 'periodic')}, quasi-periodic {share(q, 'quasi_periodic')}, undetermined "
+                     f"{share(q, 'undetermined')}; median convergence time -T/ln|mu| of the cycles found "
+                     f"{c['convergence_time_median']:.0f} s" + (f"; the undetermined: {why}" if why else "")),
+            settings=settings, verdict="agrees" if hi <= 0.10 else "differs" if lo > 0.10 else "unresolved",
+            reason=rule + "; verdict: the undetermined share's interval against 10 %"))
+    ctx.sections.append(("Fig. 6c: the quasi-periodic region by the Floquet multipliers", (
+        f"A cycle was searched for at the end of every periodic, quasi-periodic and undetermined orbit of this "
+        f"run's map (Newton shooting from where the evidence window left the orbit; the sweep output `floquet`). "
+        f"{c['periodic_found']} of the {q['n']} quasi-periodic or undetermined points have an attracting cycle: "
+        "their orbits approach it so slowly (a complex pair of multipliers just inside the unit circle) that "
+        "their beat looked like a second base frequency. See the regime rules in the docs."), []))

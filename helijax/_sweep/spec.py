@@ -26,10 +26,20 @@ OUTPUTS = ("lyapunov", "regime", "final_state", "max_abs", "omega_growth", "kapl
 #: Outputs of the evidence window (``helijax._analysis.evidence``): asking for any of them
 #: runs it, and ``regime`` is then decided with the evidence (``refine_regime``).
 EVIDENCE_OUTPUTS = ("frequency", "regime_evidence", "converging", "t_measure_used")
+#: The Floquet output (``helijax._bifurcation.floquet``): a cycle searched for at the end of every orbit the
+#: exponents and evidence call periodic, quasi-periodic or undetermined, its period and multipliers stored,
+#: and ``regime`` re-decided by them (the exponents' own label is kept in ``regime_exponents``). Needs the
+#: evidence outputs: its rule keeps ``quasi_periodic`` only where the evidence shows two base frequencies.
+FLOQUET_OUTPUTS = ("floquet",)
 #: What a sweep stores unless told otherwise (``outputs=None`` or ``"all"``): the best answer, the
 #: regimes decided with the evidence where the exponents say periodic, quasi-periodic or chaotic
 #: (its cost: 8 % of the Fig. 6c map, README). ``outputs=OUTPUTS`` skips the evidence.
 DEFAULT_OUTPUTS = OUTPUTS + EVIDENCE_OUTPUTS
+#: The defaults of earlier versions, newest last: a file written with one of them under the default
+#: resumes with its own outputs (a resume never changes what a file holds; ``run._as_stored``).
+PREVIOUS_DEFAULTS = (OUTPUTS,)
+#: Every output a spec may ask for.
+ALL_OUTPUTS = OUTPUTS + EVIDENCE_OUTPUTS + FLOQUET_OUTPUTS
 #: Points per device in one tile (XLA): 256-1024 lanes per device keep the working set in L2.
 LANES_PER_DEVICE = 256
 #: Lanes per core in one tile (native backend, whose working set is W lane slots whatever
@@ -169,6 +179,10 @@ class SweepSpec:
     def uses_evidence(self) -> bool:
         return any(o in EVIDENCE_OUTPUTS for o in self.outputs)
 
+    @property
+    def uses_floquet(self) -> bool:
+        return "floquet" in self.outputs
+
     def evidence_spec(self):
         """The :class:`~helijax._analysis.evidence.EvidenceSpec` of this sweep."""
         from .._analysis.evidence import EvidenceSpec, observable_index
@@ -235,10 +249,13 @@ class SweepSpec:
             raise SweepError("'member' is the ensemble's dimension, not an axis name")
         if self.ensemble is not None:
             self.ensemble.resolved_components(names, model.state_names)  # an ensemble on a swept component: refused here
-        every = DEFAULT_OUTPUTS
+        every = ALL_OUTPUTS
         bad = [o for o in self.outputs if o not in every]
         if bad:
             raise SweepError(f"unknown output {bad[0]!r}{did_you_mean(bad[0], every)}; choose from {every}")
+        if self.uses_floquet and not self.uses_evidence:
+            raise SweepError("output 'floquet' needs the evidence outputs (its rule keeps quasi_periodic only where "
+                             f"the evidence shows two base frequencies): add {EVIDENCE_OUTPUTS}")
         if self.uses_evidence:
             try:
                 self.evidence_spec()

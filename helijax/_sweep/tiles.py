@@ -129,8 +129,12 @@ class TileRunner:
             for k, v in res.items():
                 out[k][bad] = v
             out["dt"][bad] = self.spec.benettin(level).dt
+        if self.spec.uses_floquet:
+            out["regime_exponents"] = out["regime"].copy()
         if self.spec.uses_evidence:
             self._evidence(flat, out)
+        if self.spec.uses_floquet:
+            self._floquet(flat, out)
         if self.spec.ensemble is not None:
             out["initial_state"] = self.spec.point_inputs(flat)[0]
         return out
@@ -143,7 +147,7 @@ class TileRunner:
         spec, ev_spec = self.spec, self.spec.evidence_spec()
         n, P = len(flat), ev_spec.n_peaks
         res = {"frequency": np.full((n, P), np.nan), "flags": np.zeros(n, np.int16), "converging": np.zeros(n, bool),
-               "t_evidence": np.zeros(n)}
+               "t_evidence": np.zeros(n), "state_end": out["final_state"].copy()}
         need = np.isin(out["regime"], [int(r) for r in NEEDS_EVIDENCE]) & (out["status"] == Status.OK)
         y0, pvals = spec.point_inputs(flat)
         params = spec.make_params(**pvals)
@@ -157,12 +161,45 @@ class TileRunner:
         out["regime"], out["regime_evidence"] = refine_regime(out["regime"], res["flags"])
         out["frequency"] = res["frequency"]  # Hz: the model's time unit is the second
         out["converging"] = res["converging"].astype(np.int8)
+        if spec.uses_floquet:  # where the evidence left each orbit (not stored): the Floquet search starts there
+            out["_evidence_end"] = np.where(np.all(np.isfinite(res["state_end"]), axis=1)[:, None], res["state_end"],
+                                            out["final_state"])
         # Early exits: a run-away measured its blocks_used blocks; a lane that
         # reached an equilibrium stopped there (exact exponents), NaN.
         used = np.where(out["exit"] == Exit.FULL_RUN, spec.t_measure,
                         np.where(out["exit"] == Exit.UNBOUNDED_EARLY, out["blocks_used"] * spec.benettin().t_block,
                                  np.nan))
         out["t_measure_used"] = used + res["t_evidence"]
+
+    def _floquet(self, flat: np.ndarray, out: dict[str, np.ndarray]) -> None:
+        """A cycle searched for at the end of every periodic, quasi-periodic or undetermined orbit; ``regime``
+        then follows its multipliers (the rule: :mod:`helijax._bifurcation.floquet`). XLA, for any field;
+        lanes refined to a smaller step are searched with that step."""
+        from .._bifurcation.floquet import EXAMINED, OUTPUTS as FQ, floquet_outputs
+
+        spec, n = self.spec, len(flat)
+        res = {k: np.full(n, np.nan) for k in FQ if k != "regime"}
+        res["floquet_status"] = np.full(n, -1, np.int8)
+        res["floquet_verdict"] = np.zeros(n, np.int8)
+        res["regime"] = out["regime"].copy()
+        need = np.isin(out["regime"], [int(r) for r in EXAMINED]) & (out["status"] == Status.OK)
+        _, pvals = spec.point_inputs(flat)
+        params = spec.make_params(**pvals)
+        # From where the evidence left the orbit (up to max_windows windows later where it was still
+        # converging: closer to a slowly attracting cycle), with the evidence's strongest line as the
+        # period to try where the orbit does not return near its start (helijax._bifurcation.floquet).
+        start = out.pop("_evidence_end", out["final_state"])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hint = 1.0 / out["frequency"][:, 0]
+        for dt in np.unique(out["dt"][need]):
+            lanes = np.flatnonzero(need & (out["dt"] == dt))
+            o = floquet_outputs(spec.model.field, start, params, out["regime"],
+                                in_axes=batch_axes(params), evidence=np.maximum(out["regime_evidence"], 0),
+                                lanes=lanes, t=spec.t_transient + spec.t_measure, h_max=float(dt),
+                                period_hint=hint, devices=self.devices)
+            for k in res:
+                res[k][lanes] = o[k][lanes]
+        out.update(res)
 
 
 # --- the file layout -------------------------------------------------------------
@@ -224,6 +261,22 @@ def _variables(spec: SweepSpec):
         "t_measure_used": [Variable("t_measure_used", "float64", (), "s",
                                     "time measured: the Lyapunov run's plus the evidence windows run", {}, nanf)],
     })
+    from .._bifurcation.floquet import OUTPUTS as FQ, VERDICTS
+    from .._bifurcation.shooting import CycleStatus
+
+    fq = [Variable(k, "float64", (), u, d, {}, nanf) for k, (u, d) in FQ.items()
+          if k not in ("regime", "floquet_status")]
+    allv["floquet"] = [
+        Variable("regime_exponents", "int8", (), "1", "dynamical regime by the Lyapunov exponents alone", {
+            **Regime.flag_attrs(), "description": "before the evidence and the Floquet multipliers re-decided it "
+                                                  "(regime); helijax._analysis.regimes.classify"}, -1),
+        Variable("floquet_status", "int8", (), "1", FQ["floquet_status"][1], {
+            **CycleStatus.flag_attrs(), "description": "-1: not examined"}, -1),
+        Variable("floquet_verdict", "int8", (), "1", "what the Floquet multipliers say", {
+            "flag_values": list(VERDICTS), "flag_meanings": " ".join(VERDICTS.values()),
+            "description": "the rule: helijax._bifurcation.floquet (regime follows it)"}, -1),
+        *fq,
+    ]
     outs = [o for o in spec.outputs if o != "equilibrium" or spec.equilibria]
     ens = []
     if spec.ensemble is not None:
