@@ -76,6 +76,19 @@ def make_map(path: str, resolution: int, floquet: bool = True) -> dict:
     return {"wall_s": float(s["wall_s"]), "evidence_s": spent["evidence"], "floquet_s": spent["floquet"]}
 
 
+def floquet_view(path: str):
+    """A map's own Floquet output in the layout of :func:`refloquet_file`'s Dataset (``regime_before``: the label
+    the evidence gave, before the multipliers)."""
+    from helijax._report.evidence import evidence_label
+
+    d = hj.load(path)
+    dims = list(d["regime"].dims)
+    fq = d[[v for v in d.data_vars if v.startswith("floquet_") or v in ("regime", "cycle_convergence_time")]]
+    fq = fq.transpose(*dims)
+    fq["regime_before"] = (dims, np.asarray(evidence_label(d.transpose(*dims, ...))))
+    return fq
+
+
 def margin_check(path: str, fq, n_sample: int, seed: int) -> dict:
     """max|mu| of a sample of converged cycles solved again at the kernel's steps and with 4x the steps (tol 1e-10),
     and at the kernel's steps with tol 1e-12: the changes the rule's margin must cover. The kernel's own values
@@ -125,6 +138,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores; load average before: {os.getloadavg()[0]:.1f}")
+    steps = None
     if a.reuse:
         if not os.path.isfile(a.map):
             raise SystemExit(f"--reuse: no such map file {a.map}")
@@ -133,15 +147,22 @@ def main(argv=None) -> dict:
     else:
         if os.path.exists(a.map):
             raise SystemExit(f"{a.map} exists: pass --reuse, or another --map")
-        t_map = make_map(a.map, a.resolution)
+        steps = make_map(a.map, a.resolution)
+        t_map = steps["wall_s"]
     cfg = stored_config(a.map)
     n = len(cfg["axes"]["I_y"])
+    inline = "floquet" in cfg["outputs"]
     print(f"map {a.map}: {n} x {len(cfg['axes']['I_z'])}, wall {t_map:.1f} s"
-          f"{' (stored)' if a.reuse else ''}; evidence outputs: {'regime_evidence' in cfg['outputs']}")
+          f"{' (stored)' if a.reuse else ''}; evidence outputs: {'regime_evidence' in cfg['outputs']}; "
+          f"floquet output: {inline}")
     load0 = os.getloadavg()[0]
     t = time.perf_counter()
-    fq = refloquet_file(a.map, a.floquet_out)
-    t_fq = time.perf_counter() - t
+    if inline:  # the map's own Floquet output, computed in its tiles
+        fq = floquet_view(a.map)
+        t_fq = steps["floquet_s"] if steps else float("nan")
+    else:  # a map written without it: the post-pass
+        fq = refloquet_file(a.map, a.floquet_out)
+        t_fq = time.perf_counter() - t
     load1 = os.getloadavg()[0]
     before = fq["regime_before"].values.ravel()
     after = fq["regime"].values.ravel()
@@ -172,7 +193,9 @@ def main(argv=None) -> dict:
     und = counts["after"].get("undetermined", {"count": 0, "share": 0.0, "wilson95": [0.0, 0.0]})
     print(f"  stay undetermined: {100 * und['share']:.1f} % [{100 * und['wilson95'][0]:.1f}, "
           f"{100 * und['wilson95'][1]:.1f}] (target <= 10 %): {'met' if und['share'] <= 0.1 else 'NOT met'}")
-    print(f"  Floquet step {t_fq:.1f} s vs map {t_map:.1f} s (target: less): {'met' if t_fq < t_map else 'NOT met'}")
+    print(f"  Floquet step {t_fq:.1f} s vs map {t_map:.1f} s (target: less): {'met' if t_fq < t_map else 'NOT met'}"
+          + ("" if not steps else f"; inside the same run: evidence {steps['evidence_s']:.1f} s, Floquet "
+             f"{steps['floquet_s']:.1f} s = {100 * steps['floquet_s'] / t_map:.1f} % of the map's wall time"))
 
     # Checks of the multipliers.
     mc = margin_check(a.map, fq, a.sample, a.seed)
@@ -195,7 +218,8 @@ def main(argv=None) -> dict:
         print(f"  convergence time -T/ln max|mu| of the quasi-periodic/undetermined points found periodic: median "
               f"{np.median(conv):.0f} s, 90th percentile {np.percentile(conv, 90):.0f} s (the map measures 500 s)")
     out = {"benchmark": "floquet_fig6c", "map": os.path.abspath(a.map), "resolution": n, "reused": a.reuse,
-           "map_wall_s": t_map, "floquet_wall_s": t_fq, "ratio": t_fq / t_map,
+           "map_wall_s": t_map, "floquet_wall_s": t_fq, "ratio": t_fq / t_map, "inline": inline,
+           "steps_in_run": steps, "evidence_rerun_s": float(fq.attrs.get("evidence_rerun_s", 0.0)),
            "load_average": [load0, load1], "examined": int(examined.sum()), "quasi_or_undetermined": counts,
            "periodic_examined": int(per.sum()), "table": table, "stay_undetermined": und,
            "targets": {"undetermined_le_10pc": bool(und["share"] <= 0.1), "faster_than_map": bool(t_fq < t_map)},

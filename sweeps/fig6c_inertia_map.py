@@ -1,6 +1,8 @@
 """Fig. 6c: the two-parameter map over (I_y, I_z) in [0.01, 1]^2 at I_x = 0.29 (Sect. 4).
 
-Max Lyapunov exponent and regime at every point, from the origin. The
+Max Lyapunov exponent and regime at every point, from the origin, with the
+regime evidence and the Floquet multipliers of the cycle at each periodic,
+quasi-periodic or undetermined orbit's end (the ``floquet`` output). The
 transient is 500 s: the configurations near (0.233, 0.236) stay near the
 origin for ~165 s while omega_z spins up, before their attractor appears.
 
@@ -26,6 +28,8 @@ def build(resolution: int | None = None) -> hj.SweepSpec:
         dt=2e-3,
         t_transient=500.0,
         t_measure=500.0,
+        # The Floquet multipliers decide its slow cycles and tori (issue 22): the report's rows come from them.
+        outputs=hj.DEFAULT_OUTPUTS + ("floquet",),
     )
 
 

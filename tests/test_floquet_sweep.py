@@ -137,12 +137,12 @@ SLOW_CYCLES = [(0.1, 0.2), (0.1, 0.25), (0.15, 0.25)]
 
 
 @pytest.mark.slow  # a 500 + 500 s map of four helicopter points and the cycles' compile: ~1 min
-def test_the_default_sweep_labels_the_three_slow_cycles_periodic(tmp_path):
+def test_a_sweep_with_floquet_labels_the_three_slow_cycles_periodic(tmp_path):
     """Issue 22: at (I_y, I_z) = (0.1, 0.2), (0.1, 0.25), (0.15, 0.25), I_x = 0.29, dt 2e-3, 500 + 500 s from the
     origin, the exponents say quasi-periodic; the stored Floquet output says periodic (attracting cycles)."""
     spec = hj.SweepSpec("slow", axes=(hj.Axis.of("I_y", [0.1, 0.15]), hj.Axis.of("I_z", [0.2, 0.25])),
-                        params={"I_x": 0.29}, k=3, dt=2e-3, t_transient=500.0, t_measure=500.0)
-    assert "floquet" in spec.outputs  # the default
+                        params={"I_x": 0.29}, k=3, dt=2e-3, t_transient=500.0, t_measure=500.0,
+                        outputs=hj.DEFAULT_OUTPUTS + ("floquet",))  # every other setting the default
     out = str(tmp_path / "slow.h5")
     hj.run_sweep(spec, out, progress=False)
     ds = hj.load(out)
@@ -152,3 +152,26 @@ def test_the_default_sweep_labels_the_three_slow_cycles_periodic(tmp_path):
         assert int(p.regime) == R.PERIODIC, (iy, iz)
         assert int(p.floquet_status) == CycleStatus.CONVERGED and int(p.floquet_verdict) == 1
         assert 0.99 < float(p.floquet_max_abs) < 1 and float(p.cycle_convergence_time) > 50
+
+
+def test_the_report_rows_come_from_the_maps_own_floquet_output(hopf_map):
+    from types import SimpleNamespace
+
+    from helijax._report.floquet import add_floquet_rows, floquet_counts
+    from helijax._report.tables import Row
+
+    ds = hopf_map
+    c = floquet_counts(ds)
+    green = int((ds.regime_exponents.values == R.QUASI_PERIODIC).sum())
+    assert c["green"]["n"] == green and c["periodic_found"] == c["qu"]["after"].get("periodic", {}).get("count", 0)
+    if green:
+        assert c["green"]["after"]["periodic"]["count"] == green  # every one of them has an attracting cycle
+    ctx = SimpleNamespace(rows=[], sections=[])
+    add_floquet_rows(ctx, Row, ds, "test settings")
+    assert ctx.sections and all("rule (helijax._bifurcation.floquet)" in r.reason for r in ctx.rows)
+    for r in ctx.rows:
+        assert r.verdict in ("agrees", "differs", "unresolved") and "[" in r.helijax  # Wilson intervals
+    # A map without the output gets no rows.
+    ctx = SimpleNamespace(rows=[], sections=[])
+    add_floquet_rows(ctx, Row, ds.drop_vars(["floquet_status"]), "s")
+    assert ctx.rows == [] and ctx.sections == []

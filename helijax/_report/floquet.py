@@ -33,12 +33,16 @@ from .._store import load, stored_config
 from .bifurcation import _point_segment_distance
 
 
-def refloquet_file(path: str | os.PathLike, out: str | os.PathLike | None = None, **kernel: Any):
+def refloquet_file(path: str | os.PathLike, out: str | os.PathLike | None = None, *, evidence_end: bool = True,
+                   **kernel: Any):
     """The Floquet outputs of a sweep file's periodic, quasi-periodic and undetermined points, as a Dataset.
 
     Arguments:
         path: a helijax sweep file with ``final_state`` and ``regime`` (a helicopter sweep: ``HeliParams``).
         out: where to write the Dataset (a new HDF5/netCDF file; never ``path``); None: not written.
+        evidence_end: in a file with the evidence outputs, start from where the evidence window leaves each
+            orbit, as the sweep output ``floquet`` does (the window is run again from the final states);
+            False: from the final states.
         kernel: settings of :func:`floquet_outputs` (``steps``, ``h_max``, ``return_time``, ``chunk``,
             ``tol``, ...); ``h_max`` defaults to the sweep's ``dt``.
 
@@ -68,6 +72,25 @@ def refloquet_file(path: str | os.PathLike, out: str | os.PathLike | None = None
     p = HeliParams(**{**cfg["params"], **swept})
     kernel.setdefault("h_max", float(cfg["dt"]))
     t0 = time.perf_counter()
+    t_ev = 0.0
+    if evidence_end and ev is not None:
+        # The sweep's Floquet step starts where the evidence window left each orbit (up to its budget of
+        # windows later where it was still converging); a file written before it has only the final states:
+        # the window is run again from them (the same window, so the same end states).
+        from .._analysis.evidence import EvidenceSpec, evidence_batch, observable_index
+        from .._bifurcation.floquet import EXAMINED
+
+        need = np.flatnonzero(np.isin(reg.ravel(), [int(r) for r in EXAMINED]) & (ev > 0)
+                              & np.all(np.isfinite(fs), axis=1))
+        if need.size:
+            es = EvidenceSpec(observable=observable_index(cfg.get("evidence_observable"), STATE_NAMES),
+                              budget=float(cfg.get("evidence_budget", 4.0)))
+            r = evidence_batch(vector_field, fs, p, np.full(len(fs), float(cfg["t_transient"] + cfg["t_measure"])),
+                               float(cfg["dt"]), float(cfg["t_measure"]), es, in_axes=batch_axes(p), lanes=need,
+                               backend=cfg.get("backend", "auto"))
+            end = r["state_end"]
+            fs = np.where(np.all(np.isfinite(end), axis=1)[:, None], end, fs)
+        t_ev = time.perf_counter() - t0
     if "frequency" in ds and "period_hint" not in kernel:  # the evidence's strongest line, where no return is found
         with np.errstate(divide="ignore", invalid="ignore"):
             kernel["period_hint"] = 1.0 / ds["frequency"].transpose(*dims, "peak").values.reshape(-1, ds.sizes["peak"])[:, 0]
@@ -87,7 +110,7 @@ def refloquet_file(path: str | os.PathLike, out: str | os.PathLike | None = None
     data["floquet_verdict"] = (dims, o["floquet_verdict"].reshape(shape), {
         "long_name": "what the multipliers say", "flag_values": [0, 1, 2, 3, 4],
         "flag_meanings": "no_cycle attracting complex_unstable real_unstable marginal"})
-    res = xr.Dataset(data, coords=coords, attrs={"source": path, "floquet_wall_s": wall,
+    res = xr.Dataset(data, coords=coords, attrs={"source": path, "floquet_wall_s": wall, "evidence_rerun_s": t_ev,
                                                  "rule": "helijax._bifurcation.floquet"})
     if out is not None:
         res.to_netcdf(os.fspath(out), engine="h5netcdf", invalid_netcdf=True)

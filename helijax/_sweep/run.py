@@ -100,13 +100,12 @@ def _as_stored(spec: SweepSpec, out: str) -> SweepSpec:
     """A spec with the default outputs, resuming a file written before the default carried the evidence:
     the file's own outputs (a resume never changes what a file holds)."""
     from .._store import stored_config
-    from .spec import PREVIOUS_DEFAULTS
+    from .spec import OUTPUTS
 
-    stored = tuple((stored_config(out) or {}).get("outputs") or ())
-    if spec._default_outputs and stored != spec.outputs and stored in PREVIOUS_DEFAULTS:
-        what = "evidence" if "regime_evidence" not in stored else "floquet"
-        print(f"helijax: {out} was written without the {what} outputs; resuming it as it was", file=sys.stderr)
-        return dataclasses.replace(spec, outputs=stored)
+    stored = stored_config(out) or {}
+    if spec._default_outputs and stored.get("outputs") == list(OUTPUTS):
+        print(f"helijax: {out} was written without the evidence outputs; resuming it as it was", file=sys.stderr)
+        return dataclasses.replace(spec, outputs=OUTPUTS)
     return spec
 
 

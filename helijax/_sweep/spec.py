@@ -30,14 +30,13 @@ EVIDENCE_OUTPUTS = ("frequency", "regime_evidence", "converging", "t_measure_use
 #: exponents and evidence call periodic, quasi-periodic or undetermined, its period and multipliers stored,
 #: and ``regime`` re-decided by them (the exponents' own label is kept in ``regime_exponents``). Needs the
 #: evidence outputs: its rule keeps ``quasi_periodic`` only where the evidence shows two base frequencies.
+#: Not in the default: per examined point it costs several map points (docs, regime rules), so a map full of
+#: cycles would pay several times its own cost; ask for it with ``outputs=DEFAULT_OUTPUTS + ("floquet",)``.
 FLOQUET_OUTPUTS = ("floquet",)
 #: What a sweep stores unless told otherwise (``outputs=None`` or ``"all"``): the best answer, the
 #: regimes decided with the evidence where the exponents say periodic, quasi-periodic or chaotic
 #: (its cost: 8 % of the Fig. 6c map, README). ``outputs=OUTPUTS`` skips the evidence.
 DEFAULT_OUTPUTS = OUTPUTS + EVIDENCE_OUTPUTS
-#: The defaults of earlier versions, newest last: a file written with one of them under the default
-#: resumes with its own outputs (a resume never changes what a file holds; ``run._as_stored``).
-PREVIOUS_DEFAULTS = (OUTPUTS,)
 #: Every output a spec may ask for.
 ALL_OUTPUTS = OUTPUTS + EVIDENCE_OUTPUTS + FLOQUET_OUTPUTS
 #: Points per device in one tile (XLA): 256-1024 lanes per device keep the working set in L2.
