@@ -193,6 +193,24 @@ def main(argv=None) -> dict:
     und = counts["after"].get("undetermined", {"count": 0, "share": 0.0, "wilson95": [0.0, 0.0]})
     print(f"  stay undetermined: {100 * und['share']:.1f} % [{100 * und['wilson95'][0]:.1f}, "
           f"{100 * und['wilson95'][1]:.1f}] (target <= 10 %): {'met' if und['share'] <= 0.1 else 'NOT met'}")
+    # What the points left undetermined show: the evidence's flags (chaos-like: a broadband spectrum and the
+    # 0-1 test's K > 0.5; still converging; else), and their exponents.
+    d0 = hj.load(a.map)
+    dims0 = list(d0["regime"].dims)
+    flags = np.maximum(d0["regime_evidence"].transpose(*dims0).values.ravel(), 0) if "regime_evidence" in d0 else None
+    left = qu & (after == R.UNDETERMINED)
+    why_left = {}
+    if flags is not None:
+        E = hj.EvidenceFlag
+        chaos = left & ((flags & int(E.BROADBAND)) > 0) & ((flags & int(E.CHAOS_01)) > 0)
+        conv = left & ~chaos & ((flags & int(E.CONVERGING)) > 0)
+        L1 = d0["lyapunov"].transpose(*dims0, "exponent").values.reshape(-1, d0.sizes["exponent"])[:, 0]
+        why_left = {"chaos_like": int(chaos.sum()), "converging": int(conv.sum()),
+                    "other": int((left & ~chaos & ~conv).sum()),
+                    "chaos_like_L1_positive": int((chaos & (L1 > 0)).sum())}
+        print(f"  left undetermined: {why_left['chaos_like']} chaos-like (broadband spectrum and 0-1 K > 0.5; "
+              f"{why_left['chaos_like_L1_positive']} with L1 > 0, inside the zero band), {why_left['converging']} "
+              f"still converging, {why_left['other']} other")
     print(f"  Floquet step {t_fq:.1f} s vs map {t_map:.1f} s (target: less): {'met' if t_fq < t_map else 'NOT met'}"
           + ("" if not steps else f"; inside the same run: evidence {steps['evidence_s']:.1f} s, Floquet "
              f"{steps['floquet_s']:.1f} s = {100 * steps['floquet_s'] / t_map:.1f} % of the map's wall time"))
@@ -223,7 +241,7 @@ def main(argv=None) -> dict:
            "load_average": [load0, load1], "examined": int(examined.sum()), "quasi_or_undetermined": counts,
            "periodic_examined": int(per.sum()), "table": table, "stay_undetermined": und,
            "targets": {"undetermined_le_10pc": bool(und["share"] <= 0.1), "faster_than_map": bool(t_fq < t_map)},
-           "margin_check": mc, "margin_floor": MARGIN_FLOOR,
+           "margin_check": mc, "margin_floor": MARGIN_FLOOR, "left_undetermined": why_left,
            "l2_agreement": {"attracting": int(att.sum()), "within_band": int(agree.sum())},
            "convergence_time_s": {"median": float(np.median(conv)) if conv.size else None,
                                   "p90": float(np.percentile(conv, 90)) if conv.size else None}}

@@ -175,3 +175,17 @@ def test_the_report_rows_come_from_the_maps_own_floquet_output(hopf_map):
     ctx = SimpleNamespace(rows=[], sections=[])
     add_floquet_rows(ctx, Row, ds.drop_vars(["floquet_status"]), "s")
     assert ctx.rows == [] and ctx.sections == []
+
+
+def test_a_forced_field_is_not_examined(tmp_path):
+    """A cycle of a periodically forced field is no fixed point of the autonomous flow the shooting integrates."""
+    spec = hj.SweepSpec("forced", axes=(hj.Axis.of("gamma", [0.0, 0.3]),), model=hj.models.duffing,
+                        params={"delta": 0.3, "omega": 1.2}, y0=(1.0, 0.0), k=2, dt=0.01, t_transient=20.0,
+                        t_measure=20.0, outputs=WITH_FLOQUET)
+    out = str(tmp_path / "forced.h5")
+    hj.run_sweep(spec, out, progress=False)
+    ds = hj.load(out)
+    from helijax._report.evidence import evidence_label
+
+    assert int(ds.floquet_status.sel(gamma=0.3)) == -1  # forced: left alone, its label kept
+    assert int(ds.regime.sel(gamma=0.3)) == int(evidence_label(ds)[1])  # the evidence's label, not the multipliers'

@@ -73,6 +73,7 @@ class TileRunner:
         self.tile_size = spec.resolved_tile_size(len(self.devices), self.backend)
         self._post = jax.jit(jax.vmap(lambda r: point_outputs(spec, r)))
         self._speed = None  # max |f| at the final states (_on_equilibrium), jitted on first use
+        self._tdep = None  # whether the field depends on time there (_floquet), jitted on first use
 
     def _run(self, flat: np.ndarray, level: int = 0) -> dict[str, np.ndarray]:
         y0, pvals = self.spec.point_inputs(flat)
@@ -185,10 +186,11 @@ class TileRunner:
         need = np.isin(out["regime"], [int(r) for r in EXAMINED]) & (out["status"] == Status.OK)
         _, pvals = spec.point_inputs(flat)
         params = spec.make_params(**pvals)
+        start = out.pop("_evidence_end", out["final_state"])
+        need &= self._autonomous(start, params)
         # From where the evidence left the orbit (up to max_windows windows later where it was still
         # converging: closer to a slowly attracting cycle), with the evidence's strongest line as the
         # period to try where the orbit does not return near its start (helijax._bifurcation.floquet).
-        start = out.pop("_evidence_end", out["final_state"])
         with np.errstate(divide="ignore", invalid="ignore"):
             hint = 1.0 / out["frequency"][:, 0]
         for dt in np.unique(out["dt"][need]):
@@ -200,6 +202,20 @@ class TileRunner:
             for k in res:
                 res[k][lanes] = o[k][lanes]
         out.update(res)
+
+    def _autonomous(self, y: np.ndarray, params: Any) -> np.ndarray:
+        """Per lane: the field does not depend on time at ``y`` (a cycle of a forced field is no fixed point
+        of the autonomous flow the shooting integrates: such lanes are not examined, status -1)."""
+        spec, f = self.spec, self.spec.model.field
+        t1 = spec.t_transient + spec.t_measure
+        if self._tdep is None:
+            self._tdep = jax.jit(jax.vmap(lambda u, p: jnp.max(jnp.abs(f(t1, u, p) - f(t1 + 0.377, u, p)))
+                                          <= STILL_TOL * (1.0 + jnp.max(jnp.abs(f(t1, u, p)))),
+                                          in_axes=(0, batch_axes(params))))
+        idx = bucket(len(y))
+        padded = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx] if np.ndim(x) > 0 else x, params)
+        ok = np.asarray(self._tdep(np.where(np.isfinite(y), y, 0.0)[idx], padded))[:len(y)]
+        return ok
 
 
 # --- the file layout -------------------------------------------------------------
