@@ -53,19 +53,21 @@ def make_map(path: str, resolution: int, floquet: bool = True) -> dict:
     spec = load_sweep_script(SCRIPT)(resolution)
     want = tuple(spec.outputs) + tuple(o for o in EVIDENCE_OUTPUTS + ("floquet",) * floquet if o not in spec.outputs)
     spec = dataclasses.replace(spec, outputs=tuple(o for o in want if floquet or o != "floquet"))
-    spent = {"evidence": 0.0, "floquet": 0.0}
-    saved = {k: getattr(TileRunner, "_" + k) for k in spent}
+    spent = {"evidence": 0.0, "floquet": 0.0, "evidence_cpu": 0.0, "floquet_cpu": 0.0}
+    saved = {k: getattr(TileRunner, "_" + k) for k in ("evidence", "floquet")}
 
     def timed(name):
         def step(self, *a):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             try:
                 return saved[name](self, *a)
             finally:
                 spent[name] += time.perf_counter() - t
+                spent[name + "_cpu"] += time.process_time() - c
         return step
-    for k in spent:
+    for k in saved:
         setattr(TileRunner, "_" + k, timed(k))
+    c0 = time.process_time()
     try:
         s = hj.run_spec(spec, path, progress=False, config_text=open(SCRIPT, encoding="utf-8").read())
     finally:
@@ -73,7 +75,8 @@ def make_map(path: str, resolution: int, floquet: bool = True) -> dict:
             setattr(TileRunner, "_" + k, v)
     if not s["complete"]:
         raise SystemExit(f"{path}: the map did not complete")
-    return {"wall_s": float(s["wall_s"]), "evidence_s": spent["evidence"], "floquet_s": spent["floquet"]}
+    return {"wall_s": float(s["wall_s"]), "cpu_s": time.process_time() - c0, "evidence_s": spent["evidence"],
+            "floquet_s": spent["floquet"], "evidence_cpu_s": spent["evidence_cpu"], "floquet_cpu_s": spent["floquet_cpu"]}
 
 
 def floquet_view(path: str):
@@ -156,13 +159,14 @@ def main(argv=None) -> dict:
           f"{' (stored)' if a.reuse else ''}; evidence outputs: {'regime_evidence' in cfg['outputs']}; "
           f"floquet output: {inline}")
     load0 = os.getloadavg()[0]
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     if inline:  # the map's own Floquet output, computed in its tiles
         fq = floquet_view(a.map)
         t_fq = steps["floquet_s"] if steps else float("nan")
     else:  # a map written without it: the post-pass
         fq = refloquet_file(a.map, a.floquet_out)
         t_fq = time.perf_counter() - t
+    cpu_fq = steps["floquet_cpu_s"] if steps else time.process_time() - c
     load1 = os.getloadavg()[0]
     before = fq["regime_before"].values.ravel()
     after = fq["regime"].values.ravel()
@@ -175,7 +179,7 @@ def main(argv=None) -> dict:
     vnames = {0: "no cycle", 1: "attracting", 2: "complex-unstable", 3: "real-unstable", 4: "marginal"}
 
     print(f"\nThe Floquet step: {int(examined.sum())} points examined ({int(qu.sum())} quasi-periodic or "
-          f"undetermined, {int(per.sum())} periodic), {t_fq:.1f} s wall (compile included; load average "
+          f"undetermined, {int(per.sum())} periodic), {t_fq:.1f} s wall, {cpu_fq:.1f} s CPU (compile included; load average "
           f"{load0:.1f} -> {load1:.1f}); the map: {t_map:.1f} s; ratio {t_fq / t_map:.2f}")
     print(f"\n  {'map label':>15} -> {'multipliers':<15} {'points':>6}   what the search found")
     table = []
@@ -237,6 +241,7 @@ def main(argv=None) -> dict:
               f"{np.median(conv):.0f} s, 90th percentile {np.percentile(conv, 90):.0f} s (the map measures 500 s)")
     out = {"benchmark": "floquet_fig6c", "map": os.path.abspath(a.map), "resolution": n, "reused": a.reuse,
            "map_wall_s": t_map, "floquet_wall_s": t_fq, "ratio": t_fq / t_map, "inline": inline,
+           "floquet_cpu_s": cpu_fq,
            "steps_in_run": steps, "evidence_rerun_s": float(fq.attrs.get("evidence_rerun_s", 0.0)),
            "load_average": [load0, load1], "examined": int(examined.sum()), "quasi_or_undetermined": counts,
            "periodic_examined": int(per.sum()), "table": table, "stay_undetermined": und,

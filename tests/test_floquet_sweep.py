@@ -171,21 +171,27 @@ def test_the_report_rows_come_from_the_maps_own_floquet_output(hopf_map):
     assert ctx.sections and all("rule (helijax._bifurcation.floquet)" in r.reason for r in ctx.rows)
     for r in ctx.rows:
         assert r.verdict in ("agrees", "differs", "unresolved") and "[" in r.helijax  # Wilson intervals
+    # The evidence's own row still counts the evidence's labels, not the multipliers' (regime is re-decided).
+    from helijax._analysis.regimes import refine_regime
+    from helijax._report.evidence import evidence_label
+
+    ev = refine_regime(ds.regime_exponents.values, np.maximum(ds.regime_evidence.values, 0))[0]
+    np.testing.assert_array_equal(evidence_label(ds), ev)
     # A map without the output gets no rows.
     ctx = SimpleNamespace(rows=[], sections=[])
     add_floquet_rows(ctx, Row, ds.drop_vars(["floquet_status"]), "s")
     assert ctx.rows == [] and ctx.sections == []
 
 
-def test_a_forced_field_is_not_examined(tmp_path):
-    """A cycle of a periodically forced field is no fixed point of the autonomous flow the shooting integrates."""
+def test_a_forced_field_is_not_examined():
+    """A cycle of a periodically forced field is no fixed point of the autonomous flow the shooting integrates:
+    the tile's check leaves such lanes out (status -1, label kept), and only them."""
+    from helijax._sweep.tiles import TileRunner
+
     spec = hj.SweepSpec("forced", axes=(hj.Axis.of("gamma", [0.0, 0.3]),), model=hj.models.duffing,
                         params={"delta": 0.3, "omega": 1.2}, y0=(1.0, 0.0), k=2, dt=0.01, t_transient=20.0,
                         t_measure=20.0, outputs=WITH_FLOQUET)
-    out = str(tmp_path / "forced.h5")
-    hj.run_sweep(spec, out, progress=False)
-    ds = hj.load(out)
-    from helijax._report.evidence import evidence_label
-
-    assert int(ds.floquet_status.sel(gamma=0.3)) == -1  # forced: left alone, its label kept
-    assert int(ds.regime.sel(gamma=0.3)) == int(evidence_label(ds)[1])  # the evidence's label, not the multipliers'
+    runner = TileRunner(spec)
+    params = spec.make_params(gamma=np.array([0.0, 0.3]))
+    y = np.array([[0.5, 0.2], [0.5, 0.2]])
+    assert list(runner._autonomous(y, params)) == [True, False]

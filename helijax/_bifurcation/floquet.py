@@ -85,6 +85,8 @@ MARGIN_FLOOR = 1e-9
 REFINE_BAND = 1e-2
 #: Fewest RK4 steps per period (doubled until the step is at most h_max: 256 for the helicopter's T ~ 0.5 s at 2e-3).
 STEPS = 128
+#: The fewest lanes a batch of the search is padded to (few batch widths: few compiles).
+MIN_LANES = 32
 #: Newton iterations of the kernel's search (from a state near its cycle Newton converges in 1-5).
 MAX_ITER = 12
 #: A multiplier is one of a complex pair when |Im mu| exceeds this times max(1, |mu|).
@@ -297,7 +299,8 @@ class _Runner:
     devices side by side (one thread each: XLA releases the GIL while it runs)."""
 
     def __init__(self, f, t, Y, take, sp: Shooting, steps, h_max, chunk, devices):
-        self.f, self.t, self.Y, self.take, self.sp = f, t, Y, take, sp
+        # The time as an array, so that it is traced: one compiled search serves every sweep's time.
+        self.f, self.t, self.Y, self.take, self.sp = f, jnp.asarray(t, float), Y, take, sp
         self.steps, self.h_max, self.chunk, self.devices = steps, h_max, chunk, devices
         self.states = np.full(Y.shape, np.nan)  # the cycles' states, once found
         self.coarse = np.full(len(Y), np.nan)  # max|mu| before the refinement
@@ -307,7 +310,11 @@ class _Runner:
         parts = []
         for k in range(0, len(idx), self.chunk):
             pos = np.arange(k, min(k + self.chunk, len(idx)))
-            parts.append((pos, pos[bucket(len(pos))]))
+            pad = bucket(len(pos))
+            # At least MIN_LANES lanes: each batch width is a compile of the search (seconds each), a map's
+            # small groups (one per steps level) would otherwise compile 1, 2, 4, ... lanes in turn.
+            pad = np.concatenate([pad, np.full(max(0, min(MIN_LANES, self.chunk) - len(pad)), pad[-1])])
+            parts.append((pos, pos[pad]))
         if not parts:
             return []
 
