@@ -4,19 +4,19 @@
                                        [--floquet-out F.h5] [--json benchmarks/results_floquet_fig6c.json]
 
 1. The map: ``sweeps/fig6c_inertia_map.py``'s spec at ``--resolution`` (I_x = 0.29, (I_y, I_z) in
-   [0.01, 1]^2, RK4 dt = 2e-3, 500 s + 500 s from the origin, k = 3) with the evidence outputs on
-   (``EVIDENCE_OUTPUTS``: the sweep script's command line has no option for them, so the spec is
-   built from the script and its outputs extended). ``--reuse`` takes an existing ``--map`` file
-   and its stored wall time.
-2. The Floquet step (``helijax.refloquet_file``): a cycle searched for at the final state of every
-   periodic, quasi-periodic and undetermined point, and the regime re-decided by the rule of
-   ``helijax._bifurcation.floquet``.
-3. The counts before and after among the points the map called quasi-periodic or undetermined
+   [0.01, 1]^2, RK4 dt = 2e-3, 500 s + 500 s from the origin, k = 3), with the evidence outputs and the
+   ``floquet`` output (the script asks for them), the tiles' evidence and Floquet steps timed inside the
+   same run (wall and CPU: side by side, under the same load). ``--reuse`` takes an existing ``--map``
+   file and its stored wall time.
+2. A map written without the ``floquet`` output gets the same step afterwards (``helijax.refloquet_file``:
+   the evidence window run again to find where it leaves each orbit, then the cycle search and the rule of
+   ``helijax._bifurcation.floquet``).
+3. The counts before and after among the points the map's evidence left quasi-periodic or undetermined
    (periodic / quasi-periodic (torus) / undetermined, with Wilson 95 % intervals), the share that
-   stays undetermined (issue 22's target: at most 10 %), the Floquet step's wall time against the
-   map's (target: less), and two checks of the multipliers: their change under 4x the steps and a
-   100x tighter Newton tolerance (the rule's margin must exceed it), and ln max|mu| / T against the
-   map's L2 on the attracting cycles.
+   stays undetermined (issue 22's target: at most 10 %) and what those show (chaos-like evidence, still
+   converging, other), the Floquet step's time against the map's (target: less), and two checks of the
+   multipliers: their change under 4x the steps and a 100x tighter Newton tolerance (the rule's margin
+   must exceed it), and ln max|mu| / T against the map's L2 on the attracting cycles.
 """
 
 from __future__ import annotations
