@@ -4,19 +4,19 @@
                                        [--floquet-out F.h5] [--json benchmarks/results_floquet_fig6c.json]
 
 1. The map: ``sweeps/fig6c_inertia_map.py``'s spec at ``--resolution`` (I_x = 0.29, (I_y, I_z) in
-   [0.01, 1]^2, RK4 dt = 2e-3, 500 s + 500 s from the origin, k = 3) with the evidence outputs on
-   (``EVIDENCE_OUTPUTS``: the sweep script's command line has no option for them, so the spec is
-   built from the script and its outputs extended). ``--reuse`` takes an existing ``--map`` file
-   and its stored wall time.
-2. The Floquet step (``helijax.refloquet_file``): a cycle searched for at the final state of every
-   periodic, quasi-periodic and undetermined point, and the regime re-decided by the rule of
-   ``helijax._bifurcation.floquet``.
-3. The counts before and after among the points the map called quasi-periodic or undetermined
+   [0.01, 1]^2, RK4 dt = 2e-3, 500 s + 500 s from the origin, k = 3), with the evidence outputs and the
+   ``floquet`` output (the script asks for them), the tiles' evidence and Floquet steps timed inside the
+   same run (wall and CPU: side by side, under the same load). ``--reuse`` takes an existing ``--map``
+   file and its stored wall time.
+2. A map written without the ``floquet`` output gets the same step afterwards (``helijax.refloquet_file``:
+   the evidence window run again to find where it leaves each orbit, then the cycle search and the rule of
+   ``helijax._bifurcation.floquet``).
+3. The counts before and after among the points the map's evidence left quasi-periodic or undetermined
    (periodic / quasi-periodic (torus) / undetermined, with Wilson 95 % intervals), the share that
-   stays undetermined (issue 22's target: at most 10 %), the Floquet step's wall time against the
-   map's (target: less), and two checks of the multipliers: their change under 4x the steps and a
-   100x tighter Newton tolerance (the rule's margin must exceed it), and ln max|mu| / T against the
-   map's L2 on the attracting cycles.
+   stays undetermined (issue 22's target: at most 10 %) and what those show (chaos-like evidence, still
+   converging, other), the Floquet step's time against the map's (target: less), and two checks of the
+   multipliers: their change under 4x the steps and a 100x tighter Newton tolerance (the rule's margin
+   must exceed it), and ln max|mu| / T against the map's L2 on the attracting cycles.
 """
 
 from __future__ import annotations
@@ -45,14 +45,51 @@ SCRIPT = os.path.join(HERE, "..", "sweeps", "fig6c_inertia_map.py")
 R = hj.Regime
 
 
-def make_map(path: str, resolution: int) -> float:
+def make_map(path: str, resolution: int, floquet: bool = True) -> dict:
+    """The map with the evidence and (``floquet``) the Floquet output computed in its tiles; the wall times of
+    the tiles' evidence and Floquet steps measured inside the same run (side by side, same load)."""
+    from helijax._sweep.tiles import TileRunner
+
     spec = load_sweep_script(SCRIPT)(resolution)
-    spec = dataclasses.replace(spec, outputs=tuple(spec.outputs) + tuple(o for o in EVIDENCE_OUTPUTS
-                                                                         if o not in spec.outputs))
-    s = hj.run_spec(spec, path, progress=False, config_text=open(SCRIPT, encoding="utf-8").read())
+    want = tuple(spec.outputs) + tuple(o for o in EVIDENCE_OUTPUTS + ("floquet",) * floquet if o not in spec.outputs)
+    spec = dataclasses.replace(spec, outputs=tuple(o for o in want if floquet or o != "floquet"))
+    spent = {"evidence": 0.0, "floquet": 0.0, "evidence_cpu": 0.0, "floquet_cpu": 0.0}
+    saved = {k: getattr(TileRunner, "_" + k) for k in ("evidence", "floquet")}
+
+    def timed(name):
+        def step(self, *a):
+            t, c = time.perf_counter(), time.process_time()
+            try:
+                return saved[name](self, *a)
+            finally:
+                spent[name] += time.perf_counter() - t
+                spent[name + "_cpu"] += time.process_time() - c
+        return step
+    for k in saved:
+        setattr(TileRunner, "_" + k, timed(k))
+    c0 = time.process_time()
+    try:
+        s = hj.run_spec(spec, path, progress=False, config_text=open(SCRIPT, encoding="utf-8").read())
+    finally:
+        for k, v in saved.items():
+            setattr(TileRunner, "_" + k, v)
     if not s["complete"]:
         raise SystemExit(f"{path}: the map did not complete")
-    return float(s["wall_s"])
+    return {"wall_s": float(s["wall_s"]), "cpu_s": time.process_time() - c0, "evidence_s": spent["evidence"],
+            "floquet_s": spent["floquet"], "evidence_cpu_s": spent["evidence_cpu"], "floquet_cpu_s": spent["floquet_cpu"]}
+
+
+def floquet_view(path: str):
+    """A map's own Floquet output in the layout of :func:`refloquet_file`'s Dataset (``regime_before``: the label
+    the evidence gave, before the multipliers)."""
+    from helijax._report.evidence import evidence_label
+
+    d = hj.load(path)
+    dims = list(d["regime"].dims)
+    fq = d[[v for v in d.data_vars if v.startswith("floquet_") or v in ("regime", "cycle_convergence_time")]]
+    fq = fq.transpose(*dims)
+    fq["regime_before"] = (dims, np.asarray(evidence_label(d.transpose(*dims, ...))))
+    return fq
 
 
 def margin_check(path: str, fq, n_sample: int, seed: int) -> dict:
@@ -104,6 +141,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores; load average before: {os.getloadavg()[0]:.1f}")
+    steps = None
     if a.reuse:
         if not os.path.isfile(a.map):
             raise SystemExit(f"--reuse: no such map file {a.map}")
@@ -112,15 +150,23 @@ def main(argv=None) -> dict:
     else:
         if os.path.exists(a.map):
             raise SystemExit(f"{a.map} exists: pass --reuse, or another --map")
-        t_map = make_map(a.map, a.resolution)
+        steps = make_map(a.map, a.resolution)
+        t_map = steps["wall_s"]
     cfg = stored_config(a.map)
     n = len(cfg["axes"]["I_y"])
+    inline = "floquet" in cfg["outputs"]
     print(f"map {a.map}: {n} x {len(cfg['axes']['I_z'])}, wall {t_map:.1f} s"
-          f"{' (stored)' if a.reuse else ''}; evidence outputs: {'regime_evidence' in cfg['outputs']}")
+          f"{' (stored)' if a.reuse else ''}; evidence outputs: {'regime_evidence' in cfg['outputs']}; "
+          f"floquet output: {inline}")
     load0 = os.getloadavg()[0]
-    t = time.perf_counter()
-    fq = refloquet_file(a.map, a.floquet_out)
-    t_fq = time.perf_counter() - t
+    t, c = time.perf_counter(), time.process_time()
+    if inline:  # the map's own Floquet output, computed in its tiles
+        fq = floquet_view(a.map)
+        t_fq = steps["floquet_s"] if steps else float("nan")
+    else:  # a map written without it: the post-pass
+        fq = refloquet_file(a.map, a.floquet_out)
+        t_fq = time.perf_counter() - t
+    cpu_fq = steps["floquet_cpu_s"] if steps else time.process_time() - c
     load1 = os.getloadavg()[0]
     before = fq["regime_before"].values.ravel()
     after = fq["regime"].values.ravel()
@@ -133,7 +179,7 @@ def main(argv=None) -> dict:
     vnames = {0: "no cycle", 1: "attracting", 2: "complex-unstable", 3: "real-unstable", 4: "marginal"}
 
     print(f"\nThe Floquet step: {int(examined.sum())} points examined ({int(qu.sum())} quasi-periodic or "
-          f"undetermined, {int(per.sum())} periodic), {t_fq:.1f} s wall (compile included; load average "
+          f"undetermined, {int(per.sum())} periodic), {t_fq:.1f} s wall, {cpu_fq:.1f} s CPU (compile included; load average "
           f"{load0:.1f} -> {load1:.1f}); the map: {t_map:.1f} s; ratio {t_fq / t_map:.2f}")
     print(f"\n  {'map label':>15} -> {'multipliers':<15} {'points':>6}   what the search found")
     table = []
@@ -151,7 +197,27 @@ def main(argv=None) -> dict:
     und = counts["after"].get("undetermined", {"count": 0, "share": 0.0, "wilson95": [0.0, 0.0]})
     print(f"  stay undetermined: {100 * und['share']:.1f} % [{100 * und['wilson95'][0]:.1f}, "
           f"{100 * und['wilson95'][1]:.1f}] (target <= 10 %): {'met' if und['share'] <= 0.1 else 'NOT met'}")
-    print(f"  Floquet step {t_fq:.1f} s vs map {t_map:.1f} s (target: less): {'met' if t_fq < t_map else 'NOT met'}")
+    # What the points left undetermined show: the evidence's flags (chaos-like: a broadband spectrum and the
+    # 0-1 test's K > 0.5; still converging; else), and their exponents.
+    d0 = hj.load(a.map)
+    dims0 = list(d0["regime"].dims)
+    flags = np.maximum(d0["regime_evidence"].transpose(*dims0).values.ravel(), 0) if "regime_evidence" in d0 else None
+    left = qu & (after == R.UNDETERMINED)
+    why_left = {}
+    if flags is not None:
+        E = hj.EvidenceFlag
+        chaos = left & ((flags & int(E.BROADBAND)) > 0) & ((flags & int(E.CHAOS_01)) > 0)
+        conv = left & ~chaos & ((flags & int(E.CONVERGING)) > 0)
+        L1 = d0["lyapunov"].transpose(*dims0, "exponent").values.reshape(-1, d0.sizes["exponent"])[:, 0]
+        why_left = {"chaos_like": int(chaos.sum()), "converging": int(conv.sum()),
+                    "other": int((left & ~chaos & ~conv).sum()),
+                    "chaos_like_L1_positive": int((chaos & (L1 > 0)).sum())}
+        print(f"  left undetermined: {why_left['chaos_like']} chaos-like (broadband spectrum and 0-1 K > 0.5; "
+              f"{why_left['chaos_like_L1_positive']} with L1 > 0, inside the zero band), {why_left['converging']} "
+              f"still converging, {why_left['other']} other")
+    print(f"  Floquet step {t_fq:.1f} s vs map {t_map:.1f} s (target: less): {'met' if t_fq < t_map else 'NOT met'}"
+          + ("" if not steps else f"; inside the same run: evidence {steps['evidence_s']:.1f} s, Floquet "
+             f"{steps['floquet_s']:.1f} s = {100 * steps['floquet_s'] / t_map:.1f} % of the map's wall time"))
 
     # Checks of the multipliers.
     mc = margin_check(a.map, fq, a.sample, a.seed)
@@ -174,11 +240,13 @@ def main(argv=None) -> dict:
         print(f"  convergence time -T/ln max|mu| of the quasi-periodic/undetermined points found periodic: median "
               f"{np.median(conv):.0f} s, 90th percentile {np.percentile(conv, 90):.0f} s (the map measures 500 s)")
     out = {"benchmark": "floquet_fig6c", "map": os.path.abspath(a.map), "resolution": n, "reused": a.reuse,
-           "map_wall_s": t_map, "floquet_wall_s": t_fq, "ratio": t_fq / t_map,
+           "map_wall_s": t_map, "floquet_wall_s": t_fq, "ratio": t_fq / t_map, "inline": inline,
+           "floquet_cpu_s": cpu_fq,
+           "steps_in_run": steps, "evidence_rerun_s": float(fq.attrs.get("evidence_rerun_s", 0.0)),
            "load_average": [load0, load1], "examined": int(examined.sum()), "quasi_or_undetermined": counts,
            "periodic_examined": int(per.sum()), "table": table, "stay_undetermined": und,
            "targets": {"undetermined_le_10pc": bool(und["share"] <= 0.1), "faster_than_map": bool(t_fq < t_map)},
-           "margin_check": mc, "margin_floor": MARGIN_FLOOR,
+           "margin_check": mc, "margin_floor": MARGIN_FLOOR, "left_undetermined": why_left,
            "l2_agreement": {"attracting": int(att.sum()), "within_band": int(agree.sum())},
            "convergence_time_s": {"median": float(np.median(conv)) if conv.size else None,
                                   "p90": float(np.percentile(conv, 90)) if conv.size else None}}
