@@ -260,3 +260,39 @@ def test_ci_runs_the_readmes_test_commands():
     assert readme == ci
     assert pytest_commands("a && python -m pytest -q -x\n  python -m pytest -q -m slow") == \
         ["python -m pytest -q -x", "python -m pytest -q -m slow"]
+
+
+def undocumented(obj) -> list[str]:
+    """Parameters of a public function, or fields a public class declares itself, that its docstring never names.
+
+    mkdocstrings shows the docstring; a field or parameter missing from it is missing from the API page.
+    """
+    import dataclasses
+    import enum
+    import inspect
+
+    doc = inspect.getdoc(obj) or ""
+    if inspect.isclass(obj):
+        if issubclass(obj, enum.Enum):
+            return []
+        own = set(getattr(obj, "__annotations__", {}))  # declared here, not inherited (diffrax's RK4 fields)
+        names = [f.name for f in dataclasses.fields(obj) if f.name in own] if dataclasses.is_dataclass(obj) else []
+    elif callable(obj):
+        names = [p.name for p in inspect.signature(obj).parameters.values()
+                 if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+    else:
+        return []
+    return [n for n in names if not re.search(rf"\b{re.escape(n)}\b", doc)]
+
+
+def test_every_public_field_and_parameter_is_in_its_docstring():
+    import inspect
+
+    missing = {n: m for n in helijax.__all__ if not inspect.ismodule(obj := getattr(helijax, n))
+               if (m := undocumented(obj))}
+    assert not missing
+
+    def f(x, y, *args, **kw):
+        """Takes x."""
+
+    assert undocumented(f) == ["y"]

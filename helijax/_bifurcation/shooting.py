@@ -143,6 +143,17 @@ class Cycle(eqx.Module):
     (``f(y0) . (x - y0) = 0``); ``period`` its period. Everything but
     ``status``, ``iterations`` and ``residual`` is NaN unless ``status`` is
     CONVERGED or INACCURATE.
+
+    Attributes:
+        state: the orbit's point on the phase section.
+        period: its period.
+        multipliers: the Floquet multipliers, trivial first, then by descending modulus.
+        status: a :class:`CycleStatus` code per lane.
+        residual: ``max |phi_T(x) - x|`` over the shooting segments.
+        iterations: the Newton steps taken.
+        trivial_error: ``|mu_trivial - 1|``, the monodromy's accuracy.
+        steps: RK4 steps per period (static).
+        segments: shooting segments (static; 1 is single shooting).
     """
 
     state: Float[Array, "*batch n"]

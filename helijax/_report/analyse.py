@@ -292,6 +292,10 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures) -> None:
     from .evidence import add_evidence_rows  # issue 15: what Fig. 6c's quasi-periodic region is
 
     add_evidence_rows(ctx, Row, mp, sweep_settings(mp))
+    if "regime_evidence" in mp:  # issue 22: the same points re-decided by the Floquet multipliers
+        from .floquet import add_floquet_rows
+
+        add_floquet_rows(ctx, Row, mp, sweep_settings(mp))
     d6 = load(paths["fig6d_points"])
     sets = spectrum_settings(d6)
     t_measure = file_config(d6)["lyapunov"]["t_measure"]

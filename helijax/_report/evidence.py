@@ -136,11 +136,8 @@ def add_evidence_rows(ctx, row_cls, ds, settings: str) -> None:
     """Append the evidence rows of this run's Fig. 6c map ``ds`` to a report context (the ``helijax reproduce`` hook)."""
     if "regime_evidence" not in ds:  # a map written without the evidence (a reused old file): no rows
         return
-    from .floquet import add_floquet_rows  # issue 22: the same points re-decided by the Floquet multipliers
-
     summary = summarise_map(ds)
     if summary["points"] == 0:
-        add_floquet_rows(ctx, row_cls, ds, settings)
         return
     ctx.rows.extend(quasi_periodic_rows(summary, row_cls, settings))
     n, k = summary["points"], summary["torus"]
@@ -150,4 +147,3 @@ def add_evidence_rows(ctx, row_cls, ds, settings: str) -> None:
                          f"cycles), and {summary['converging'] + summary['conflict']} cannot be decided from the "
                          "evidence budget (see the regime evidence in the docs). "
                          "`benchmarks/evidence_fig6c.py` does the same at 200 x 200.", []))
-    add_floquet_rows(ctx, row_cls, ds, settings)

@@ -121,7 +121,23 @@ class SweepSpec:
         tile_size: lanes (points x members) per tile (default: balanced, 256 lanes per device
             with XLA, 2048 per core native).
         description: stored in the file.
-        equilibria, refine, backend, dtype, early_exit, round_times, ensemble, model, adaptive: see the fields below.
+        equilibria: known equilibria, label -> state; the ``equilibrium`` output says which one each orbit
+            converged to (-1: none), e.g. ``{"E1": E1}`` for a basin map.
+        refine: diverged points (RK4 unstable at dt) are recomputed at dt/4, dt/16, ... up to this many
+            times; the ``dt`` output records the step used.
+        backend: ``"auto"`` (native on a CPU where numba is installed, else XLA), ``"native"`` or ``"xla"``.
+        dtype: ``"float64"`` or ``"float32"``.
+        early_exit: stop points that converged to a sink or run away early (native backend; the ``exit``
+            output says which did); False: every point runs the full time.
+        round_times: round dt-incommensurate times to whole steps and blocks; None (default): where needed,
+            False: refuse such times. ``time_note`` then says what was rounded.
+        evidence_observable: the evidence window's observable, a state component's name (default: the
+            model's).
+        evidence_budget: the evidence window's length in windows of ``t_measure`` (>= 1).
+        ensemble: M initial states per grid point (:class:`~helijax.Ensemble`); None: one orbit per point.
+        model: the vector field (:class:`helijax.Model`, or ``"module:attribute"``); None: the helicopter.
+        adaptive: a :class:`~helijax.Refinement` or :class:`~helijax.Sequential`; None: every lane computed.
+        time_note: set by the spec itself: what the rounding of the times changed (stored in the config).
     """
 
     name: str
