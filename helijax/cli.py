@@ -311,7 +311,7 @@ def _add_reproduce(sub) -> None:
         help="run every figure of the paper and write DIR/report.md",
         description="Run the sweeps of Figs. 3-7, compare every quantitative claim of the paper with the "
         "computed value, and write DIR/report.md with the figures embedded.",
-        epilog="examples:\n  helijax reproduce --quick --out repro      # coarse grids, 3-6 min on 2 cores\n"
+        epilog="examples:\n  helijax reproduce --quick --out repro      # coarse grids, about 5 min on 2 cores\n"
         "  helijax reproduce --full --out repro-full  # publication resolution, resumable\n"
         "  helijax reproduce --quick --backend xla --out repro-xla   # the same in XLA's arithmetic",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 
+import concurrent.futures
 import importlib.util
 import json
 import math
@@ -25,6 +26,7 @@ from . import fractions as FR
 from .claims import ONSET_MEMBERS, chaos_ensemble, interval_row, lyapunov_value_row, onset_ensemble, onset_ensemble_row, onset_time, regime_intervals, stable_claim_row
 from .ensembles import control_fraction_rows, map_fraction_rows, point_fraction_rows, window_fraction_rows
 from .equilibria import equilibrium_rows
+from .bifurcation import cycle_curves
 from .jobs import Context, check_backend
 from .tables import R, Row, _pm, file_config, run_params, spectrum_settings, sweep_settings, trajectory_settings
 
@@ -97,15 +99,21 @@ def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
 def analyse(ctx: Context, paths: dict[str, str]) -> None:
     """Compute every row and section from the result files (the figures drawn alongside)."""
     figures = _Figures(ctx, paths)
+    # The cycles' curves need nothing from the run (fixed parameters, about 45 s of shooting in quick mode): a
+    # thread computes them while the rows before theirs are computed (compiled code runs without the GIL).
+    pool = concurrent.futures.ThreadPoolExecutor(1)
+    cycles = None if ctx.mode == "smoke" else pool.submit(cycle_curves, ctx.mode).result
     try:
-        _analyse(ctx, paths, figures)
+        _analyse(ctx, paths, figures, cycles)
     except BaseException:
         figures.close(kill=True)
         raise
+    finally:
+        pool.shutdown(wait=True)
     figures.close()
 
 
-def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures) -> None:
+def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None) -> None:
     rows = ctx.rows
     # Equilibria (Sect. 3.2, 5).
     p1 = HeliParams()
@@ -288,7 +296,7 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures) -> None:
                          + ([] if fm is None else figures.get(paths["fig6c_fractions"]))))
     from .bifurcation import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
-    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row)
+    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles)
     from .evidence import add_evidence_rows  # issue 15: what Fig. 6c's quasi-periodic region is
 
     add_evidence_rows(ctx, Row, mp, sweep_settings(mp))

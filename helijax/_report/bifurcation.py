@@ -233,8 +233,11 @@ def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = Non
     return path
 
 
-def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
+def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None) -> None:
     """Append the bifurcation rows and the overlay figure to a report context (the ``helijax reproduce`` hook).
+
+    ``cycles``: a callable giving :func:`cycle_curves`'s result, e.g. a future's ``result`` when the
+    report computed them alongside its other rows (default: computed here).
 
     In the test suite's "smoke" mode the second I_y branch is skipped and the
     Sect. 4 lines are probed at 2 points each with fewer Newton starts.
@@ -255,7 +258,7 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls) -> None:
         import time
 
         t = time.perf_counter()
-        cc = cycle_curves(ctx.mode)
+        cc = cycles() if cycles is not None else cycle_curves(ctx.mode)
         cyc = cc["curves"]
         rows += cycle_rows(iy, iz, reg, cc, row_cls, f"{len(iy)}x{len(iz)} map, regimes from the exponents")
         ctx.timings["cycle_curves"] = time.perf_counter() - t
