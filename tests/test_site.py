@@ -256,7 +256,7 @@ def pytest_commands(text: str) -> list[str]:
 def test_ci_runs_the_readmes_test_commands():
     readme = pytest_commands((ROOT / "README.md").read_text(encoding="utf-8"))
     ci = pytest_commands((ROOT / ".ci" / "run").read_text(encoding="utf-8"))
-    assert len(readme) == 3 and readme[0].startswith("python -m pytest -q -n 2")  # the fast tier on both cores
+    assert len(readme) == 4 and readme[0].startswith("python -m pytest -q -n 2")  # the fast tier on both cores
     assert readme == ci
     assert pytest_commands("a && python -m pytest -q -x\n  python -m pytest -q -m slow") == \
         ["python -m pytest -q -x", "python -m pytest -q -m slow"]

@@ -164,7 +164,11 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
                 from .adaptive import run_adaptive
 
                 fills = {v.name: v.fill for v in _variables(spec)}
-                adaptive = run_adaptive(spec, store, runner, executor, names, fills, flag, bar, progress, t0)
+                if pending or not _has_derived(config) or not int(store.attr("complete", 0)):
+                    adaptive = run_adaptive(spec, store, runner, executor, names, fills, flag, bar, progress, t0)
+                else:  # finished: the rounds' point records are gone, and replaying the plan would recompute
+                    # every round; the file's datasets, derived ones included, stand as written
+                    adaptive = {"points": 0, "interrupted": False, "derived": None, "finished": True}
                 done_points, interrupted = adaptive["points"], adaptive["interrupted"]
             for tile, data in tiles:
                 store.write_tile(tile, {k: v for k, v in data.items() if k in names})
@@ -183,7 +187,9 @@ def _run_sweep(spec, out, exists, progress, config_text, executor, executor_name
             # Not complete until the whole-sweep datasets are stored (below).
             store.set_attrs(wall_time_s=prev + wall, end_time=_now(),
                             complete=int(left == 0 and not _has_derived(config)))
-        if left == 0 and _has_derived(config) and (adaptive is None or adaptive["derived"] is not None):
+        if adaptive is not None and adaptive.get("finished"):
+            store.set_attrs(complete=1)
+        elif left == 0 and _has_derived(config) and (adaptive is None or adaptive["derived"] is not None):
             datasets, coords = {}, {}
             if spec.ensemble is not None:
                 datasets, coords = ensemble_outputs(config, store, spec.model)
