@@ -10,10 +10,10 @@ It sits here, above the store, because the bifurcation layer may not read
 files; once the sweep calls the kernel per tile, a map gets these outputs
 directly and this is the way to add them to maps written before.
 
-:func:`region_border` measures how well a curve bounds a region of a map:
-the share of the region's border cells within one grid cell of the curve,
-as :func:`helijax._report.bifurcation.border_agreement` does for the sink
-region and E1's fold curves.
+:func:`helijax._report.bifurcation.region_border` measures how well a curve
+bounds a region of a map: the share of the region's border cells within one
+grid cell of the curve, as :func:`helijax._report.bifurcation.border_agreement`
+does for the sink region and E1's fold curves.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ from .._bifurcation.floquet import OUTPUTS, floquet_outputs
 from .._bifurcation.shooting import CycleError, CycleStatus
 from .._model import STATE_NAMES, HeliParams, batch_axes, vector_field
 from .._store import load, stored_config
-from .bifurcation import _point_segment_distance
 
 
 def refloquet_file(path: str | os.PathLike, out: str | os.PathLike | None = None, *, evidence_end: bool = True,
@@ -130,42 +129,6 @@ def regime_counts(before: np.ndarray, after: np.ndarray, examined: np.ndarray) -
                 rows[r.name.lower()] = {"count": c, "share": c / n, "wilson95": [float(lo), float(hi)]}
         out[label] = rows
     return out
-
-
-def region_border(iy: np.ndarray, iz: np.ndarray, region: np.ndarray, valid: np.ndarray, curves: list,
-                  near: np.ndarray | None = None) -> dict[str, Any]:
-    """The border cells of a region of a 2-D map and their distance (in grid cells) to the curves' polylines.
-
-    A border cell is a valid cell of the region with a valid 4-neighbour outside it
-    (the region's own side of the border). ``near`` (optional mask) restricts the
-    count to part of the border (e.g. the part a curve could bound). Returns
-    ``{"n_border", "within", "fraction", "wilson95", "cells", "distance"}``.
-    """
-    region, valid = np.asarray(region, bool), np.asarray(valid, bool)
-    border = np.zeros(region.shape, bool)
-    for ax in (0, 1):
-        for sh in (1, -1):
-            nb_in = np.roll(region, sh, axis=ax)
-            nb_valid = np.roll(valid, sh, axis=ax)
-            edge = np.zeros(region.shape, bool)
-            idx = [slice(None)] * 2
-            idx[ax] = 0 if sh == 1 else -1
-            edge[tuple(idx)] = True
-            border |= region & valid & nb_valid & ~edge & ~nb_in
-    if near is not None:
-        border &= np.asarray(near, bool)
-    dy, dz = float(np.mean(np.diff(iy))), float(np.mean(np.diff(iz)))
-    I, J = np.nonzero(border)
-    P = np.stack([iy[I] / dy, iz[J] / dz], 1)
-    segs = [np.asarray(c["points"] if isinstance(c, dict) else c.points) / [dy, dz] for c in curves]
-    A = np.concatenate([s[:-1] for s in segs if len(s) > 1])
-    B = np.concatenate([s[1:] for s in segs if len(s) > 1])
-    dist = (np.concatenate([_point_segment_distance(P[k:k + 512], A, B) for k in range(0, len(P), 512)])
-            if len(P) else np.zeros(0))
-    within = int(np.sum(dist <= 1.0))
-    lo, hi = wilson(within, len(P)) if len(P) else (0.0, 1.0)
-    return {"n_border": int(len(P)), "within": within, "fraction": within / len(P) if len(P) else float("nan"),
-            "wilson95": [float(lo), float(hi)], "cells": (I, J), "distance": dist}
 
 
 #: The verdict rule of the quasi-periodic (green) region by the multipliers: it is quasi-periodic if most of
