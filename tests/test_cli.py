@@ -16,6 +16,17 @@ def run(*args):
     return subprocess.run([sys.executable, "-m", "helijax.cli", *args], capture_output=True, text=True, timeout=300)
 
 
+def run_here(capsys, *args):
+    """``main`` in this process (the entry point's code, without a 2 s interpreter start per case):
+    (exit status, stdout, stderr); argparse's own errors exit through SystemExit."""
+    try:
+        rc = main(list(args))
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
 def test_point_json_equilibria_and_lyapunov(capsys):
     rc = main(["point", "--json", "--n-starts", "512", "--t-transient", "20", "--t-measure", "40"])
     assert rc == 0
@@ -81,22 +92,24 @@ def test_point_trim_and_text_output(capsys):
         (["--channel", "u_yaw"], "channel"),
     ],
 )
-def test_bad_input_exits_nonzero_with_one_line(args, culprit):
-    r = run("point", *args)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
+def test_bad_input_exits_nonzero_with_one_line(args, culprit, capsys):
+    rc, _, err = run_here(capsys, "point", *args)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert culprit in lines[0]
-    assert "Traceback" not in r.stderr
+    assert "Traceback" not in err
 
 
 def test_unknown_option_suggests_a_name():
+    # The installed entry point itself, in a process of its own: exit status and stderr as a shell sees them.
     r = run("point", "--I_xx", "3")
     assert r.returncode == 2 and "did you mean '--I_x'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 
-def test_help_has_worked_example():
-    r = run("point", "--help")
-    assert r.returncode == 0
-    assert "helijax point --y0 -54 -0.7 4 2 6 --lyapunov --json" in r.stdout
-    assert "--K_beta" in r.stdout
+def test_help_has_worked_example(capsys):
+    rc, out, _ = run_here(capsys, "point", "--help")
+    assert rc == 0
+    assert "helijax point --y0 -54 -0.7 4 2 6 --lyapunov --json" in out
+    assert "--K_beta" in out

@@ -82,6 +82,8 @@ def event(kind, parameter, state, period, angle):
                       (parameter, parameter), (0.0, 0.0), 0, True)
 
 
+# Tier 2: 11 s of compiles; the PD and fold curve tests cover continue_cycle_curve in tier 1.
+@pytest.mark.slow
 def test_neimark_sacker_curve_is_exact():
     """From the NS point (a, b) = (0, 0): the curve a = b^2, angle 2 pi w2 / w1, |mu| = 1, T = 2 pi / w1."""
     ev = event("neimark_sacker", 0.0, [1.0, 0.0, 0.0], 2 * np.pi, 0.6 * np.pi)
@@ -127,6 +129,8 @@ def test_fold_of_cycles_curve_is_exact():
     assert np.max(np.abs(np.linalg.norm(cc.states, axis=1) - 1.0)) < 1e-7  # the fold is at r = 1
 
 
+# Tier 2: 7.5 s; the loop detection's rule is in continue_cycle, which tier 1 runs in tests/test_cycles.py.
+@pytest.mark.slow
 def test_closed_branch_is_traced_once():
     """The period-doubling bubble: switched at the PD a = -sqrt(sigma), the doubled cycle comes back as the same orbit."""
     sig = 0.04

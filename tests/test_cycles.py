@@ -194,6 +194,8 @@ def test_tor_oscillator_fold_ns_and_pd_match_matcont(tmp_path):
 # The helicopter
 # ---------------------------------------------------------------------------
 
+# Tier 2: 1000 s transients at three inertias (13 s); tier 1 covers the helicopter's cycles in test_helicopter_cycles_batched_over_inertias_match_single_lanes.
+@pytest.mark.slow
 @pytest.mark.parametrize("I_y,I_z", [(0.1, 0.2), (0.1, 0.25), (0.15, 0.25)])
 def test_helicopter_slow_cycles_are_attracting_cycles(I_y, I_z):
     p = hj.HeliParams(I_x=0.29, I_y=I_y, I_z=I_z)

@@ -33,6 +33,8 @@ def run():
     return p, r, reg, out
 
 
+# Tier 2: the fixture's 1000 s helicopter run (26 s); tier 1 covers floquet_outputs through the sweep in tests/test_floquet_sweep.py and the rule in test_the_rule_on_multipliers_given_by_hand.
+@pytest.mark.slow
 def test_the_three_slow_cycles_are_re_decided_periodic(run):
     _, r, reg, out = run
     assert list(reg[:3]) == [R.QUASI_PERIODIC] * 3  # what the exponents say (issue 22)
@@ -50,6 +52,8 @@ def test_the_three_slow_cycles_are_re_decided_periodic(run):
     assert (np.abs(l2 - np.asarray(r.exponents)[:3, 1]) < 3 * np.asarray(r.stderr)[:3, 1] + 3 / 500).all()
 
 
+# Tier 2: the fixture's 1000 s helicopter run (26 s); tier 1 covers floquet_outputs through the sweep in tests/test_floquet_sweep.py and the rule in test_the_rule_on_multipliers_given_by_hand.
+@pytest.mark.slow
 def test_a_chaotic_lane_and_a_sink_are_left_alone(run):
     _, _, reg, out = run
     assert list(reg[3:]) == [R.CHAOTIC, R.SINK]
@@ -59,6 +63,8 @@ def test_a_chaotic_lane_and_a_sink_are_left_alone(run):
         assert np.isnan(out[k][3:]).all(), k
 
 
+# Tier 2: the fixture's 1000 s helicopter run (26 s); tier 1 covers floquet_outputs through the sweep in tests/test_floquet_sweep.py and the rule in test_the_rule_on_multipliers_given_by_hand.
+@pytest.mark.slow
 def test_the_result_of_a_lane_does_not_depend_on_its_batch(run):
     p, r, reg, out = run
     one = floquet_outputs(hj.vector_field, np.asarray(r.final_state)[1:2],

@@ -95,6 +95,8 @@ def test_hopf_normal_form_sweep_gets_the_exact_period_and_multiplier(hopf_map):
     assert ds.floquet_status.attrs["flag_meanings"].split()[0] == "converged"
 
 
+# Tier 2: a second sweep compile (16 s); the Hopf sweep test covers the output in tier 1.
+@pytest.mark.slow
 def test_a_torus_stays_quasi_periodic(tmp_path):
     """An attracting 2-torus has no attracting cycle: the multipliers leave its label (two base frequencies)."""
     spec = hj.SweepSpec("torus", axes=(hj.Axis.of("w2", [2 ** 0.5, 5 ** 0.5]),), y0=(1.5, 0.0, 0.5, 0.0),

@@ -107,6 +107,8 @@ def test_step_halving_moves_exponents_less_than_their_errors():
     assert float(jnp.max(jnp.abs(s1.exponents - s2.exponents))) < 1e-6
 
 
+# Tier 2: 15 s at three steps; tier 1 keeps test_diverging_step_is_flagged_not_raised and the step-halving test.
+@pytest.mark.slow
 def test_too_large_a_step_is_visibly_wrong():
     """The documented reason for the default: RK4 at dt = 0.01 biases L1 on the chaotic orbit.
 

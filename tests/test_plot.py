@@ -446,6 +446,9 @@ def test_outcomes_against_a_few_uneven_cases_are_points_with_intervals():
     assert any(n.startswith("outcomes_vs_k") for n in names) and not any("chaotic_fraction_map" in n for n in names)
 
 
+# Tier 2: a child process started (13 s with its imports); the smoke reproduction of tests/test_wheel.py runs it
+# too, and tier 1 covers plot_file itself.
+@pytest.mark.slow
 def test_report_figures_drawn_by_a_second_process_are_those_drawn_in_process(tmp_path):
     from types import SimpleNamespace
 

@@ -14,6 +14,9 @@ from helijax import _report as rep
 from helijax._sweep.scripts import load_sweep_script
 
 SWEEPS = sorted((Path(__file__).resolve().parent.parent / "sweeps").glob("fig*.py"))
+#: Scripts whose tiny run costs 9-23 s of compiles (trajectory solvers, the control field): tier 2, where the
+#: smoke reproduction of tests/test_wheel.py runs them again; the other scripts stay in tier 1.
+SLOW_SCRIPTS = {"fig3_modes", "fig4_basin", "fig6a_Iz", "fig7_control", "fig7_control_probability"}
 
 
 def test_every_figure_has_a_script():
@@ -23,7 +26,8 @@ def test_every_figure_has_a_script():
         assert any(n.startswith(fig) for n in names), fig
 
 
-@pytest.mark.parametrize("script", SWEEPS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("script", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_SCRIPTS else p
+                                    for p in SWEEPS], ids=lambda p: p.stem)
 def test_sweep_script_on_a_tiny_grid(script, tmp_path):
     build = load_sweep_script(str(script))
     full = build(None)
@@ -110,6 +114,8 @@ def test_onset_time_from_the_orbit_itself():
 # kept files) runs once, from an installed wheel: tests/test_wheel.py.
 
 
+# Tier 2: a subprocess run of `helijax plot` (12 s); tier 1 covers plot_file in tests/test_plot.py.
+@pytest.mark.slow
 def test_plot_cli_writes_the_figures(tmp_path):
     spec = hj.SweepSpec("p", axes=(hj.Axis.linspace("I_y", 0.2, 0.4, 3), hj.Axis.linspace("I_z", 0.2, 0.4, 3)),
                         params={"I_x": 0.29}, k=2, t_transient=2.0, t_measure=4.0)

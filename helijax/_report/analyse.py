@@ -96,13 +96,16 @@ def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
     return [os.path.relpath(path, ctx.out)]
 
 
-def analyse(ctx: Context, paths: dict[str, str]) -> None:
-    """Compute every row and section from the result files (the figures drawn alongside)."""
+def analyse(ctx: Context, paths: dict[str, str], cycles=None) -> None:
+    """Compute every row and section from the result files (the figures drawn alongside).
+
+    ``cycles``: a callable giving :func:`cycle_curves`'s result (``reproduce`` computes them in its second
+    process while the sweeps run); default: computed here, by a thread beside the rows before theirs.
+    """
     figures = _Figures(ctx, paths)
-    # The cycles' curves need nothing from the run (fixed parameters, about 45 s of shooting in quick mode): a
-    # thread computes them while the rows before theirs are computed (compiled code runs without the GIL).
     pool = concurrent.futures.ThreadPoolExecutor(1)
-    cycles = None if ctx.mode == "smoke" else pool.submit(cycle_curves, ctx.mode).result
+    if cycles is None and ctx.mode != "smoke":
+        cycles = pool.submit(cycle_curves, ctx.mode).result
     try:
         _analyse(ctx, paths, figures, cycles)
     except BaseException:
@@ -432,5 +435,9 @@ def render(ctx: Context) -> str:
         for fpath in figs:
             cap = Path(fpath).stem.replace("_", " ")
             lines += [f"![{cap}]({fpath})", ""]
-    lines += ["", "## Run times", ""] + [f"- {k}: {v:.1f} s" for k, v in ctx.timings.items()]
+    from .jobs import SIDE_JOBS
+
+    beside = {s[:-3] for s in SIDE_JOBS}
+    lines += ["", "## Run times", ""] + [f"- {k}: {v:.1f} s" + (" (a second process, beside the sweeps)" if k in beside
+                                                                 else "") for k, v in ctx.timings.items()]
     return "\n".join(lines) + "\n"

@@ -32,6 +32,9 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig7_control_probability.py", 2),
     ("fig6d_fractions.py", 32),
 )
+#: The trajectory jobs (a few orbits each, single-threaded, their time mostly XLA compiles): run by a second
+#: process beside the sweeps (``_report.reproduce._Side``), then the cycles' curves there too.
+SIDE_JOBS = ("fig3_modes.py", "fig4b_trajectories.py", "fig5_onset.py", "fig6d_points.py", "fig7_control.py")
 #: Adaptive sampling per job (issue 27), by mode. A map of one orbit per point is refined where its
 #: labels change (the 200 x 200 maps of --full; the quick 20 x 20 / 24 x 24 grids are too coarse to gain);
 #: the Fig. 6c ensemble map runs its members in rounds until each cell's claim P(chaotic) > 1/2 is decided
@@ -77,16 +80,19 @@ class Context:
     reused: list[str] = dataclasses.field(default_factory=list)  # files kept from an earlier run (--reuse)
 
 
-def build_specs(mode: str, backend: str = "auto") -> dict[str, Any]:
+def build_specs(mode: str, backend: str = "auto", scripts=None) -> dict[str, Any]:
     """Every figure's spec for ``mode``, built once (some scripts solve for equilibria first).
 
     Arguments:
         mode: "quick", "full" or "smoke" (see :func:`reproduce`).
         backend: where every Lyapunov run goes ("auto", "native", "xla"); the scripts leave it "auto".
+        scripts: only these jobs' scripts (names as in :data:`JOBS`); default all.
     """
     check_backend(backend)
     specs = {}
     for script, quick in JOBS:
+        if scripts is not None and script not in scripts:
+            continue
         build = load_sweep_script(str(sweeps_dir() / script))
         if mode == "smoke":
             spec = shorten(build(SMOKE_RESOLUTION.get(script, 201)))

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 
+import dataclasses
 import os
 import sys
 import time
@@ -15,30 +16,92 @@ import jax
 from .._errors import SweepError
 from .._sweep.scripts import run_spec
 from .analyse import analyse, render
-from .jobs import Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir
+from .bifurcation import cycle_curves
+from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir
+
+def _run_job(ctx: Context, script: str, spec: Any, reuse: bool) -> tuple[str, float, float, bool]:
+    """One job: (its file, wall s, CPU s of this process, whether the file was reused as it was)."""
+    stem = script[:-3]
+    path = ctx.data / f"{stem}.h5"
+    if ctx.mode != "full" and path.exists() and not reuse:
+        path.unlink()  # quick results are cheap: never reuse a stale file unless asked to
+    t, c = time.perf_counter(), time.process_time()
+    if ctx.progress:
+        print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
+    # Resuming a file refuses one of another config (one line naming it) and completes a partial one;
+    # a finished one only has its whole-sweep datasets recomputed by this helijax.
+    summary = run_spec(spec, str(path), resume=ctx.mode == "full" or reuse, progress=ctx.progress,
+                       config_text=(sweeps_dir() / script).read_text())
+    if not summary["complete"]:
+        raise KeyboardInterrupt
+    return str(path), time.perf_counter() - t, time.process_time() - c, reuse and summary["points"] == 0
+
 
 def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[str, str]:
     paths = {}
     for script, spec in specs.items():
         stem = script[:-3]
-        path = ctx.data / f"{stem}.h5"
-        if ctx.mode != "full" and path.exists() and not reuse:
-            path.unlink()  # quick results are cheap: never reuse a stale file unless asked to
-        t, c = time.perf_counter(), time.process_time()
-        if ctx.progress:
-            print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
-        # Resuming a file refuses one of another config (one line naming it) and completes a partial one;
-        # a finished one only has its whole-sweep datasets recomputed by this helijax.
-        summary = run_spec(spec, str(path), resume=ctx.mode == "full" or reuse, progress=ctx.progress,
-                           config_text=(sweeps_dir() / script).read_text())
-        if not summary["complete"]:
-            raise KeyboardInterrupt
-        ctx.timings[stem] = time.perf_counter() - t
-        ctx.cpu[stem] = time.process_time() - c
-        if reuse and summary["points"] == 0:
+        paths[stem], ctx.timings[stem], ctx.cpu[stem], reused = _run_job(ctx, script, spec, reuse)
+        if reused:
             ctx.reused.append(stem)
-        paths[stem] = str(path)
     return paths
+
+
+def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tuple[str, float, float, bool]]:
+    """The second process's jobs (:data:`SIDE_JOBS`), one after the other; their progress is one line each."""
+    ctx = dataclasses.replace(ctx, progress=False)
+    out = {}
+    for script, spec in specs.items():
+        out[script[:-3]] = _run_job(ctx, script, spec, reuse)
+        print(f"[{script[:-3]}] done in {out[script[:-3]][1]:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
+    return out
+
+
+def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float]:
+    t, c = time.perf_counter(), time.process_time()
+    return cycle_curves(mode), time.perf_counter() - t, time.process_time() - c
+
+
+class _Side:
+    """A second process, started before the sweeps: it runs the trajectory jobs (:data:`SIDE_JOBS`) and then the
+    cycles' curves (which need nothing from the run), while this process runs the sweeps.
+
+    Why: the trajectory jobs are single-threaded and bound by XLA compiles (about 50 s of the quick run), and
+    the curves are about 45 s of shooting; the sweeps keep about 1.5 of 2 cores busy. A second process fills
+    the rest; a thread would not (the compiles and the numba dispatch hold the GIL). Its files are written
+    by the same crash-proof store, so a killed run resumes them like any other.
+    """
+
+    def __init__(self, ctx: Context, specs: dict[str, Any], reuse: bool, cycles: bool):
+        import concurrent.futures
+        import multiprocessing
+
+        # spawn, not fork: this process has started JAX's threads; the child inherits XLA_FLAGS and the
+        # device count that helijax set in the environment, so it computes as this process does.
+        self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        self.jobs = self.pool.submit(_side_jobs, ctx, specs, reuse) if specs else None
+        self.cycles = self.pool.submit(_side_cycles, ctx.mode) if cycles else None
+        self.ctx = ctx
+
+    def paths(self) -> dict[str, str]:
+        """Wait for the jobs: their files, with their seconds entered in the context."""
+        paths = {}
+        for stem, (path, wall, cpu, reused) in (self.jobs.result() if self.jobs is not None else {}).items():
+            paths[stem], self.ctx.timings[stem], self.ctx.cpu[stem] = path, wall, cpu
+            if reused:
+                self.ctx.reused.append(stem)
+        return paths
+
+    def cycle_curves(self) -> dict[str, Any]:
+        result, wall, cpu = self.cycles.result()
+        self.ctx.timings["cycle curves (beside)"], self.ctx.cpu["cycle curves (beside)"] = wall, cpu
+        return result
+
+    def close(self, kill: bool = False) -> None:
+        if kill:
+            for proc in list(getattr(self.pool, "_processes", {}).values()):
+                proc.kill()  # a side job of a full run resumes from its file
+        self.pool.shutdown(wait=not kill, cancel_futures=kill)
 
 
 def _prepare_out(out: str) -> Path:
@@ -74,25 +137,46 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     check_backend(backend)
     outp = _prepare_out(out)  # fail on a bad path before the specs are even built
     t_start = time.perf_counter()
-    specs = specs if specs is not None else build_specs(mode, backend)
-    t_specs = time.perf_counter() - t_start
-    estimate = rate = cpu_rate = None
-    if announce:
-        t = time.perf_counter()
-        # This machine's speed now: the model's only machine-dependent input.
-        rate, cpu_rate = measure_rate(backend, cpu=True)
-        estimate = expected_seconds(specs, rate, mode)
-        print(announcement(mode, out, estimate, rate, time.perf_counter() - t), file=sys.stderr)
     ctx = Context(mode, outp, outp / "data", outp / "figures", progress, backend)
-    ctx.timings["specs"] = t_specs
     ctx.data.mkdir(exist_ok=True)
     ctx.figs.mkdir(exist_ok=True)
-    t0 = time.perf_counter()
-    paths = _run_jobs(ctx, specs, reuse)
-    t, c = time.perf_counter(), time.process_time()
-    analyse(ctx, paths)
-    ctx.timings["analysis"] = time.perf_counter() - t
-    ctx.cpu["analysis"] = time.process_time() - c
+    given = specs is not None
+    # The second process's specs first, so that it starts while the others are built (equilibrium searches).
+    side_specs = {s: sp for s, sp in specs.items() if s in SIDE_JOBS} if given else \
+        build_specs(mode, backend, scripts=SIDE_JOBS)
+    rate = cpu_rate = None
+    if announce:
+        t_probe = time.perf_counter()
+        # This machine's speed now: the model's only machine-dependent input (measured before the second
+        # process starts, which would share the cores).
+        rate, cpu_rate = measure_rate(backend, cpu=True)
+        t_probe = time.perf_counter() - t_probe
+    side = _Side(ctx, side_specs, reuse, cycles=mode != "smoke")
+    try:
+        if not given:
+            rest = build_specs(mode, backend, scripts=[s for s, _ in JOBS if s not in SIDE_JOBS])
+            specs = {s: (side_specs.get(s) or rest[s]) for s, _ in JOBS}
+    except BaseException:
+        side.close(kill=True)
+        raise
+    estimate = None
+    if announce:
+        estimate = expected_seconds(specs, rate, mode)
+        print(announcement(mode, out, estimate, rate, t_probe), file=sys.stderr)
+    try:
+        ctx.timings["specs"] = time.perf_counter() - t_start
+        t0 = time.perf_counter()
+        paths = _run_jobs(ctx, {s: sp for s, sp in specs.items() if s not in SIDE_JOBS}, reuse)
+        paths.update(side.paths())
+        paths = {s[:-3]: paths[s[:-3]] for s in specs}  # the jobs' order
+        t, c = time.perf_counter(), time.process_time()
+        analyse(ctx, paths, cycles=side.cycle_curves if side.cycles is not None else None)
+        ctx.timings["analysis"] = time.perf_counter() - t
+        ctx.cpu["analysis"] = time.process_time() - c
+    except BaseException:
+        side.close(kill=True)
+        raise
+    side.close()
     ctx.timings["total"] = time.perf_counter() - t0
     if estimate is not None:
         ctx.timings["announced estimate"] = estimate
