@@ -29,7 +29,12 @@ def main(argv=None) -> None:
           f"{base['rate_point_steps_per_s']:.3g}/s)")
     print(json.dumps(table))
     print(f"ANALYSIS_SECONDS[{mode!r}] = {base['analysis_s'] * scale:.0f}; SPEC_SECONDS[{mode!r}] = "
-          f"{base['specs_s']:.0f}")
+          f"{base['specs_s']:.0f}; CYCLE_SECONDS[{mode!r}] = {(base.get('cycles_s') or 0.0) * scale:.0f}")
+    beside = set(base.get("beside", ()))
+    sweeps = sum(j["wall_s"] for s, j in base["jobs"].items() if s not in beside)
+    side = sum(j["wall_s"] for s, j in base["jobs"].items() if s in beside) + (base.get("cycles_s") or 0.0)
+    print(f"this run: the sweeps {sweeps:.0f} s, beside them {side:.0f} s (jobs and the cycles' curves), "
+          f"the analysis {base['analysis_s']:.0f} s, before the first job {base['specs_s']:.0f} s")
     if len(runs) > 1:
         ad = runs[1]
         s2 = ad["rate_point_steps_per_s"] / J.REFERENCE_RATE

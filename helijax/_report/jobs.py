@@ -137,17 +137,22 @@ def with_adaptive(spec, script: str, mode: str):
 
 # --- the announced time: a cost model calibrated by a measured rate on this machine ------------------
 #
-# expected = SPEC_SECONDS + (sum over jobs of its reference seconds, scaled to the job's point-steps and
-# adaptive share, + the analysis's reference seconds) x REFERENCE_RATE / rate.
+# expected = SPEC_SECONDS + (max(sweeps, beside) + the analysis's reference seconds) x REFERENCE_RATE / rate,
+#
+# where ``sweeps`` sums the reference seconds of the jobs this process runs, and ``beside`` those of the
+# second process's (:data:`SIDE_JOBS`, then the cycles' curves, :data:`CYCLE_SECONDS`): the two run at
+# the same time, and the analysis waits for both. A job's reference seconds are scaled to its point-steps
+# and its adaptive share.
 #
 # ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate`
 # just before the announcement (a chaotic batch, every lane every step): the model's only
 # machine-dependent input. A job's reference seconds are a quiet run of it on the reference machine
 # (2 AMD EPYC cores) without adaptivity, where the probe measured REFERENCE_RATE; they carry what
-# point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads). A job
-# at another resolution scales with its point-steps; an adaptive job by the share of that work it
-# integrates (:func:`adaptive_share`: measured side by side for the report's jobs). A re-calibration:
-# a quiet run's ``timings.json`` (written next to the report) holds the rate and every job's seconds.
+# point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads, the
+# second process's share of the cores). A job at another resolution scales with its point-steps; an
+# adaptive job by the share of that work it integrates (:func:`adaptive_share`: measured side by side for
+# the report's jobs). A re-calibration: a quiet run's ``timings.json`` (written next to the report) holds the
+# rate and every job's seconds; ``benchmarks/calibrate_estimate.py`` prints the tables from it.
 
 #: The probe's rate on the reference machine, quiet (point-steps/s).
 REFERENCE_RATE = 4.0e7
@@ -181,15 +186,20 @@ ADAPTIVE_WORK: dict[str, dict[str, float]] = {
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
 ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 116.0, "full": 116.0}
+#: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
+CYCLE_SECONDS = {"smoke": 0.0, "quick": 45.0, "full": 60.0}
 SPEC_SECONDS = {"smoke": 10.0, "quick": 25.0, "full": 25.0}
 
 
-def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 40.0, repeats: int = 3,
+def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.0, repeats: int = 5,
                  cpu: bool = False):
     """Point-steps per second this machine integrates: a batch of chaotic orbits (Sect. 3.2's start,
     every lane runs every step, k = 3, dt = 2 ms, the maps' settings), best of ``repeats`` after a first call
-    that loads the kernel. About a second on 2 cores. With ``cpu``: also point-steps per CPU second
-    of this process (the best repeat's)."""
+    that loads the kernel. About 2 s on 2 cores after the kernel's compile. With ``cpu``: also point-steps
+    per CPU second of this process (the best repeat's).
+
+    Each repeat is 6.4 M point-steps (0.2-0.3 s here): at 40 s per orbit, best of 3, the probe's repeats
+    were 0.1 s and its rate moved by 30 % between two runs on the same quiet machine."""
     import time
 
     import numpy as np
@@ -253,8 +263,10 @@ def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: 
     """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
-    ref = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs)
-    return SPEC_SECONDS.get(mode, 23.0) + (ref + ANALYSIS_SECONDS.get(mode, 100.0)) * REFERENCE_RATE / rate
+    sweeps = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script not in SIDE_JOBS)
+    beside = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script in SIDE_JOBS)
+    beside += CYCLE_SECONDS.get(mode, 0.0)
+    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0)) * REFERENCE_RATE / rate
 
 
 def point_steps(spec) -> float:

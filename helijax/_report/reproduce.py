@@ -212,6 +212,8 @@ def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rat
            "reference_rate": REFERENCE_RATE, "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
            "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
            "analysis_s": ctx.timings.get("analysis"), "analysis_reference_s": ctx.timings.get("analysis", 0.0) * scale,
+           "cycles_s": ctx.timings.get("cycle curves (beside)"), "cycles_cpu_s": ctx.cpu.get("cycle curves (beside)"),
+           "beside": sorted(s for s in SIDE_JOBS if s in jobs),
            "load_average": os.getloadavg()[0], "jobs": jobs}
     (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
 
