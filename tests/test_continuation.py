@@ -196,6 +196,8 @@ def test_unknown_dict_key_suggests():
         continue_equilibrium(saddle_node, [1.0], {"mu": 1.0}, "mux", (1.0, 0.0))
 
 
+# Tier 2: 9 s; tier 1 covers continue_all in test_continue_all_batched_matches_single and the CLI's errors below.
+@pytest.mark.slow
 def test_cli_continue_json_and_branches_file(tmp_path, capsys):
     import json
 

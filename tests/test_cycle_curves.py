@@ -118,6 +118,8 @@ def test_period_doubling_curve_is_exact(tmp_path):
         assert np.array_equal(d[name], np.asarray(getattr(cc, name))), name
 
 
+# Tier 2: 7.5 s; tier 1 covers continue_cycle_curve with the period-doubling curve test.
+@pytest.mark.slow
 def test_fold_of_cycles_curve_is_exact():
     """The isola's fold at (sigma, lam) = (0.25, 0.5), r = 1, continued in sigma: lam^2 = sigma, a multiplier at +1."""
     ev = event("fold", 0.5, [1.0, 0.0], np.pi, 0.0)

@@ -88,6 +88,8 @@ def test_cycle_branch_from_a_hopf_point_follows_the_normal_form():
     assert cb.stable.all() and cb.events == ()
 
 
+# Tier 2: 11 s; tier 1 covers NS detection in test_tor_oscillator_fold_ns_and_pd_match_matcont.
+@pytest.mark.slow
 def test_an_analytic_neimark_sacker_point():
     """A circle of radius 1 turning at w1, with Hopf normal-form dynamics (nu + i w2) across it: multipliers
     exp((nu +- i w2) 2 pi / w1) exactly; continued in nu, a Neimark-Sacker point at nu = 0 with angle 2 pi w2 / w1."""

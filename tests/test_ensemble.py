@@ -86,8 +86,10 @@ def _bitwise(a, b, skip=()):
         assert x.tobytes() == y.tobytes(), f"{v} differs in its bits"
 
 
-# The XLA twin compiles its own programs (40 s): tier 2.
-@pytest.mark.parametrize("backend, sizes", [("native", (5, 16)), pytest.param("xla", (4, 8), marks=pytest.mark.slow)])
+# Tier 2, both backends: 13 s native, 40 s for the XLA twin's own programs; tier 1 covers a lane's independence of
+# its batch in tests/test_native.py (test_lane_result_does_not_depend_on_batch_or_threads).
+@pytest.mark.slow
+@pytest.mark.parametrize("backend, sizes", [("native", (5, 16)), ("xla", (4, 8))])
 def test_member_results_do_not_depend_on_the_tile_size(tmp_path, backend, sizes):
     ens = hj.Ensemble.box(**BOX, n=8, seed=0)
     kw = dict(backend=backend, t_transient=2.0, t_measure=4.0) if backend == "xla" else {}
@@ -145,6 +147,8 @@ def test_fractions_stored_readable_and_two_seeds_agree(tmp_path):
     plain.close()
 
 
+# Tier 2: 16 s; tier 1 covers resuming in tests/test_crash.py and the journal in test_kill_inside_the_derived_write_is_recovered_from_the_journal.
+@pytest.mark.slow
 def test_interrupted_ensemble_sweep_resumes_to_identical_data(tmp_path, monkeypatch):
     s = spec(hj.Ensemble.box(**BOX, n=8, seed=2), tile_size=3)
     full = str(tmp_path / "full.h5")

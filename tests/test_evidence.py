@@ -97,6 +97,8 @@ def runs():
     return r, out
 
 
+# Tier 2: the six systems' run with default settings (a 40 s XLA compile of the switched field, module fixture); tier 1 covers the evidence in test_sweep_writes_the_evidence_outputs, test_base_structure_on_exact_spectra and the native window test.
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_known_systems_get_their_regime_with_default_settings(runs, name):
     _, out = runs
@@ -113,6 +115,8 @@ def runs_native(runs):
     return regime_with_evidence(field_arith, r, cases, in_axes=0, backend="native")
 
 
+# Tier 2: the six systems' run with default settings (a 40 s XLA compile of the switched field, module fixture); tier 1 covers the evidence in test_sweep_writes_the_evidence_outputs, test_base_structure_on_exact_spectra and the native window test.
+@pytest.mark.slow
 def test_the_native_window_gives_every_system_its_regime(runs, runs_native):
     """The window integrated by the native kernel: the same labels and frequencies as the XLA window."""
     _, out = runs
@@ -157,6 +161,8 @@ def test_native_window_series_equals_the_xla_one_to_rounding():
     np.testing.assert_allclose(y1[0], x1[0, bad[0] - 1], rtol=1e-12)  # frozen at its last good sample
 
 
+# Tier 2: the six systems' run with default settings (a 40 s XLA compile of the switched field, module fixture); tier 1 covers the evidence in test_sweep_writes_the_evidence_outputs, test_base_structure_on_exact_spectra and the native window test.
+@pytest.mark.slow
 def test_the_exponents_alone_cannot_tell_these_apart(runs):
     """The reason for the evidence: by the zero band, the slow cycle and the weak sink look like tori."""
     _, out = runs
@@ -165,6 +171,8 @@ def test_the_exponents_alone_cannot_tell_these_apart(runs):
     assert before["damped"] == Regime.QUASI_PERIODIC
 
 
+# Tier 2: the six systems' run with default settings (a 40 s XLA compile of the switched field, module fixture); tier 1 covers the evidence in test_sweep_writes_the_evidence_outputs, test_base_structure_on_exact_spectra and the native window test.
+@pytest.mark.slow
 def test_frequencies_are_the_analytic_ones(runs):
     _, out = runs
     f = out["frequency"]
@@ -178,6 +186,8 @@ def test_frequencies_are_the_analytic_ones(runs):
                                math.sqrt(1 - 0.005**2) / (2 * np.pi), atol=2e-5)
 
 
+# Tier 2: the six systems' run with default settings (a 40 s XLA compile of the switched field, module fixture); tier 1 covers the evidence in test_sweep_writes_the_evidence_outputs, test_base_structure_on_exact_spectra and the native window test.
+@pytest.mark.slow
 def test_a_cycle_reached_late_is_run_on_and_the_budget_matters(runs):
     """At mu = 0.001 the cycle is still 4 % away after the first window: the window is repeated."""
     r, out = runs

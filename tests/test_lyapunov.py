@@ -181,6 +181,8 @@ def test_times_off_the_step_grid_are_used_rounded_by_default():
         assert what in r.benettin.note and r.benettin.t_measure == 500.0
 
 
+# Tier 2: 6 s; tier 1 covers the control field in tests/test_native.py (the tanh feedback case) and tests/test_model.py.
+@pytest.mark.slow
 def test_controlled_orbits_of_sect5():
     """Sect. 5 / Fig. 7, with Eq. 19 on from t = 0 and starts on each attractor.
 

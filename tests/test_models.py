@@ -97,6 +97,8 @@ def test_lorenz_sweep_survives_sigkill_and_resumes_bit_identical(lorenz_file, tm
         assert a[v].values.tobytes() == b[v].values.tobytes(), v
 
 
+# Tier 2: 12 s; tier 1 covers Duffing's basin fractions in tests/test_attractors.py (test_duffing_basin_fractions_match_brute_force).
+@pytest.mark.slow
 def test_duffing_basin_map_fractions_agree_with_brute_force_and_store_the_entropy(tmp_path):
     spec = hj.SweepSpec("duffing", model="helijax.models:duffing",
                         axes=(hj.Axis.linspace("x", -2.0, 2.0, 24), hj.Axis.linspace("v", -2.0, 2.0, 24)),

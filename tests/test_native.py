@@ -34,8 +34,9 @@ HELI = hj.Benettin(dt=1e-3, t_transient=1.0, t_measure=4.0, t_renorm=0.1, n_bloc
 @pytest.mark.parametrize("f, y0, args, k, spec", [
     (lorenz, [1.0, 1.0, 1.0], (10.0, 28.0, 8 / 3), 3, SHORT),
     (linear, [1.0, 0.5, -0.2], np.array([[-1.0, 2.0, 0.0], [-2.0, -1.0, 0.0], [0.0, 0.0, 0.3]]), 3, SHORT),
-    (forced, [0.1, 0.0], 1.2, 2, SHORT),
-    (hj.vector_field, CHAOS_Y0, hj.HeliParams(), 5, HELI),
+    # Tier 2: two more kernels' compiles (20 s); tier 1 keeps Lorenz, the linear field and the controlled helicopter.
+    pytest.param(forced, [0.1, 0.0], 1.2, 2, SHORT, marks=pytest.mark.slow),
+    pytest.param(hj.vector_field, CHAOS_Y0, hj.HeliParams(), 5, HELI, marks=pytest.mark.slow),
     (hj.vector_field, CHAOS_Y0, hj.HeliParams(k=18.0, t_on=2.0), 3, HELI),  # with the tanh feedback
 ])
 def test_native_matches_reference_kernel(f, y0, args, k, spec):

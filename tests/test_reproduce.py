@@ -14,9 +14,10 @@ from helijax import _report as rep
 from helijax._sweep.scripts import load_sweep_script
 
 SWEEPS = sorted((Path(__file__).resolve().parent.parent / "sweeps").glob("fig*.py"))
-#: Scripts whose tiny run costs 9-23 s of compiles (trajectory solvers, the control field): tier 2, where the
+#: Scripts whose tiny run costs 6-23 s of compiles (trajectory solvers, the control field): tier 2, where the
 #: smoke reproduction of tests/test_wheel.py runs them again; the other scripts stay in tier 1.
-SLOW_SCRIPTS = {"fig3_modes", "fig4_basin", "fig6a_Iz", "fig7_control", "fig7_control_probability"}
+SLOW_SCRIPTS = {"fig3_modes", "fig4_basin", "fig6a_Iz", "fig7_control", "fig7_control_probability", "fig6a_fractions",
+                "fig6d_points", "fig7_switch_on"}
 
 
 def test_every_figure_has_a_script():
