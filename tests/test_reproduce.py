@@ -115,6 +115,50 @@ def test_onset_time_from_the_orbit_itself():
 # kept files) runs once, from an installed wheel: tests/test_wheel.py.
 
 
+# Tier 2: a second interpreter with its imports and compiles (about 15 s).
+@pytest.mark.slow
+def test_the_second_process_writes_the_files_this_one_would(tmp_path):
+    """The jobs beside the sweeps (``_Side``): the same data, bit for bit, as the same specs run here; their
+    seconds entered in the context; a job's error raised here, naming its cause."""
+    import dataclasses
+
+    import h5py
+
+    from helijax._report.jobs import Context
+    from helijax._report.reproduce import _Side, _run_jobs
+
+    specs = rep.build_specs("smoke", scripts=["fig4b_trajectories.py", "fig5_onset.py"])
+    ctx = Context("smoke", tmp_path, tmp_path / "side", tmp_path / "figs", False)
+    ctx.data.mkdir()
+    side = _Side(ctx, specs, reuse=False, cycles=False)
+    try:
+        got = side.paths()
+    finally:
+        side.close()
+    here = dataclasses.replace(ctx, data=tmp_path / "here", timings={}, cpu={})
+    here.data.mkdir()
+    want = _run_jobs(here, specs)
+    assert sorted(got) == sorted(want) == ["fig4b_trajectories", "fig5_onset"]
+    for stem in got:
+        assert ctx.timings[stem] > 0 and ctx.cpu[stem] > 0
+        a, b = hj.load(got[stem]), hj.load(want[stem])
+        for name in ("trajectory", "lyapunov", "regime"):
+            np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=f"{stem}: {name}")
+    # A job that fails in the second process fails the run here, with its own message.
+    bad = tmp_path / "ro"
+    bad.mkdir()
+    with h5py.File(bad / "fig5_onset.h5", "w") as h:  # not a helijax file: refused on resume
+        h.attrs["x"] = 1
+    side = _Side(dataclasses.replace(ctx, data=bad, mode="full"), {"fig5_onset.py": specs["fig5_onset.py"]},
+                 reuse=False, cycles=False)
+    try:
+        with pytest.raises(hj.HelijaxError) as e:
+            side.paths()
+        assert "fig5_onset.h5" in str(e.value) and "\n" not in str(e.value)
+    finally:
+        side.close()
+
+
 # Tier 2: a subprocess run of `helijax plot` (12 s); tier 1 covers plot_file in tests/test_plot.py.
 @pytest.mark.slow
 def test_plot_cli_writes_the_figures(tmp_path):
