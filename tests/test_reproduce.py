@@ -177,6 +177,53 @@ def test_plot_cli_writes_the_figures(tmp_path):
     assert bad.returncode == 2 and "no such file" in bad.stderr
 
 
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+# Tier 2: a smoke reproduction started and killed (about 10 s).
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
+def test_killing_the_run_ends_its_second_process(tmp_path):
+    """SIGKILL to ``helijax reproduce`` runs none of its clean-up: the second process, busy with its jobs, must
+    still end (it watches its parent) instead of computing on for minutes."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "helijax.cli", "reproduce", "--smoke", "--no-progress", "--out",
+                             str(tmp_path / "r")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline, kids = time.time() + 120, []
+        while time.time() < deadline and not kids:
+            kids = [k for k in _children(proc.pid) if "spawn_main" in Path(f"/proc/{k}/cmdline").read_text()]
+            time.sleep(0.1)
+        assert kids, "no second process started"
+        time.sleep(1.0)  # it is importing helijax or running its first job
+        assert all(_alive(k) for k in kids)
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.time() + 6  # its smoke jobs alone would take it longer
+    while time.time() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.2)
+    assert not any(_alive(k) for k in kids), "the second process outlived the run"
+
+
 def test_fig6a_fractions_is_the_issues_sweep():
     spec = load_sweep_script(str(SWEEPS[0].parent / "fig6a_fractions.py"))(7)
     (axis,) = spec.axes

@@ -186,6 +186,9 @@ ADAPTIVE_WORK: dict[str, dict[str, float]] = {
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
 ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 116.0, "full": 116.0}
+#: What a first run on a machine adds (every native kernel and XLA program compiled, none loaded from the caches):
+#: a cold run's seconds less a warm run's, on the reference machine.
+COLD_SECONDS = {"smoke": 0.0, "quick": 0.0, "full": 0.0}
 #: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
 CYCLE_SECONDS = {"smoke": 0.0, "quick": 45.0, "full": 60.0}
 SPEC_SECONDS = {"smoke": 10.0, "quick": 25.0, "full": 25.0}
@@ -244,11 +247,32 @@ def adaptive_share(spec, script: str | None, mode: str) -> float:
     return min(1.0, a.first / spec.ensemble.n)
 
 
-def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full") -> float:
+def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full", warm: bool | None = None) -> float:
     """The announced wall time (the model above) of ``specs`` (script -> spec); ``rate`` from
-    :func:`measure_rate`, point-steps/s."""
+    :func:`measure_rate`, point-steps/s; ``warm``: whether the compile caches hold helijax's kernels
+    (default: :func:`caches_warm`)."""
     return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode))
-                               for script, spec in specs.items()], rate, mode)
+                               for script, spec in specs.items()], rate, mode,
+                              caches_warm() if warm is None else warm)
+
+
+def caches_warm() -> bool:
+    """Whether this machine has compiled helijax's kernels before: the native kernel cache holds a kernel and
+    JAX's persistent compilation cache (``HELIJAX_JAX_CACHE``) is not empty. A first run compiles every
+    kernel and XLA program (:data:`COLD_SECONDS`); a later one loads most of them."""
+    import os
+
+    import jax
+
+    from .._native.kernel import cache_dir
+
+    try:
+        native = any(n.startswith("k_") for n in os.listdir(cache_dir()))
+        xla_dir = jax.config.jax_compilation_cache_dir
+        xla = bool(xla_dir) and os.path.isdir(xla_dir) and bool(os.listdir(xla_dir))
+    except OSError:
+        return False
+    return native and xla
 
 
 def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
@@ -259,14 +283,17 @@ def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
     return base * share
 
 
-def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
-    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
+def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str, warm: bool = True) -> float:
+    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode, and
+    whether the compile caches are warm (else :data:`COLD_SECONDS` more)."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
     sweeps = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script not in SIDE_JOBS)
     beside = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script in SIDE_JOBS)
     beside += CYCLE_SECONDS.get(mode, 0.0)
-    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0)) * REFERENCE_RATE / rate
+    cold = 0.0 if warm else COLD_SECONDS.get(mode, 0.0)
+    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0) + cold) \
+        * REFERENCE_RATE / rate
 
 
 def point_steps(spec) -> float:
