@@ -1,4 +1,4 @@
-"""``helijax reproduce``: run the jobs, draw the figures, analyse the files, write report.md.
+"""``helijax reproduce``: run the jobs (the trajectory jobs and the cycles' curves in a second process, beside the sweeps), draw the figures, analyse the files, write report.md.
 """
 
 from __future__ import annotations
