@@ -72,7 +72,10 @@ def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tu
 
 def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float]:
     t, c = time.perf_counter(), time.process_time()
-    return cycle_curves(mode), time.perf_counter() - t, time.process_time() - c
+    out = cycle_curves(mode)
+    wall = time.perf_counter() - t
+    print(f"[cycle curves] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
+    return out, wall, time.process_time() - c
 
 
 class _Side:
