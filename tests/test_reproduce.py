@@ -256,3 +256,27 @@ def test_onset_ensemble_members_rise_together():
     # of the one orbit from the origin (167.7 s with this detector; the paper says about 165 s).
     on, settings = rep.onset_ensemble(hj.HeliParams(**paper.SEC34), 3)
     assert np.all(np.isfinite(on)) and np.all((160.0 < on) & (on < 175.0)) and "Dopri8" in settings
+
+
+def test_an_adaptive_map_cannot_agree_on_a_share_that_counts_specks():
+    """Issue 27: the border rows that count every border cell, specks included, are 'unresolved' where they would
+    agree on an adaptive map (its missed specks are absent), keep 'differs' with the note, and are untouched on
+    a brute-force map; other rows are never touched."""
+    import xarray as xr
+
+    from helijax._report.bifurcation import SPECK_COUNTING, adaptive_border_rows
+
+    rows = [rep.Row(SPECK_COUNTING[0], "p", "93.5% of 597 border cells", "s", "agrees", "558 of 567 within"),
+            rep.Row(SPECK_COUNTING[1] + " of the slow cycles (I_x = 0.29)", "p", "x", "s", "differs", "far"),
+            rep.Row("Fig. 6c: what bounds the stable-hover (sink) region", "p", "x", "s", "agrees", "")]
+    computed = np.zeros((4, 4), bool)
+    computed[::2, ::2] = True
+    mp = xr.Dataset({"computed": (("I_y", "I_z"), computed)},
+                    attrs={"adaptive_guard_mismatches": 2, "adaptive_guard_points": 713})
+    got = adaptive_border_rows(rows, mp)
+    assert [r.verdict for r in got] == ["unresolved", "differs", "agrees"]
+    assert "adaptive map (4 of 16 points computed" in got[0].reason and "558 of 567 within" in got[0].reason
+    assert "2 mismatches in 713" in got[1].reason and got[1].reason.startswith("far; ")
+    assert got[2] == rows[2]
+    brute = xr.Dataset({"computed": (("I_y", "I_z"), np.ones((4, 4), bool))})
+    assert adaptive_border_rows(rows, brute) == rows and adaptive_border_rows(rows, xr.Dataset()) == rows

@@ -263,7 +263,7 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None) -> None:
         rows += cycle_rows(iy, iz, reg, cc, row_cls, f"{len(iy)}x{len(iz)} map, regimes from the exponents")
         ctx.timings["cycle_curves"] = time.perf_counter() - t
     save_curves(str(ctx.data / "fig6c_curves.h5"), curves + cyc, {"I_x": IX, "seed": list(SEED)})
-    ctx.rows.extend(rows)
+    ctx.rows.extend(adaptive_border_rows(rows, mp))
     agr = border_agreement(iy, iz, reg, curves)
     try:
         png = overlay_figure(mp, curves + cyc, str(ctx.figs / "fig6c_regime_map_curves.png"), agr)
@@ -278,6 +278,43 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None) -> None:
                          + ". Circles: sink specks (orbits that ended on equilibria far from the hover); "
                          "crosses: border cells of the sink region more than one grid cell from a fold curve of E1.",
                          [os.path.relpath(png, ctx.out)]))
+
+
+#: The rows whose share counts every border cell of a region, specks included (``adaptive_border_rows``).
+SPECK_COUNTING = ("Fig. 6c: the map's sink/non-sink border cells within one cell of the fold curves",
+                  "Fig. 6c: the cycle fold curve", "Fig. 6c: the neimark sacker curve")
+
+
+def adaptive_border_rows(rows: list, mp) -> list:
+    """The rows as they stand on a brute-force map; on an adaptive one (issue 27), the rows of
+    :data:`SPECK_COUNTING` cannot agree.
+
+    Refinement resolves the border between regions to the cell, but a speck (an island of a few cells) inside a
+    uniform block is computed only where the coarse grid or the guard's sample hits it; the rest inherit the
+    block's label. A missed speck's border cells, mostly far from the curves, are absent from the share, so an
+    "agrees" may be the adaptive map's artefact: it becomes "unresolved", with the reason. A "differs" is kept
+    (the missed cells would lower the share further unless they lay on the curves). Measured 2026-12-21 with
+    the full reproduction: the brute-force 200 x 200 map had 669 sink-border cells (83.4 % within one cell),
+    the adaptive one 597 (93.5 %); the wedge's lower border 67 against 52 cells.
+    """
+    import dataclasses
+
+    if "computed" not in mp or bool(np.asarray(mp.computed.values).all()):
+        return rows
+    n, total = int(np.asarray(mp.computed.values).sum()), int(np.asarray(mp.computed.values).size)
+    guard = mp.attrs.get("adaptive_guard_mismatches"), mp.attrs.get("adaptive_guard_points")
+    note = (f"adaptive map ({n} of {total} points computed; its guard found {guard[0]} mismatches in {guard[1]} "
+            "inherited cells): specks inside uniform blocks that neither its coarse grid nor its guard sampled are "
+            "missing, and their border cells would count against this share")
+    out = []
+    for r in rows:
+        if r.claim.startswith(SPECK_COUNTING) and r.verdict == "agrees":
+            r = dataclasses.replace(r, verdict="unresolved", reason=f"{note}; a brute-force map decides it"
+                                    + (f". {r.reason}" if r.reason else ""))
+        elif r.claim.startswith(SPECK_COUNTING):
+            r = dataclasses.replace(r, reason=f"{r.reason}; {note}" if r.reason else note)
+        out.append(r)
+    return out
 
 
 def curve_margin(c, ix: float = IX) -> float:
