@@ -47,10 +47,20 @@ def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[
     return paths
 
 
-def _orphan_watch(parent: int) -> None:
-    """In the second process: exit when the first is gone. A SIGTERM or SIGKILL to ``helijax reproduce`` runs
-    none of its clean-up, and the pool's worker would go on computing the cycles' curves for minutes."""
+def _side_init(parent: int) -> None:
+    """The second process's set-up, before its first computation: one thread, and an exit when the first
+    process is gone.
+
+    One thread: the sweeps' native kernel runs a thread per core; a second process computing on more threads
+    oversubscribes the 2 cores (measured: a warm quick run took 306 s with the cycles' curves on XLA's
+    default threads beside the sweeps, against 224 s cold, where the second process mostly compiled).
+    The exit: a SIGTERM or SIGKILL to ``helijax reproduce`` runs none of its clean-up, and the pool's worker
+    would go on computing the cycles' curves for minutes."""
     import threading
+
+    os.environ["HELIJAX_THREADS"] = "1"
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false "
+                               "intra_op_parallelism_threads=1").strip()
 
     def watch():
         while os.getppid() == parent:
@@ -95,7 +105,7 @@ class _Side:
         # spawn, not fork: this process has started JAX's threads; the child inherits XLA_FLAGS and the
         # device count that helijax set in the environment, so it computes as this process does.
         self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                                           initializer=_orphan_watch, initargs=(os.getpid(),))
+                                                           initializer=_side_init, initargs=(os.getpid(),))
         self.jobs = self.pool.submit(_side_jobs, ctx, specs, reuse) if specs else None
         self.cycles = self.pool.submit(_side_cycles, ctx.mode) if cycles else None
         self.ctx = ctx
