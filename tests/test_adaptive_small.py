@@ -126,7 +126,7 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     assert isinstance(specs["fig6c_inertia_map.py"].adaptive, hj.Refinement)
     assert isinstance(specs["fig6c_fractions.py"].adaptive, hj.Sequential)
     r = 3.0e7
-    est = J.expected_seconds(specs, r, "full", warm=True)
+    est = J.expected_seconds(specs, r, "full")
     # By hand: the reference runs' seconds (at their own point-steps, 200 x 200 points x 500k steps and
     # 24 x 24 cells x 16 members x 500k steps) x the adaptive shares, with the analysis, at the rate's ratio.
     (t_map, s_map), (t_ens, s_ens) = J.JOB_SECONDS["full"]["fig6c_inertia_map.py"], J.JOB_SECONDS["full"]["fig6c_fractions.py"]
@@ -136,28 +136,25 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     assert est == pytest.approx(J.SPEC_SECONDS["full"] + ref * J.REFERENCE_RATE / r, rel=1e-12)
     # Twice the rate: the machine-dependent part halves. Without the adaptivity the map costs its reference.
     fixed = J.SPEC_SECONDS["full"]
-    assert J.expected_seconds(specs, 2 * r, "full", warm=True) - fixed == pytest.approx((est - fixed) / 2)
+    assert J.expected_seconds(specs, 2 * r, "full") - fixed == pytest.approx((est - fixed) / 2)
     plain = {**specs, "fig6c_inertia_map.py": dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=None)}
-    assert J.expected_seconds(plain, r, "full", warm=True) - est == pytest.approx(t_map * (1 - a_map) * J.REFERENCE_RATE / r)
+    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(t_map * (1 - a_map) * J.REFERENCE_RATE / r)
     # Half the resolution: a quarter of the point-steps, a quarter of the reference seconds.
     half = {"fig6c_inertia_map.py": fig6c_inertia_map.build(100)}
-    assert J.expected_seconds(half, J.REFERENCE_RATE, "full", warm=True) == pytest.approx(
+    assert J.expected_seconds(half, J.REFERENCE_RATE, "full") == pytest.approx(
         J.SPEC_SECONDS["full"] + max(t_map / 4, J.CYCLE_SECONDS["full"]) + J.ANALYSIS_SECONDS["full"])
     # A spec the tables do not know: the refinement's planned minimum, coarse grid (26 of 200 per axis) + guard.
     s = dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=hj.Refinement(coarse=8, guard=0.02))
     assert J.adaptive_share(s, "mine.py", "full") == pytest.approx((26 / 200) ** 2 + 0.02)
     assert J.adaptive_share(specs["fig6c_fractions.py"], "mine.py", "full") == pytest.approx(6 / 16)
-    # A first run on a machine (caches cold) adds the compiles' reference seconds, scaled like the rest.
-    assert J.expected_seconds(specs, r, "full", warm=False) - J.expected_seconds(specs, r, "full", warm=True) == \
-        pytest.approx(J.COLD_SECONDS["full"] * J.REFERENCE_RATE / r)
     # The jobs beside the sweeps overlap them: the model adds the larger of the two processes, not the sum.
     side = {"fig3_modes.py": __import__("helijax.sweeps.fig3_modes", fromlist=["x"]).build(None)}
     steps = J.point_steps(side["fig3_modes.py"])
-    alone = J.expected_seconds(side, J.REFERENCE_RATE, "full", warm=True)
+    alone = J.expected_seconds(side, J.REFERENCE_RATE, "full")
     assert alone == pytest.approx(J.SPEC_SECONDS["full"] + J.job_seconds("fig3_modes.py", steps, 1.0, "full")
                                   + J.CYCLE_SECONDS["full"] + J.ANALYSIS_SECONDS["full"])
-    both = J.expected_seconds({**specs, **side}, r, "full", warm=True)
-    assert both == pytest.approx(J.expected_seconds(specs, r, "full", warm=True))  # the sweeps are the longer
+    both = J.expected_seconds({**specs, **side}, r, "full")
+    assert both == pytest.approx(J.expected_seconds(specs, r, "full"))  # the sweeps are the longer
     with pytest.raises(hj.SweepError, match="needs a measured rate > 0") as e:
         J.expected_seconds(specs, 0.0, "full")
     assert "\n" not in str(e.value)
@@ -177,39 +174,25 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
 
 
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
-    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): quick
-    323 s and 356 s (two quiet runs), full 685 s (the issue-27 run), all without adaptivity."""
+    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): the quiet runs
+    of 2026-12-21 (benchmarks/results_estimate_*.json): quick 224 s (cold caches) and 258 s (warm), full 646 s
+    (adaptive, cold); and the non-adaptive full run's three adaptive jobs, each at its own seconds."""
+    import json
+    from pathlib import Path
+
     from helijax._report import jobs as J
 
-    for mode, measured in (("quick", (323.3 + 23.5, 356.0 + 27.0)), ("full", (685.0,))):
-        jobs = [(script, steps, 1.0) for script, (_, steps) in J.JOB_SECONDS[mode].items()]
+    here = Path(__file__).resolve().parent.parent / "benchmarks"
+    for mode, files in (("quick", ("results_estimate_quick_cold.json", "results_estimate_quick_warm.json")),
+                        ("full", ("results_estimate_full_adaptive.json",))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
+        jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))
+                for script, (_, steps) in J.JOB_SECONDS[mode].items()]
         est = J.expected_from_work(jobs, J.REFERENCE_RATE, mode)
-        for m in measured:
-            assert abs(est / m - 1) <= 0.30, (mode, est, m)
-
-
-def test_cold_caches_are_seen_before_the_probe(tmp_path, monkeypatch):
-    """A machine that never compiled helijax's kernels (an empty native cache, or an empty JAX cache) is 'cold':
-    the announcement then includes the compiles."""
-    import jax
-
-    from helijax._report import jobs as J
-
-    old = jax.config.jax_compilation_cache_dir
-    xla = tmp_path / "xla"
-    xla.mkdir()
-    monkeypatch.setenv("HELIJAX_CACHE_DIR", str(tmp_path / "h"))
-    try:
-        jax.config.update("jax_compilation_cache_dir", str(xla))
-        assert not J.caches_warm()  # both empty
-        (tmp_path / "h" / "native" / "k_0123.py").write_text("")
-        assert not J.caches_warm()  # XLA's still empty
-        (xla / "jit_f-cache").write_text("")
-        assert J.caches_warm()
-        (tmp_path / "h" / "native" / "k_0123.py").unlink()
-        assert not J.caches_warm()
-    finally:
-        jax.config.update("jax_compilation_cache_dir", old)
-    line = __import__("helijax._report.reproduce", fromlist=["x"]).announcement("quick", "o", 200.0, 4e7, 1.0, False)
-    assert "first run here: every kernel compiled" in line
+        for f in files:
+            run = json.loads((here / f).read_text())
+            assert run["mode"] == mode
+            assert abs(est / run["measured_s"] - 1) <= 0.30, (f, est, run["measured_s"])
+    base = json.loads((here / "results_estimate_full_base.json").read_text())
+    for script in J.ADAPTIVE_WORK["full"]:
+        assert J.JOB_SECONDS["full"][script][0] == pytest.approx(base["jobs"][script]["wall_s"], abs=0.1)

@@ -154,44 +154,44 @@ def with_adaptive(spec, script: str, mode: str):
 # the report's jobs). A re-calibration: a quiet run's ``timings.json`` (written next to the report) holds the
 # rate and every job's seconds; ``benchmarks/calibrate_estimate.py`` prints the tables from it.
 
-#: The probe's rate on the reference machine, quiet (point-steps/s).
+#: The probe's rate on the reference machine, quiet (point-steps/s): 35.5-44.3 M in four runs of
+#: 2026-12-21 (the probe's own noise, about 12 %).
 REFERENCE_RATE = 4.0e7
-#: Per mode and job: (seconds of a quiet non-adaptive run on the reference machine, its point-steps).
-#: quick: the mean of two quiet quick runs before issue 27 (/tmp/before, /tmp/after: 323 s and 356 s);
-#: full: the issue-27 run's three large jobs (the Fig. 6c map 250 s, fig6c_fractions 130 s, the Fig. 4 map
-#: 94 s), the jobs whose spec is the quick one's at their quick seconds, the others scaled from quick
-#: (provisional: to be replaced by a quiet full run's timings.json).
+#: Per mode and job: (seconds of a quiet non-adaptive run on the reference machine, its point-steps), the jobs beside
+#: the sweeps at their seconds there. From the quiet runs of 2026-12-21 (2-core AMD EPYC, family 25 model 17;
+#: their timings.json in benchmarks/results_estimate_*.json): quick, the mean of a cold-cache run (224 s) and a
+#: warm one (258 s), fig6c_fractions divided by its adaptive share; full, the adaptive cold-cache run (646 s) for the
+#: jobs it runs as their scripts build them, and a non-adaptive run for the three adaptive jobs.
 JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
-    "full": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (94.0, 8e9), "fig4b_trajectories.py": (3.7, 2.1e6),
-             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (20.0, 3e8), "fig6b_Iy.py": (8.0, 3e8),
-             "fig6c_inertia_map.py": (250.0, 2e10), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
-             "fig7_switch_on.py": (10.0, 7.68e7), "fig6a_fractions.py": (40.0, 9.76e8),
-             "fig6b_fractions.py": (30.0, 9.28e8), "fig6c_fractions.py": (130.0, 4.608e9),
-             "fig7_control_probability.py": (45.0, 9.216e8), "fig6d_fractions.py": (9.8, 2.56e8)},
-    "quick": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (12.7, 1.15e8), "fig4b_trajectories.py": (3.7, 2.1e6),
-              "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (13.9, 3e7), "fig6b_Iy.py": (1.1, 3e7),
-              "fig6c_inertia_map.py": (11.2, 2e8), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
-              "fig7_switch_on.py": (2.3, 9.6e6), "fig6a_fractions.py": (25.4, 4.96e8),
-              "fig6b_fractions.py": (15.0, 3.84e8), "fig6c_fractions.py": (43.2, 8e8),
-              "fig7_control_probability.py": (14.2, 2.304e8), "fig6d_fractions.py": (9.8, 2.56e8)},
+    "full": {"fig3_modes.py": (24.1, 1.4e6), "fig4_basin.py": (549.3, 8e9), "fig4b_trajectories.py": (4.8, 2.1e6),
+             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (16.3, 3e8), "fig6b_Iy.py": (10.4, 3e8),
+             "fig6c_inertia_map.py": (563.0, 2e10), "fig6d_points.py": (15.2, 4e6), "fig7_control.py": (19.8, 1.2e6),
+             "fig7_switch_on.py": (3.0, 7.68e7), "fig6a_fractions.py": (33.7, 9.76e8),
+             "fig6b_fractions.py": (34.4, 9.28e8), "fig6c_fractions.py": (176.6, 4.608e9),
+             "fig7_control_probability.py": (33.4, 9.216e8), "fig6d_fractions.py": (12.0, 2.56e8)},
+    "quick": {"fig3_modes.py": (16.3, 1.4e6), "fig4_basin.py": (21.9, 1.152e8), "fig4b_trajectories.py": (5.6, 2.1e6),
+              "fig5_onset.py": (4.3, 8e5), "fig6a_Iz.py": (4.6, 3e7), "fig6b_Iy.py": (2.5, 3e7),
+              "fig6c_inertia_map.py": (29.9, 2e8), "fig6d_points.py": (19.5, 4e6), "fig7_control.py": (14.9, 1.2e6),
+              "fig7_switch_on.py": (2.8, 9.6e6), "fig6a_fractions.py": (28.7, 4.96e8),
+              "fig6b_fractions.py": (22.7, 3.84e8), "fig6c_fractions.py": (51.0, 8e8),
+              "fig7_control_probability.py": (15.5, 2.304e8), "fig6d_fractions.py": (21.5, 2.56e8)},
 }
 #: A job the tables do not know: reference seconds per point-step (the Fig. 6c map's), and a fixed cost.
-SECONDS_PER_STEP, JOB_FIXED_SECONDS = 250.0 / 2e10, 2.0
-#: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves, measured
-#: side by side in one process (CPU seconds; benchmarks/map_fig6c.py --adaptive for the Fig. 6c map).
+SECONDS_PER_STEP, JOB_FIXED_SECONDS = 563.0 / 2e10, 2.0
+#: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves: quick, measured
+#: side by side in one process (CPU seconds); full, the adaptive reproduction's wall seconds over the
+#: non-adaptive one's (the Fig. 6c map's Floquet output runs at its computed points only, where the cycles are).
 ADAPTIVE_WORK: dict[str, dict[str, float]] = {
     "quick": {"fig6c_fractions.py": 0.6},
-    "full": {"fig6c_inertia_map.py": 0.142, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55},
+    # full: wall seconds of the adaptive run over the non-adaptive one's (2026-12-21).
+    "full": {"fig6c_inertia_map.py": 0.42, "fig4_basin.py": 0.168, "fig6c_fractions.py": 0.523},
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
-ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 116.0, "full": 116.0}
-#: What a first run on a machine adds (every native kernel and XLA program compiled, none loaded from the caches):
-#: a cold run's seconds less a warm run's, on the reference machine.
-COLD_SECONDS = {"smoke": 0.0, "quick": 0.0, "full": 0.0}
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 40.0, "full": 55.0}
 #: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
-CYCLE_SECONDS = {"smoke": 0.0, "quick": 45.0, "full": 60.0}
-SPEC_SECONDS = {"smoke": 10.0, "quick": 25.0, "full": 25.0}
+CYCLE_SECONDS = {"smoke": 0.0, "quick": 93.0, "full": 135.0}
+SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 25.0}
 
 
 def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.0, repeats: int = 5,
@@ -247,32 +247,11 @@ def adaptive_share(spec, script: str | None, mode: str) -> float:
     return min(1.0, a.first / spec.ensemble.n)
 
 
-def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full", warm: bool | None = None) -> float:
+def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full") -> float:
     """The announced wall time (the model above) of ``specs`` (script -> spec); ``rate`` from
-    :func:`measure_rate`, point-steps/s; ``warm``: whether the compile caches hold helijax's kernels
-    (default: :func:`caches_warm`)."""
+    :func:`measure_rate`, point-steps/s."""
     return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode))
-                               for script, spec in specs.items()], rate, mode,
-                              caches_warm() if warm is None else warm)
-
-
-def caches_warm() -> bool:
-    """Whether this machine has compiled helijax's kernels before: the native kernel cache holds a kernel and
-    JAX's persistent compilation cache (``HELIJAX_JAX_CACHE``) is not empty. A first run compiles every
-    kernel and XLA program (:data:`COLD_SECONDS`); a later one loads most of them."""
-    import os
-
-    import jax
-
-    from .._native.kernel import cache_dir
-
-    try:
-        native = any(n.startswith("k_") for n in os.listdir(cache_dir()))
-        xla_dir = jax.config.jax_compilation_cache_dir
-        xla = bool(xla_dir) and os.path.isdir(xla_dir) and bool(os.listdir(xla_dir))
-    except OSError:
-        return False
-    return native and xla
+                               for script, spec in specs.items()], rate, mode)
 
 
 def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
@@ -283,16 +262,14 @@ def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
     return base * share
 
 
-def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str, warm: bool = True) -> float:
-    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode, and
-    whether the compile caches are warm (else :data:`COLD_SECONDS` more)."""
+def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
+    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
     sweeps = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script not in SIDE_JOBS)
     beside = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script in SIDE_JOBS)
     beside += CYCLE_SECONDS.get(mode, 0.0)
-    cold = 0.0 if warm else COLD_SECONDS.get(mode, 0.0)
-    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0) + cold) \
+    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0)) \
         * REFERENCE_RATE / rate
 
 

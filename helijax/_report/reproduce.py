@@ -17,7 +17,7 @@ from .._errors import SweepError
 from .._sweep.scripts import run_spec
 from .analyse import analyse, render
 from .bifurcation import cycle_curves
-from .jobs import JOBS, SIDE_JOBS, Context, build_specs, caches_warm, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir
+from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir
 
 def _run_job(ctx: Context, script: str, spec: Any, reuse: bool) -> tuple[str, float, float, bool]:
     """One job: (its file, wall s, CPU s of this process, whether the file was reused as it was)."""
@@ -172,7 +172,6 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     side_specs = {s: sp for s, sp in specs.items() if s in SIDE_JOBS} if given else \
         build_specs(mode, backend, scripts=SIDE_JOBS)
     rate = cpu_rate = None
-    warm = caches_warm()  # before the probe, whose kernel would fill the cache
     if announce:
         t_probe = time.perf_counter()
         # This machine's speed now: the model's only machine-dependent input (measured before the second
@@ -189,8 +188,8 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         raise
     estimate = None
     if announce:
-        estimate = expected_seconds(specs, rate, mode, warm)
-        print(announcement(mode, out, estimate, rate, t_probe, warm), file=sys.stderr)
+        estimate = expected_seconds(specs, rate, mode)
+        print(announcement(mode, out, estimate, rate, t_probe), file=sys.stderr)
     try:
         ctx.timings["specs"] = time.perf_counter() - t_start
         t0 = time.perf_counter()
@@ -209,7 +208,7 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     if estimate is not None:
         ctx.timings["announced estimate"] = estimate
         ctx.timings["since the start"] = time.perf_counter() - t_start
-        _write_calibration(ctx, specs, rate, cpu_rate, estimate, warm)
+        _write_calibration(ctx, specs, rate, cpu_rate, estimate)
     text = render(ctx)
     report = outp / "report.md"
     tmp = report.with_suffix(".md.tmp")
@@ -218,8 +217,7 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     return str(report)
 
 
-def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rate: float, estimate: float,
-                       warm: bool = True) -> None:
+def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rate: float, estimate: float) -> None:
     """``out/timings.json``: the estimate against what happened, and per job its seconds here and scaled to the
     reference machine (x rate / REFERENCE_RATE) beside the model's, the numbers the cost model's tables hold
     (``_report.jobs``; CPU seconds too, less sensitive to other users' load)."""
@@ -242,18 +240,17 @@ def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rat
            "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
            "analysis_s": ctx.timings.get("analysis"), "analysis_reference_s": ctx.timings.get("analysis", 0.0) * scale,
            "cycles_s": ctx.timings.get("cycle curves (beside)"), "cycles_cpu_s": ctx.cpu.get("cycle curves (beside)"),
-           "beside": sorted(s for s in SIDE_JOBS if s in jobs), "caches_warm": warm,
+           "beside": sorted(s for s in SIDE_JOBS if s in jobs),
            "load_average": os.getloadavg()[0], "jobs": jobs}
     (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
 
 
-def announcement(mode: str, out: str, estimate: float, rate: float, probe_s: float, warm: bool = True) -> str:
-    """The line printed before a run: the expected time, and the rate and cache state it was computed from."""
+def announcement(mode: str, out: str, estimate: float, rate: float, probe_s: float) -> str:
+    """The line printed before a run: the expected time, and the rate it was computed from."""
     where = (f" on this machine ({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
              if mode == "full" else "")
     return (f"helijax reproduce --{mode}: expected about {estimate / 60:.1f} min{where} "
-            f"(from {rate / 1e6:.0f} M point-steps/s measured in {probe_s:.1f} s"
-            + ("" if warm else "; first run here: every kernel compiled") + ")")
+            f"(from {rate / 1e6:.0f} M point-steps/s measured in {probe_s:.1f} s)")
 
 
 def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto", reuse: bool = False) -> int:
