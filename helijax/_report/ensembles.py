@@ -23,16 +23,33 @@ from .tables import R, Row, _pm, file_config, sweep_settings
 
 
 def window_fraction_rows(fr, claim_sets, label: str) -> dict[str, Row]:
-    """Rows of a 1-D ensemble sweep: each claimed window its grid covers (by claim), and "outside" them."""
+    """Rows of a 1-D ensemble sweep: each claimed window its grid covers (by claim), and "outside" them.
+
+    A sequential file (issue 27) whose design pooled a row's claim (``Sequential(pools=...)``) gives that
+    row the stopping rule's verdict; any other claim of it uses the first round (:mod:`.fractions`)."""
     fx, (codes, valid), fsets = fr[label].values, FR.outcomes(fr), sweep_settings(fr)
+    seq = FR.sequential_of(fr)
     out = {}
     for printed, names, claim in claim_sets:
         if V.inside(fx, [printed]).any():
-            out[claim] = FR.window_row(Row, claim, printed, fx, codes, valid, [R[n.upper()] for n in sorted(names)],
-                                       fsets, label)
+            claimed = [R[n.upper()] for n in sorted(names)]
+            out[claim] = FR.window_row(Row, claim, printed, fx, codes, valid, claimed, fsets, label, seq=seq,
+                                       pool=FR.pool_record(fr, seq, claimed, [printed]))
+    excluded = [c[0] for c in claim_sets]
     out["outside"] = FR.outside_row(Row, f"{label} outside those intervals, near them (Sect. 4; ensembles)", fx,
-                                    codes, valid, [c[0] for c in claim_sets], fsets)
+                                    codes, valid, excluded, fsets, seq=seq,
+                                    pool=FR.pool_record(fr, seq, [R.SINK], excluded, outside=True))
     return out
+
+
+def window_pools(stem: str) -> list[dict]:
+    """The pools (``Sequential(pools=...)``) of the rows :func:`window_fraction_rows` gives for ``stem``: each
+    claimed window and "outside" them one pool, so that the stopping rule decides exactly the rows' claims
+    (the sequential design of ``ADAPTIVE`` in :mod:`.jobs`)."""
+    claim_sets, _ = WINDOW_CLAIMS[stem]
+    pools = [{"outcome": sorted(names), "within": [list(printed)], "outside": False}
+             for printed, names, _ in claim_sets]
+    return pools + [{"outcome": ["sink"], "within": [list(c[0]) for c in claim_sets], "outside": True}]
 
 
 def map_fraction_rows(fm) -> list[Row]:
@@ -179,6 +196,10 @@ def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
     """Rows of the control's ensemble sweep (k x t_on x member): P(claimed outcome) at the paper's gains,
     and the share of every outcome at every gain (for the section's text)."""
     codes, valid = FR.outcomes(cp)
+    # A sequential file (issue 27): the members a fixed design gives, every member at the full_at cells (the
+    # paper's gains in --full and --quick: the same members as the fixed run), the first round elsewhere.
+    seq = FR.sequential_of(cp)
+    valid = FR.design_valid(valid, seq, (cp.k.values, cp.t_on.values))
     idx, names = FR.equilibrium_hits(cp)
     cstates = json.loads(cp.attrs.get("equilibrium_states_json", "{}"))
     ks = [float(k) for k in cp.k.values]
@@ -198,6 +219,10 @@ def control_fraction_rows(cp, E3) -> tuple[list[Row], list[str]]:
             hit = codes[ki] == R[claim.upper()]
         rows.append(FR.control_row(Row, f"control k = {kval:g}: P({claim}) over switch-on times and members",
                                    f"{claim} (single run)", hit, valid[ki], csets))
+        if seq is not None:
+            full = bool(FR.fixed_mask(seq, (cp.k.values, cp.t_on.values))[ki].all())
+            rows[-1].reason += ("; the ensemble was sampled sequentially, but this gain's cells ran every member "
+                                "(chosen before any ran: Sequential full_at)" if full else FR.first_round_note(seq))
     return rows, FR.outcome_table(cp, codes, valid)
 
 

@@ -16,7 +16,10 @@ design (:func:`sequential_of`): the claim the stopping rule was calibrated for (
 threshold, at one cell) takes the stored ``sequential_verdict`` (its false-verdict rate is at
 most the rule's alpha at every p, :mod:`helijax._analysis.sequential`); every other claim, and
 every pooled one, uses only the first round's members, which every cell ran whatever its
-outcomes (a fixed sample: the ordinary Wilson rule holds for it). The rows say which.
+outcomes (a fixed sample: the ordinary Wilson rule holds for it). The rows say which. A file
+sampled on pooled claims (``Sequential(pools=...)``): a window or region row whose claim is one
+of the pools takes the rule's verdict, replayed on the file's members (:func:`pooled_sequential_text`);
+its per-point verdicts and shares, and every claim that is no pool, use the first round.
 """
 
 from __future__ import annotations
@@ -51,10 +54,18 @@ def ensemble_text(ds) -> str:
     if not e:
         return "one orbit per point"
     seq = sequential_of(ds)
-    more = "" if seq is None else (f", sampled sequentially ({seq.first} members, then {seq.step} more per round "
-                                   f"while P({'/'.join(seq.outcomes)}) > {seq.threshold:g} is undecided; "
-                                   f"{int(np.sum(ds['members_used'].values)) if 'members_used' in ds else '?'} "
-                                   f"members run)")
+    run = f"{int(np.sum(ds['members_used'].values)) if 'members_used' in ds else '?'} members run"
+    if seq is None:
+        more = ""
+    elif seq.outcomes:
+        more = (f", sampled sequentially ({seq.first} members, then {seq.step} more per round while "
+                f"P({'/'.join(seq.outcomes)}) > {seq.threshold:g} is undecided; {run})")
+    elif seq.pools:
+        more = (f", sampled sequentially ({seq.first} members, then {seq.step} more per round at the cells of a "
+                f"pooled claim still undecided; {run})")
+    else:
+        more = (f", the first {seq.first} members at every cell but the ones named before the run (full_at), "
+                f"which ran all; {run}")
     if e.get("lo") is not None:
         return f"{e['n']} members in the box {e['lo']}..{e['hi']} ({e['sampler']}), seed {e['seed']}{more}"
     centre = e.get("around") or c.get("y0")
@@ -94,6 +105,63 @@ def first_round_note(seq) -> str:
         return ""
     return (f"; the ensemble was sampled sequentially (stopping rule on P({'/'.join(seq.outcomes)}) > "
             f"{seq.threshold:g}): this claim uses the first round's {seq.first} members per cell, a fixed sample")
+
+
+def pool_record(ds, seq, claimed: Sequence[int], intervals: Sequence[tuple[float, float]], outside: bool = False
+                ) -> dict | None:
+    """The stored record of the sequential pool whose claim is this one (its regimes, its intervals of the
+    first axis, inside or outside), or None where the design had no such pool."""
+    if seq is None or not seq.pools:
+        return None
+    want = ({int(c) for c in claimed}, tuple((float(a), float(b)) for a, b in intervals), bool(outside))
+    recs = json.loads(ds.attrs.get("sequential_pools_json", "[]"))
+    for i, (outs, iv, out) in enumerate(seq.pools):
+        if ({int(R[o.upper()]) for o in outs} == want[0] and out == want[2] and len(iv) == len(want[1])
+                and np.allclose(np.asarray(iv, float), np.asarray(want[1], float), rtol=0, atol=1e-12)):
+            return recs[i] if i < len(recs) else None
+    return None
+
+
+def fixed_mask(seq, coords: Sequence[np.ndarray]) -> np.ndarray:
+    """Per cell of the grid ``coords``: whether it ran every member as a fixed ensemble (``full_at``)."""
+    fixed = np.zeros(tuple(len(c) for c in coords), bool)
+    if seq is not None:
+        fixed.flat[seq.fixed_cells(coords)] = True
+    return fixed
+
+
+def design_valid(valid: np.ndarray, seq, coords: Sequence[np.ndarray]) -> np.ndarray:
+    """``valid`` (*grid, member) of a sequential file with every member after the first round left out
+    except at its ``full_at`` cells (which ran a fixed ensemble): the members a fixed design gives."""
+    if seq is None:
+        return valid
+    out = np.array(valid, bool)
+    out[..., seq.first:] &= fixed_mask(seq, coords)[..., None]
+    return out
+
+
+def pooled_sequential_text(seq, rule, hit, valid, rec) -> tuple[str, str, str]:
+    """A pooled claim of a sequential pool: (verdict, the p [low, high] text, the reason), the rule replayed on
+    the pool's members in order (:func:`helijax._sweep.rounds.pool_decision`; it stops where the run did)."""
+    from .._analysis.sequential import AGREES as S_AGREES, DIFFERS as S_DIFFERS
+    from .._analysis.stats import wilson
+    from .._sweep.rounds import pool_decision, pooled_share
+
+    code, look = pool_decision(rule, hit, valid)
+    n_m = rule.ns[look]
+    count, m, runs, hits = pooled_share(hit[:, :n_m], valid[:, :n_m])
+    lo, hi = (float(x) for x in wilson(count, max(m, 1.0), rule.zs[look]))
+    verdict = V.AGREES if code == S_AGREES else V.DIFFERS if code == S_DIFFERS else V.MIXED if m else V.UNRESOLVED
+    if rec is not None and int(rec.get("verdict", code)) != code:  # the file and the replay disagree: say so
+        return (V.UNRESOLVED, f"p {hits / max(runs, 1):.2f}, M = {runs}",
+                f"the stored sequential verdict ({rec.get('verdict')}) differs from the rule replayed on the file "
+                f"({code}): the file is not the run it says it is")
+    text = (f"p {hits / max(runs, 1):.2f} [{lo:.2f}, {hi:.2f}], M = {runs} runs of {int(m)} members "
+            f"(sequential: {n_m} of a budget of {rule.ns[-1]} per point)")
+    reason = (f"claim p > {seq.threshold:g}; the sequential rule's verdict on the pooled share, stopped at look "
+              f"{look + 1} of {len(rule.ns)} ({rule.describe()}); interval at z = {rule.zs[look]:.2f} with each "
+              f"member's runs one draw (effective size = members)")
+    return verdict, text, reason
 
 
 def is_sequential_claim(seq, claimed: Sequence[int], threshold: float = V.TYPICAL, side: str = "above") -> bool:
@@ -145,12 +213,15 @@ def _shares(codes: np.ndarray, valid: np.ndarray, top: int = 3) -> str:
 
 
 def window_row(Row: Callable[..., Any], claim: str, printed: tuple[float, float], x, codes, valid,
-               claimed: Sequence[int], settings: str, axis: str):
+               claimed: Sequence[int], settings: str, axis: str, seq=None, pool: dict | None = None):
     """A claimed window of a 1-D ensemble sweep: inside it, the claimed regimes are the majority outcome.
 
     The members of every grid point inside ``printed`` are pooled; the helijax
     column gives p [low, high], M, the per-point verdicts, and the span of the
-    points where the claimed regimes are the majority on their own.
+    points where the claimed regimes are the majority on their own. From a
+    sequential file (``seq``): the pooled verdict is the stopping rule's where the
+    design had this claim as a pool (``pool``, :func:`pool_record`), else the first
+    round's; the per-point verdicts and shares are the first round's (a fixed sample).
     """
     x = np.asarray(x, float)
     lo, hi = printed
@@ -158,27 +229,46 @@ def window_row(Row: Callable[..., Any], claim: str, printed: tuple[float, float]
     if not m.any():
         return Row(claim, f"[{lo}, {hi}]", "no grid point inside", settings, V.UNRESOLVED,
                    "the ensemble grid has no point in this interval")
-    hit = np.isin(codes, list(claimed))
-    pv = V.pooled_verdict(hit[m], valid[m])
-    ext = V.dominant_extent(x, [v.verdict for v in V.point_verdicts(hit, valid)])
+    c1, v1 = first_round(codes, valid, seq)
+    hit, hit1 = np.isin(codes, list(claimed)), np.isin(c1, list(claimed))
+    pv = V.pooled_verdict(hit1[m], v1[m])
+    ext = V.dominant_extent(x, [v.verdict for v in V.point_verdicts(hit1, v1)])
     where = (f"{_names(claimed)} the majority at {axis} in [{ext[0]:.4f}, {ext[1]:.4f}] of the grid"
              if ext else f"{_names(claimed)} the majority at no grid point")
-    return Row(claim, f"[{lo}, {hi}]: {_names(claimed)}", f"{pv.text()}; {where}",
-               settings, pv.pooled.verdict,
-               f"{pv.pooled.rule()}; inside, the members end {_shares(codes[m], valid[m])}")
+    paper = f"[{lo}, {hi}]: {_names(claimed)}"
+    shares = f"inside, the members end {_shares(c1[m], v1[m])}"
+    if seq is not None and pool is not None:
+        verdict, text, reason = pooled_sequential_text(seq, seq.rule(int(codes.shape[-1])), hit[m], valid[m], pool)
+        return Row(claim, paper, f"{text} over {pv.points} points{_tally(pv)}; {where}", settings, verdict,
+                   f"{reason}; per point and {shares}: the first round's {seq.first} members")
+    return Row(claim, paper, f"{pv.text()}; {where}", settings, pv.pooled.verdict,
+               f"{pv.pooled.rule()}; {shares}{first_round_note(seq)}")
+
+
+def _tally(pv) -> str:
+    t = ", ".join(f"{k} {pv.per_point[k]}" for k in (V.AGREES, V.MIXED, V.DIFFERS, V.UNRESOLVED) if pv.per_point.get(k))
+    return f" (first round per point: {t})" if t else ""
 
 
 def outside_row(Row: Callable[..., Any], claim: str, x, codes, valid, excluded: Sequence[tuple[float, float]],
-                settings: str, claimed: Sequence[int] = (R.SINK,)):
-    """The paper's "outside those windows, L1 < 0: a sink": sinks the majority over the points outside."""
+                settings: str, claimed: Sequence[int] = (R.SINK,), seq=None, pool: dict | None = None):
+    """The paper's "outside those windows, L1 < 0: a sink": sinks the majority over the points outside
+    (a sequential file: as :func:`window_row`)."""
     out = ~V.inside(x, excluded)
     if not out.any():
         return Row(claim, "L1 < 0: sink (stable)", "no grid point outside the windows", settings, V.UNRESOLVED,
                    "the ensemble grid lies inside the windows")
-    hit = np.isin(codes, list(claimed))
-    pv = V.pooled_verdict(hit[out], valid[out])
+    c1, v1 = first_round(codes, valid, seq)
+    hit, hit1 = np.isin(codes, list(claimed)), np.isin(c1, list(claimed))
+    pv = V.pooled_verdict(hit1[out], v1[out])
+    shares = f"outside, the members end {_shares(c1[out], v1[out])}"
+    if seq is not None and pool is not None:
+        verdict, text, reason = pooled_sequential_text(seq, seq.rule(int(codes.shape[-1])), hit[out], valid[out],
+                                                       pool)
+        return Row(claim, "L1 < 0: sink (stable)", f"{text} over {pv.points} points{_tally(pv)}", settings, verdict,
+                   f"{reason}; per point and {shares}: the first round's {seq.first} members")
     return Row(claim, "L1 < 0: sink (stable)", pv.text(), settings, pv.pooled.verdict,
-               f"{pv.pooled.rule()}; outside, the members end {_shares(codes[out], valid[out])}")
+               f"{pv.pooled.rule()}; {shares}{first_round_note(seq)}")
 
 
 def region_row(Row: Callable[..., Any], claim: str, paper: str, codes, valid, claimed: Sequence[int],

@@ -11,6 +11,7 @@ from typing import Any
 from .._errors import SweepError
 from .._paper import FIG6D_POINTS
 from .._sweep.scripts import load_sweep_script
+from .ensembles import window_pools
 from .tables import Row
 
 #: Per-figure jobs: sweep script, resolution in quick mode (None: the script's default = full).
@@ -49,6 +50,20 @@ ADAPTIVE: dict[str, dict[str, dict[str, Any]]] = {
                                "full_at": [list(p) for p in FIG6D_POINTS.values()]}
                            for m, rounds in (("quick", {"first": 6, "step": 6}), ("full", {"first": 6, "step": 6}),
                                              ("smoke", {"first": 2, "step": 1}))},
+    # The 1-D ensembles' rows are claims pooled over windows (and "outside" them): each row's claim is a pool
+    # of the rule (Sequential(pools=...)), so the stopping rule decides exactly what the rows ask; 8 members,
+    # then 8 more per round while a pool is open (z = 2.12 at each look, each member's runs one draw).
+    **{f"{stem}.py": {m: {"kind": "sequential", "outcome": None, "threshold": 0.5, **rounds,
+                          "pools": window_pools(stem)}
+                      for m, rounds in (("quick", {"first": 8, "step": 8}), ("full", {"first": 8, "step": 8}),
+                                        ("smoke", {"first": 2, "step": 1}))}
+       for stem in ("fig6a_fractions", "fig6b_fractions")},
+    # The control's rows are at the paper's gains 7 and 18, p near 1/2 in both modes: those cells run every
+    # member (full_at, a fixed design: the same members and verdicts as the fixed run); the other gains, of
+    # which the report makes no claim (the section's outcome table only), run the first 8 members.
+    "fig7_control_probability.py": {m: {"kind": "sequential", "outcome": None, "first": f, "step": f,
+                                        "full_at": [[7.0, None], [18.0, None]]}
+                                    for m, f in (("quick", 8), ("full", 8), ("smoke", 2))},
 }
 
 
@@ -174,9 +189,15 @@ JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
 SECONDS_PER_STEP, JOB_FIXED_SECONDS = 250.0 / 2e10, 2.0
 #: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves, measured
 #: side by side in one process (CPU seconds; benchmarks/map_fig6c.py --adaptive for the Fig. 6c map).
+#: The 1-D ensembles and the control: CPU shares from benchmarks/ensemble_pools.py (results_ensemble_pools.json;
+#: members 0.25, 0.25 and 0.5 of the fixed runs, exactly; each sequential run went first and paid the compiles
+#: it shares with the fixed one); quick fig6a measured 0.54 as that process's first job (the kernel's and
+#: analyses' compiles), 0.3 here as its full run and the quick fig6b one measured.
 ADAPTIVE_WORK: dict[str, dict[str, float]] = {
-    "quick": {"fig6c_fractions.py": 0.6},
-    "full": {"fig6c_inertia_map.py": 0.142, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55},
+    "quick": {"fig6c_fractions.py": 0.6, "fig6a_fractions.py": 0.3, "fig6b_fractions.py": 0.26,
+              "fig7_control_probability.py": 0.52},
+    "full": {"fig6c_inertia_map.py": 0.142, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55,
+             "fig6a_fractions.py": 0.27, "fig6b_fractions.py": 0.3, "fig7_control_probability.py": 0.64},
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.

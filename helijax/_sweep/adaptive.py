@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 
-from .._analysis.sequential import OPEN
 from .refinement import MapPlan, Refinement
 from .rounds import EnsemblePlan
 
@@ -36,7 +35,7 @@ from .rounds import EnsemblePlan
 def make_plan(spec):
     if isinstance(spec.adaptive, Refinement):
         return MapPlan(spec.adaptive, spec.shape)
-    return EnsemblePlan(spec.adaptive, spec.shape, spec.ensemble.n, spec.adaptive.fixed_cells([a.values for a in spec.axes]))
+    return EnsemblePlan(spec.adaptive, spec.shape, spec.ensemble.n, values=[a.values for a in spec.axes])
 
 
 class _Computed:
@@ -89,7 +88,7 @@ def progress_text(plan, rnd: int, done: int, todo: int, computed: int) -> str:
     else:
         n = plan.rule.ns[min(rnd, len(plan.rule.ns) - 1)]
         where = (f"sequential look {rnd + 1} of {len(plan.rule.ns)} (members up to {n} of {plan.M}, "
-                 f"{int(np.sum(plan.verdict == OPEN))} of {plan.P} cells still open)")
+                 f"{int(np.sum(plan.open))} of {plan.P} cells still open)")
         total = f"{computed}/{plan.P * plan.M} members run so far ({100 * computed / max(plan.P * plan.M, 1):.1f} %)"
     return f"{where}: {done}/{todo} lanes of this round done; {total}"
 
