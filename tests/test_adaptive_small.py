@@ -142,11 +142,19 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     # Half the resolution: a quarter of the point-steps, a quarter of the reference seconds.
     half = {"fig6c_inertia_map.py": fig6c_inertia_map.build(100)}
     assert J.expected_seconds(half, J.REFERENCE_RATE, "full") == pytest.approx(
-        J.SPEC_SECONDS["full"] + t_map / 4 + J.ANALYSIS_SECONDS["full"])
+        J.SPEC_SECONDS["full"] + max(t_map / 4, J.CYCLE_SECONDS["full"]) + J.ANALYSIS_SECONDS["full"])
     # A spec the tables do not know: the refinement's planned minimum, coarse grid (26 of 200 per axis) + guard.
     s = dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=hj.Refinement(coarse=8, guard=0.02))
     assert J.adaptive_share(s, "mine.py", "full") == pytest.approx((26 / 200) ** 2 + 0.02)
     assert J.adaptive_share(specs["fig6c_fractions.py"], "mine.py", "full") == pytest.approx(6 / 16)
+    # The jobs beside the sweeps overlap them: the model adds the larger of the two processes, not the sum.
+    side = {"fig3_modes.py": __import__("helijax.sweeps.fig3_modes", fromlist=["x"]).build(None)}
+    steps = J.point_steps(side["fig3_modes.py"])
+    alone = J.expected_seconds(side, J.REFERENCE_RATE, "full")
+    assert alone == pytest.approx(J.SPEC_SECONDS["full"] + J.job_seconds("fig3_modes.py", steps, 1.0, "full")
+                                  + J.CYCLE_SECONDS["full"] + J.ANALYSIS_SECONDS["full"])
+    both = J.expected_seconds({**specs, **side}, r, "full")
+    assert both == pytest.approx(J.expected_seconds(specs, r, "full"))  # the sweeps are the longer
     with pytest.raises(hj.SweepError, match="needs a measured rate > 0") as e:
         J.expected_seconds(specs, 0.0, "full")
     assert "\n" not in str(e.value)
@@ -166,13 +174,25 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
 
 
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
-    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): quick
-    323 s and 356 s (two quiet runs), full 685 s (the issue-27 run), all without adaptivity."""
+    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): the quiet runs
+    of 2026-12-21 (benchmarks/results_estimate_*.json): quick 224 s (cold caches) and 258 s (warm), full 646 s
+    (adaptive, cold); and the non-adaptive full run's three adaptive jobs, each at its own seconds."""
+    import json
+    from pathlib import Path
+
     from helijax._report import jobs as J
 
-    for mode, measured in (("quick", (323.3 + 23.5, 356.0 + 27.0)), ("full", (685.0,))):
-        jobs = [(script, steps, 1.0) for script, (_, steps) in J.JOB_SECONDS[mode].items()]
+    here = Path(__file__).resolve().parent.parent / "benchmarks"
+    for mode, files in (("quick", ("results_estimate_quick_cold.json", "results_estimate_quick_warm.json")),
+                        ("full", ("results_estimate_full_adaptive.json",))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
+        jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))
+                for script, (_, steps) in J.JOB_SECONDS[mode].items()]
         est = J.expected_from_work(jobs, J.REFERENCE_RATE, mode)
-        for m in measured:
-            assert abs(est / m - 1) <= 0.30, (mode, est, m)
+        for f in files:
+            run = json.loads((here / f).read_text())
+            assert run["mode"] == mode
+            assert abs(est / run["measured_s"] - 1) <= 0.30, (f, est, run["measured_s"])
+    base = json.loads((here / "results_estimate_full_base.json").read_text())
+    for script in J.ADAPTIVE_WORK["full"]:
+        assert J.JOB_SECONDS["full"][script][0] == pytest.approx(base["jobs"][script]["wall_s"], abs=0.1)

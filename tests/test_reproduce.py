@@ -14,9 +14,10 @@ from helijax import _report as rep
 from helijax._sweep.scripts import load_sweep_script
 
 SWEEPS = sorted((Path(__file__).resolve().parent.parent / "sweeps").glob("fig*.py"))
-#: Scripts whose tiny run costs 9-23 s of compiles (trajectory solvers, the control field): tier 2, where the
+#: Scripts whose tiny run costs 6-23 s of compiles (trajectory solvers, the control field): tier 2, where the
 #: smoke reproduction of tests/test_wheel.py runs them again; the other scripts stay in tier 1.
-SLOW_SCRIPTS = {"fig3_modes", "fig4_basin", "fig6a_Iz", "fig7_control", "fig7_control_probability"}
+SLOW_SCRIPTS = {"fig3_modes", "fig4_basin", "fig6a_Iz", "fig7_control", "fig7_control_probability", "fig6a_fractions",
+                "fig6d_points", "fig7_switch_on"}
 
 
 def test_every_figure_has_a_script():
@@ -114,6 +115,50 @@ def test_onset_time_from_the_orbit_itself():
 # kept files) runs once, from an installed wheel: tests/test_wheel.py.
 
 
+# Tier 2: a second interpreter with its imports and compiles (about 15 s).
+@pytest.mark.slow
+def test_the_second_process_writes_the_files_this_one_would(tmp_path):
+    """The jobs beside the sweeps (``_Side``): the same data, bit for bit, as the same specs run here; their
+    seconds entered in the context; a job's error raised here, naming its cause."""
+    import dataclasses
+
+    import h5py
+
+    from helijax._report.jobs import Context
+    from helijax._report.reproduce import _Side, _run_jobs
+
+    specs = rep.build_specs("smoke", scripts=["fig4b_trajectories.py", "fig5_onset.py"])
+    ctx = Context("smoke", tmp_path, tmp_path / "side", tmp_path / "figs", False)
+    ctx.data.mkdir()
+    side = _Side(ctx, specs, reuse=False, cycles=False)
+    try:
+        got = side.paths()
+    finally:
+        side.close()
+    here = dataclasses.replace(ctx, data=tmp_path / "here", timings={}, cpu={})
+    here.data.mkdir()
+    want = _run_jobs(here, specs)
+    assert sorted(got) == sorted(want) == ["fig4b_trajectories", "fig5_onset"]
+    for stem in got:
+        assert ctx.timings[stem] > 0 and ctx.cpu[stem] > 0
+        a, b = hj.load(got[stem]), hj.load(want[stem])
+        for name in ("trajectory", "lyapunov", "regime"):
+            np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=f"{stem}: {name}")
+    # A job that fails in the second process fails the run here, with its own message.
+    bad = tmp_path / "ro"
+    bad.mkdir()
+    with h5py.File(bad / "fig5_onset.h5", "w") as h:  # not a helijax file: refused on resume
+        h.attrs["x"] = 1
+    side = _Side(dataclasses.replace(ctx, data=bad, mode="full"), {"fig5_onset.py": specs["fig5_onset.py"]},
+                 reuse=False, cycles=False)
+    try:
+        with pytest.raises(hj.HelijaxError) as e:
+            side.paths()
+        assert "fig5_onset.h5" in str(e.value) and "\n" not in str(e.value)
+    finally:
+        side.close()
+
+
 # Tier 2: a subprocess run of `helijax plot` (12 s); tier 1 covers plot_file in tests/test_plot.py.
 @pytest.mark.slow
 def test_plot_cli_writes_the_figures(tmp_path):
@@ -130,6 +175,53 @@ def test_plot_cli_writes_the_figures(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "helijax.cli", "plot", str(tmp_path / "none.h5")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "no such file" in bad.stderr
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+# Tier 2: a smoke reproduction started and killed (about 10 s).
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
+def test_killing_the_run_ends_its_second_process(tmp_path):
+    """SIGKILL to ``helijax reproduce`` runs none of its clean-up: the second process, busy with its jobs, must
+    still end (it watches its parent) instead of computing on for minutes."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "helijax.cli", "reproduce", "--smoke", "--no-progress", "--out",
+                             str(tmp_path / "r")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline, kids = time.time() + 120, []
+        while time.time() < deadline and not kids:
+            kids = [k for k in _children(proc.pid) if "spawn_main" in Path(f"/proc/{k}/cmdline").read_text()]
+            time.sleep(0.1)
+        assert kids, "no second process started"
+        time.sleep(1.0)  # it is importing helijax or running its first job
+        assert all(_alive(k) for k in kids)
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.time() + 6  # its smoke jobs alone would take it longer
+    while time.time() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.2)
+    assert not any(_alive(k) for k in kids), "the second process outlived the run"
 
 
 def test_fig6a_fractions_is_the_issues_sweep():
@@ -164,3 +256,27 @@ def test_onset_ensemble_members_rise_together():
     # of the one orbit from the origin (167.7 s with this detector; the paper says about 165 s).
     on, settings = rep.onset_ensemble(hj.HeliParams(**paper.SEC34), 3)
     assert np.all(np.isfinite(on)) and np.all((160.0 < on) & (on < 175.0)) and "Dopri8" in settings
+
+
+def test_an_adaptive_map_cannot_agree_on_a_share_that_counts_specks():
+    """Issue 27: the border rows that count every border cell, specks included, are 'unresolved' where they would
+    agree on an adaptive map (its missed specks are absent), keep 'differs' with the note, and are untouched on
+    a brute-force map; other rows are never touched."""
+    import xarray as xr
+
+    from helijax._report.bifurcation import SPECK_COUNTING, adaptive_border_rows
+
+    rows = [rep.Row(SPECK_COUNTING[0], "p", "93.5% of 597 border cells", "s", "agrees", "558 of 567 within"),
+            rep.Row(SPECK_COUNTING[1] + " of the slow cycles (I_x = 0.29)", "p", "x", "s", "differs", "far"),
+            rep.Row("Fig. 6c: what bounds the stable-hover (sink) region", "p", "x", "s", "agrees", "")]
+    computed = np.zeros((4, 4), bool)
+    computed[::2, ::2] = True
+    mp = xr.Dataset({"computed": (("I_y", "I_z"), computed)},
+                    attrs={"adaptive_guard_mismatches": 2, "adaptive_guard_points": 713})
+    got = adaptive_border_rows(rows, mp)
+    assert [r.verdict for r in got] == ["unresolved", "differs", "agrees"]
+    assert "adaptive map (4 of 16 points computed" in got[0].reason and "558 of 567 within" in got[0].reason
+    assert "2 mismatches in 713" in got[1].reason and got[1].reason.startswith("far; ")
+    assert got[2] == rows[2]
+    brute = xr.Dataset({"computed": (("I_y", "I_z"), np.ones((4, 4), bool))})
+    assert adaptive_border_rows(rows, brute) == rows and adaptive_border_rows(rows, xr.Dataset()) == rows

@@ -152,65 +152,78 @@ def with_adaptive(spec, script: str, mode: str):
 
 # --- the announced time: a cost model calibrated by a measured rate on this machine ------------------
 #
-# expected = SPEC_SECONDS + (sum over jobs of its reference seconds, scaled to the job's point-steps and
-# adaptive share, + the analysis's reference seconds) x REFERENCE_RATE / rate.
+# expected = SPEC_SECONDS + (max(sweeps, beside) + the analysis's reference seconds) x REFERENCE_RATE / rate,
+#
+# where ``sweeps`` sums the reference seconds of the jobs this process runs, and ``beside`` those of the
+# second process's (:data:`SIDE_JOBS`, then the cycles' curves, :data:`CYCLE_SECONDS`): the two run at
+# the same time, and the analysis waits for both. A job's reference seconds are scaled to its point-steps
+# and its adaptive share.
 #
 # ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate`
 # just before the announcement (a chaotic batch, every lane every step): the model's only
 # machine-dependent input. A job's reference seconds are a quiet run of it on the reference machine
 # (2 AMD EPYC cores) without adaptivity, where the probe measured REFERENCE_RATE; they carry what
-# point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads). A job
-# at another resolution scales with its point-steps; an adaptive job by the share of that work it
-# integrates (:func:`adaptive_share`: measured side by side for the report's jobs). A re-calibration:
-# a quiet run's ``timings.json`` (written next to the report) holds the rate and every job's seconds.
+# point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads, the
+# second process's share of the cores). A job at another resolution scales with its point-steps; an
+# adaptive job by the share of that work it integrates (:func:`adaptive_share`: measured side by side for
+# the report's jobs). A re-calibration: a quiet run's ``timings.json`` (written next to the report) holds the
+# rate and every job's seconds; ``benchmarks/calibrate_estimate.py`` prints the tables from it.
 
-#: The probe's rate on the reference machine, quiet (point-steps/s).
+#: The probe's rate on the reference machine, quiet (point-steps/s): 35.5-44.3 M in four runs of
+#: 2026-12-21 (the probe's own noise, about 12 %).
 REFERENCE_RATE = 4.0e7
-#: Per mode and job: (seconds of a quiet non-adaptive run on the reference machine, its point-steps).
-#: quick: the mean of two quiet quick runs before issue 27 (/tmp/before, /tmp/after: 323 s and 356 s);
-#: full: the issue-27 run's three large jobs (the Fig. 6c map 250 s, fig6c_fractions 130 s, the Fig. 4 map
-#: 94 s), the jobs whose spec is the quick one's at their quick seconds, the others scaled from quick
-#: (provisional: to be replaced by a quiet full run's timings.json).
+#: Per mode and job: (seconds of a quiet non-adaptive run on the reference machine, its point-steps), the jobs beside
+#: the sweeps at their seconds there. From the quiet runs of 2026-12-21 (2-core AMD EPYC, family 25 model 17;
+#: their timings.json in benchmarks/results_estimate_*.json): quick, the mean of a cold-cache run (224 s) and a
+#: warm one (258 s), fig6c_fractions divided by its adaptive share; full, the adaptive cold-cache run (646 s) for the
+#: jobs it runs as their scripts build them, and a non-adaptive run for the three adaptive jobs.
 JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
-    "full": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (94.0, 8e9), "fig4b_trajectories.py": (3.7, 2.1e6),
-             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (20.0, 3e8), "fig6b_Iy.py": (8.0, 3e8),
-             "fig6c_inertia_map.py": (250.0, 2e10), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
-             "fig7_switch_on.py": (10.0, 7.68e7), "fig6a_fractions.py": (40.0, 9.76e8),
-             "fig6b_fractions.py": (30.0, 9.28e8), "fig6c_fractions.py": (130.0, 4.608e9),
-             "fig7_control_probability.py": (45.0, 9.216e8), "fig6d_fractions.py": (9.8, 2.56e8)},
-    "quick": {"fig3_modes.py": (21.1, 1.4e6), "fig4_basin.py": (12.7, 1.15e8), "fig4b_trajectories.py": (3.7, 2.1e6),
-              "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (13.9, 3e7), "fig6b_Iy.py": (1.1, 3e7),
-              "fig6c_inertia_map.py": (11.2, 2e8), "fig6d_points.py": (18.6, 4e6), "fig7_control.py": (28.0, 1.2e6),
-              "fig7_switch_on.py": (2.3, 9.6e6), "fig6a_fractions.py": (25.4, 4.96e8),
-              "fig6b_fractions.py": (15.0, 3.84e8), "fig6c_fractions.py": (43.2, 8e8),
-              "fig7_control_probability.py": (14.2, 2.304e8), "fig6d_fractions.py": (9.8, 2.56e8)},
+    "full": {"fig3_modes.py": (24.1, 1.4e6), "fig4_basin.py": (549.3, 8e9), "fig4b_trajectories.py": (4.8, 2.1e6),
+             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (16.3, 3e8), "fig6b_Iy.py": (10.4, 3e8),
+             "fig6c_inertia_map.py": (563.0, 2e10), "fig6d_points.py": (15.2, 4e6), "fig7_control.py": (19.8, 1.2e6),
+             "fig7_switch_on.py": (3.0, 7.68e7), "fig6a_fractions.py": (33.7, 9.76e8),
+             "fig6b_fractions.py": (34.4, 9.28e8), "fig6c_fractions.py": (176.6, 4.608e9),
+             "fig7_control_probability.py": (33.4, 9.216e8), "fig6d_fractions.py": (12.0, 2.56e8)},
+    "quick": {"fig3_modes.py": (16.3, 1.4e6), "fig4_basin.py": (21.9, 1.152e8), "fig4b_trajectories.py": (5.6, 2.1e6),
+              "fig5_onset.py": (4.3, 8e5), "fig6a_Iz.py": (4.6, 3e7), "fig6b_Iy.py": (2.5, 3e7),
+              "fig6c_inertia_map.py": (29.9, 2e8), "fig6d_points.py": (19.5, 4e6), "fig7_control.py": (14.9, 1.2e6),
+              "fig7_switch_on.py": (2.8, 9.6e6), "fig6a_fractions.py": (28.7, 4.96e8),
+              "fig6b_fractions.py": (22.7, 3.84e8), "fig6c_fractions.py": (51.0, 8e8),
+              "fig7_control_probability.py": (15.5, 2.304e8), "fig6d_fractions.py": (21.5, 2.56e8)},
 }
 #: A job the tables do not know: reference seconds per point-step (the Fig. 6c map's), and a fixed cost.
-SECONDS_PER_STEP, JOB_FIXED_SECONDS = 250.0 / 2e10, 2.0
-#: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves, measured
-#: side by side in one process (CPU seconds; benchmarks/map_fig6c.py --adaptive for the Fig. 6c map).
-#: The 1-D ensembles and the control: CPU shares from benchmarks/ensemble_pools.py (results_ensemble_pools.json;
-#: members 0.25, 0.25 and 0.5 of the fixed runs, exactly; each sequential run went first and paid the compiles
-#: it shares with the fixed one); quick fig6a measured 0.54 as that process's first job (the kernel's and
-#: analyses' compiles), 0.3 here as its full run and the quick fig6b one measured.
+SECONDS_PER_STEP, JOB_FIXED_SECONDS = 563.0 / 2e10, 2.0
+#: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves: quick, measured
+#: side by side in one process (CPU seconds); full, the adaptive reproduction's wall seconds over the
+#: non-adaptive one's (the Fig. 6c map's Floquet output runs at its computed points only, where the cycles are).
+#: The 1-D ensembles and the control (both modes): CPU shares from benchmarks/ensemble_pools.py
+#: (results_ensemble_pools.json; members 0.25, 0.25 and 0.5 of the fixed runs, exactly; each sequential run
+#: went first and paid the compiles it shares with the fixed one); quick fig6a measured 0.54 as that process's
+#: first job (the kernel's and analyses' compiles), 0.3 here as its full run and the quick fig6b one measured.
 ADAPTIVE_WORK: dict[str, dict[str, float]] = {
     "quick": {"fig6c_fractions.py": 0.6, "fig6a_fractions.py": 0.3, "fig6b_fractions.py": 0.26,
               "fig7_control_probability.py": 0.52},
-    "full": {"fig6c_inertia_map.py": 0.142, "fig4_basin.py": 0.25, "fig6c_fractions.py": 0.55,
+    # full: wall seconds of the adaptive run over the non-adaptive one's (2026-12-21); the last three CPU shares.
+    "full": {"fig6c_inertia_map.py": 0.42, "fig4_basin.py": 0.168, "fig6c_fractions.py": 0.523,
              "fig6a_fractions.py": 0.27, "fig6b_fractions.py": 0.3, "fig7_control_probability.py": 0.64},
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
-ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 116.0, "full": 116.0}
-SPEC_SECONDS = {"smoke": 10.0, "quick": 25.0, "full": 25.0}
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 40.0, "full": 55.0}
+#: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
+CYCLE_SECONDS = {"smoke": 0.0, "quick": 93.0, "full": 135.0}
+SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 25.0}
 
 
-def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 40.0, repeats: int = 3,
+def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.0, repeats: int = 5,
                  cpu: bool = False):
     """Point-steps per second this machine integrates: a batch of chaotic orbits (Sect. 3.2's start,
     every lane runs every step, k = 3, dt = 2 ms, the maps' settings), best of ``repeats`` after a first call
-    that loads the kernel. About a second on 2 cores. With ``cpu``: also point-steps per CPU second
-    of this process (the best repeat's)."""
+    that loads the kernel. About 2 s on 2 cores after the kernel's compile. With ``cpu``: also point-steps
+    per CPU second of this process (the best repeat's).
+
+    Each repeat is 6.4 M point-steps (0.2-0.3 s here): at 40 s per orbit, best of 3, the probe's repeats
+    were 0.1 s and its rate moved by 30 % between two runs on the same quiet machine."""
     import time
 
     import numpy as np
@@ -274,8 +287,11 @@ def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: 
     """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
-    ref = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs)
-    return SPEC_SECONDS.get(mode, 23.0) + (ref + ANALYSIS_SECONDS.get(mode, 100.0)) * REFERENCE_RATE / rate
+    sweeps = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script not in SIDE_JOBS)
+    beside = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script in SIDE_JOBS)
+    beside += CYCLE_SECONDS.get(mode, 0.0)
+    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0)) \
+        * REFERENCE_RATE / rate
 
 
 def point_steps(spec) -> float:

@@ -1,4 +1,4 @@
-"""``helijax reproduce``: run the jobs, draw the figures, analyse the files, write report.md.
+"""``helijax reproduce``: run the jobs (the trajectory jobs and the cycles' curves in a second process, beside the sweeps), draw the figures, analyse the files, write report.md.
 """
 
 from __future__ import annotations
@@ -47,6 +47,29 @@ def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[
     return paths
 
 
+def _side_init(parent: int) -> None:
+    """The second process's set-up, before its first computation: one thread, and an exit when the first
+    process is gone.
+
+    One thread: the sweeps' native kernel runs a thread per core; a second process computing on more threads
+    oversubscribes the 2 cores (measured: a warm quick run took 306 s with the cycles' curves on XLA's
+    default threads beside the sweeps, against 224 s cold, where the second process mostly compiled).
+    The exit: a SIGTERM or SIGKILL to ``helijax reproduce`` runs none of its clean-up, and the pool's worker
+    would go on computing the cycles' curves for minutes."""
+    import threading
+
+    os.environ["HELIJAX_THREADS"] = "1"
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false "
+                               "intra_op_parallelism_threads=1").strip()
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="helijax-orphan-watch").start()
+
+
 def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tuple[str, float, float, bool]]:
     """The second process's jobs (:data:`SIDE_JOBS`), one after the other; their progress is one line each."""
     ctx = dataclasses.replace(ctx, progress=False)
@@ -59,7 +82,10 @@ def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tu
 
 def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float]:
     t, c = time.perf_counter(), time.process_time()
-    return cycle_curves(mode), time.perf_counter() - t, time.process_time() - c
+    out = cycle_curves(mode)
+    wall = time.perf_counter() - t
+    print(f"[cycle curves] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
+    return out, wall, time.process_time() - c
 
 
 class _Side:
@@ -78,7 +104,8 @@ class _Side:
 
         # spawn, not fork: this process has started JAX's threads; the child inherits XLA_FLAGS and the
         # device count that helijax set in the environment, so it computes as this process does.
-        self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                                           initializer=_side_init, initargs=(os.getpid(),))
         self.jobs = self.pool.submit(_side_jobs, ctx, specs, reuse) if specs else None
         self.cycles = self.pool.submit(_side_cycles, ctx.mode) if cycles else None
         self.ctx = ctx
@@ -212,6 +239,8 @@ def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rat
            "reference_rate": REFERENCE_RATE, "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
            "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
            "analysis_s": ctx.timings.get("analysis"), "analysis_reference_s": ctx.timings.get("analysis", 0.0) * scale,
+           "cycles_s": ctx.timings.get("cycle curves (beside)"), "cycles_cpu_s": ctx.cpu.get("cycle curves (beside)"),
+           "beside": sorted(s for s in SIDE_JOBS if s in jobs),
            "load_average": os.getloadavg()[0], "jobs": jobs}
     (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
 
