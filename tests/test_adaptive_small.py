@@ -194,5 +194,6 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
             assert run["mode"] == mode
             assert abs(est / run["measured_s"] - 1) <= 0.30, (f, est, run["measured_s"])
     base = json.loads((here / "results_estimate_full_base.json").read_text())
-    for script in J.ADAPTIVE_WORK["full"]:
+    # the jobs that run recomputed (the three adaptive ones of its day; the others it reused from the full run)
+    for script in ("fig6c_inertia_map.py", "fig4_basin.py", "fig6c_fractions.py"):
         assert J.JOB_SECONDS["full"][script][0] == pytest.approx(base["jobs"][script]["wall_s"], abs=0.1)
