@@ -93,9 +93,10 @@ class _Side:
     cycles' curves (which need nothing from the run), while this process runs the sweeps.
 
     Why: the trajectory jobs are single-threaded and bound by XLA compiles (about 50 s of the quick run), and
-    the curves are about 45 s of shooting; the sweeps keep about 1.5 of 2 cores busy. A second process fills
-    the rest; a thread would not (the compiles and the numba dispatch hold the GIL). Its files are written
-    by the same crash-proof store, so a killed run resumes them like any other.
+    the curves are 60-120 s of shooting (quick; 130 s in --full); the sweeps keep about 1.5 of 2 cores busy. A
+    second process fills the rest; a thread would not (the compiles and the numba dispatch hold the GIL). Its
+    files are written by the same crash-proof store, so a killed run resumes them like any other. Measured
+    (quick, fresh clone, 2-core EPYC): 224 s against 283 s with every job in this process.
     """
 
     def __init__(self, ctx: Context, specs: dict[str, Any], reuse: bool, cycles: bool):
