@@ -444,6 +444,20 @@ def test_outcomes_against_a_few_uneven_cases_are_points_with_intervals():
     np.testing.assert_allclose(y("at E_b"), [0.5])
     names = [n for n, _ in _jobs(ds.assign_attrs(sweep_name="c"))]
     assert any(n.startswith("outcomes_vs_k") for n in names) and not any("chaotic_fraction_map" in n for n in names)
+    # A regime in its colour of every map; no equilibrium in a regime's colour (the sink's blue was S0's).
+    from matplotlib.colors import to_hex
+
+    from helijax.plot._style import REGIME_COLOURS
+
+    colour = lambda label: to_hex(series[label].lines[0].get_color())  # noqa: E731
+    assert colour("periodic") == REGIME_COLOURS["periodic"]
+    assert {colour("at E_a"), colour("at E_b")}.isdisjoint(REGIME_COLOURS.values())
+    assert "over 4 members" in fig.axes[0].get_title()
+    # A file sampled sequentially says how many of the budget its cells ran, not the budget.
+    used = np.full((3, 2), 2, np.int16)
+    used[1, 0] = 4
+    seq = outcome_points(ds.assign(members_used=(("k", "t_on"), used)), "k")
+    assert "over 2-4 of 4 members (sequential)" in seq.axes[0].get_title()
 
 
 # Tier 2: a child process started (13 s with its imports); the smoke reproduction of tests/test_wheel.py runs it

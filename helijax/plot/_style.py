@@ -98,6 +98,8 @@ def _fmt(v: float) -> str:
 def _title(ds, what: str) -> str:
     name = str(ds.attrs.get("sweep_name") or ds.attrs.get("name") or "").strip()
     head = f"{what}: {name}" if name else what
+    if len(head) > 64 and name:  # a long description (e.g. a sequential file's members) would be clipped
+        head = f"{what}:\n{name}"
     fixed = []
     for c in ds.coords:
         if ds[c].ndim == 0 and c not in _NON_AXIS_DIMS and np.asarray(ds[c].values).dtype.kind in "iuf":

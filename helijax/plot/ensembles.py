@@ -16,9 +16,23 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from ._style import NOT_COMPUTED_COLOUR, _ATTRACTOR_COLOURS, _EXTRA_COLOURS, _DEFAULT_REGIMES, _coord_label, _edges, _flags, _legend, _new_figure, _regime_colour, _regime_label, _require_axes, _sweep_axes, _title
+from ._style import NOT_COMPUTED_COLOUR, REGIME_COLOURS, _ATTRACTOR_COLOURS, _EXTRA_COLOURS, _DEFAULT_REGIMES, _coord_label, _edges, _flags, _legend, _new_figure, _regime_colour, _regime_label, _require_axes, _sweep_axes, _title
 
 # --- ensembles: fractions over the members of each point ---------------------------------
+
+
+def _members_text(ds) -> str:
+    """' over M members', or, for a file sampled sequentially (issue 27), the members its cells ran of the budget."""
+    m = ds.sizes.get("member")
+    if not m:
+        return ""
+    if "members_used" in ds:
+        used = np.asarray(ds["members_used"].values)
+        lo, hi = int(used.min()), int(used.max())
+        if lo < m:
+            run = f"{lo}" if lo == hi else f"{lo}-{hi}"
+            return f" over {run} of {m} members (sequential)"
+    return f" over {m} members"
 
 
 def _regime_fractions(ds):
@@ -137,9 +151,7 @@ def fraction_plot(ds, what: str = "regime", ax=None) -> Figure:
     bottom.set_ylim(-0.02, 1.02)
     bottom.set_ylabel("share, with its Wilson 95 % interval")
     bottom.set_xlabel(_coord_label(ds, axes[0]))
-    m = ds.sizes.get("member")
-    top.set_title(_title(ds, f"{'Regime' if what == 'regime' else 'Attractor'} fractions"
-                         + (f" over {m} members" if m else "")))
+    top.set_title(_title(ds, f"{'Regime' if what == 'regime' else 'Attractor'} fractions" + _members_text(ds)))
     handles = [Patch(facecolor=colours[i], edgecolor="0.3", linewidth=0.5, label=labels[i]) for i in present]
     handles.append(Line2D([], [], color="0.4", linewidth=0.6, linestyle=":", label="1/2: the verdict threshold"))
     _legend(top, handles, "regime" if what == "regime" else "attractor")
@@ -174,8 +186,7 @@ def fraction_map(ds, regime: str = "chaotic", ax=None) -> Figure:
     ax.set_ylim(ye.min(), ye.max())
     ax.set_xlabel(_coord_label(ds, axes[0]))
     ax.set_ylabel(_coord_label(ds, axes[1]))
-    m = ds.sizes.get("member")
-    ax.set_title(_title(ds, f"Share {_regime_label(regime)}" + (f" over {m} members" if m else "")))
+    ax.set_title(_title(ds, f"Share {_regime_label(regime)}" + _members_text(ds)))
     if handles:
         _legend(ax, handles)
     return fig
@@ -260,6 +271,7 @@ def outcome_points(ds, along: str, ax=None) -> Figure:
     x = np.asarray(ds[along].values, float)
     fig, ax = _new_figure(ax, (8.6, 5.0))
     width = 0.6 * (np.min(np.diff(np.sort(x))) if x.size > 1 else 1.0)
+    eq_palette, n_eq = _ATTRACTOR_COLOURS[1:] + _EXTRA_COLOURS, 0
     for i, kind in enumerate(kinds):
         k = np.array([np.sum(lab[j][ok[j]] == kind) for j in range(n_x)])
         n = ok.sum(axis=1)
@@ -269,7 +281,13 @@ def outcome_points(ds, along: str, ax=None) -> Figure:
                           for j in range(n_x)])
         lo, hi = wilson(np.nan_to_num(share) * n_eff, n_eff)
         dx = (i - (len(kinds) - 1) / 2) * width / max(len(kinds), 1)
-        colour = (_ATTRACTOR_COLOURS + _EXTRA_COLOURS)[i % (len(_ATTRACTOR_COLOURS) + len(_EXTRA_COLOURS))]
+        # A regime in its colour of every map (the palette's teal had drawn "unbounded" as "at S1"); the
+        # equilibria from the attractor palette without its first blue, the sink's.
+        if kind in REGIME_COLOURS:
+            colour = REGIME_COLOURS[kind]
+        else:
+            colour = eq_palette[n_eq % len(eq_palette)]
+            n_eq += 1
         # An outcome seen at one case only is drawn there alone: its zeros elsewhere say nothing.
         show = (k > 0) | (np.count_nonzero(k) >= 2)
         ax.errorbar((x + dx)[show], share[show], yerr=[(share - lo)[show], (hi - share)[show]], fmt="o",
@@ -279,9 +297,8 @@ def outcome_points(ds, along: str, ax=None) -> Figure:
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel(_coord_label(ds, along))
     pooled = [a for a in axes if a != along]
-    m = ds.sizes.get("member")
     ax.set_ylabel("share of the members, with its Wilson 95 % interval")
-    ax.set_title(_title(ds, "Outcomes" + (f" over {m} members" if m else "")
+    ax.set_title(_title(ds, "Outcomes" + _members_text(ds)
                         + (f" and every {', '.join(pooled)}" if pooled else "")))
     handles = ax.get_legend_handles_labels()[0]
     handles.append(Line2D([], [], color="0.4", linewidth=0.6, linestyle=":", label="1/2"))
