@@ -118,8 +118,13 @@ def test_onset_time_from_the_orbit_itself():
 # Tier 2: a second interpreter with its imports and compiles (about 15 s).
 @pytest.mark.slow
 def test_the_second_process_writes_the_files_this_one_would(tmp_path):
-    """The jobs beside the sweeps (``_Side``): the same data, bit for bit, as the same specs run here; their
-    seconds entered in the context; a job's error raised here, naming its cause."""
+    """The jobs beside the sweeps (``_Side``): the same data as the same specs run here, the labels exactly and
+    the numbers to 1e-12 relative; their seconds entered in the context; a job's error raised here, naming its
+    cause.
+
+    Not bit for bit: run in the tier-2 process after other tests, this process's exponents differed in the last
+    bit (4e-16) from the fresh second process's, the open finding that in-process numerics depend on what ran
+    before in the process (the Dask and explorer tests run in processes of their own for it)."""
     import dataclasses
 
     import h5py
@@ -142,8 +147,10 @@ def test_the_second_process_writes_the_files_this_one_would(tmp_path):
     for stem in got:
         assert ctx.timings[stem] > 0 and ctx.cpu[stem] > 0
         a, b = hj.load(got[stem]), hj.load(want[stem])
-        for name in ("trajectory", "lyapunov", "regime"):
-            np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=f"{stem}: {name}")
+        np.testing.assert_array_equal(a["regime"].values, b["regime"].values, err_msg=f"{stem}: regime")
+        for name in ("trajectory", "lyapunov"):
+            np.testing.assert_allclose(a[name].values, b[name].values, rtol=1e-12, atol=1e-14,
+                                       err_msg=f"{stem}: {name}")
     # A job that fails in the second process fails the run here, with its own message.
     bad = tmp_path / "ro"
     bad.mkdir()
