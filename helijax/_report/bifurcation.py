@@ -261,7 +261,8 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None) -> None:
         cc = cycles() if cycles is not None else cycle_curves(ctx.mode)
         cyc = cc["curves"]
         rows += cycle_rows(iy, iz, reg, cc, row_cls, f"{len(iy)}x{len(iz)} map, regimes from the exponents")
-        ctx.timings["cycle_curves"] = time.perf_counter() - t
+        # With the curves from the second process this is only the wait for them (about 0 s when it finished first).
+        ctx.timings["cycle curves (waited for)" if cycles is not None else "cycle_curves"] = time.perf_counter() - t
     save_curves(str(ctx.data / "fig6c_curves.h5"), curves + cyc, {"I_x": IX, "seed": list(SEED)})
     ctx.rows.extend(adaptive_border_rows(rows, mp))
     agr = border_agreement(iy, iz, reg, curves)
@@ -299,9 +300,10 @@ def adaptive_border_rows(rows: list, mp) -> list:
     """
     import dataclasses
 
-    if "computed" not in mp or bool(np.asarray(mp.computed.values).all()):
+    computed = np.asarray(mp.computed.values) if "computed" in mp else None
+    if computed is None or bool(computed.all()):
         return rows
-    n, total = int(np.asarray(mp.computed.values).sum()), int(np.asarray(mp.computed.values).size)
+    n, total = int(computed.sum()), int(computed.size)
     guard = mp.attrs.get("adaptive_guard_mismatches"), mp.attrs.get("adaptive_guard_points")
     note = (f"adaptive map ({n} of {total} points computed; its guard found {guard[0]} mismatches in {guard[1]} "
             "inherited cells): specks inside uniform blocks that neither its coarse grid nor its guard sampled are "
