@@ -252,6 +252,57 @@ def test_find_cycles_gives_a_status_per_lane_and_never_raises():
     assert r.status[0] in (CycleStatus.PERIOD_RUNAWAY, CycleStatus.NEWTON_FAILED)
 
 
+@pytest.mark.parametrize("backend", ["native", "xla"])
+def test_both_newton_backends_find_the_exact_and_the_published_cycles(backend):
+    # Native: the host Newton on the native variational flow (helijax._native.flow); XLA: the vmapped loop.
+    mus = np.array([0.5, 0.1, 0.02])
+    y0 = np.stack([1.05 * np.sqrt(mus), np.zeros(3)], axis=1)
+    c = find_cycles(hopf_nf, y0, {"mu": jnp.asarray(mus), "w": 1.0}, in_axes={"mu": 0, "w": None},
+                    period_guess=6.0, backend=backend)
+    assert (c.status == CycleStatus.CONVERGED).all()
+    assert np.allclose(c.period, 2 * np.pi, rtol=1e-9, atol=0)
+    assert np.allclose(c.multipliers[:, 1], np.exp(-4 * np.pi * mus), rtol=0, atol=1e-9)
+    r = find_cycles(rossler, [[0.0, 6.09176831742, 1.29973195919]], {"a": 0.2, "b": 0.2, "c": 5.7},
+                    period_guess=5.9, steps=2000, backend=backend)
+    assert r.status[0] == CycleStatus.CONVERGED
+    assert abs(r.period[0] - 5.88108845586) < 1e-8 and abs(r.multipliers[0, 1] - (-2.403953527)) < 1e-7
+    # The statuses of the failures: three traversals, a guess far from any multiple, an equilibrium.
+    bad = find_cycles(hopf_nf, [[0.75, 0.0], [0.75, 0.0], [0.0, 0.0]], {"mu": 0.5, "w": 1.0},
+                      period_guess=np.array([19.0, 1.0, 6.0]), backend=backend)
+    assert bad.status[0] == CycleStatus.MULTIPLE and bad.status[2] == CycleStatus.EQUILIBRIUM
+    assert bad.status[1] in (CycleStatus.PERIOD_RUNAWAY, CycleStatus.NEWTON_FAILED)
+
+
+def test_the_native_newton_agrees_with_xla_to_rounding_on_helicopter_cycles():
+    pts = [(0.1, 0.2), (0.1, 0.25), (0.15, 0.25)]
+    Y = np.stack([settle(hj.vector_field, hj.HeliParams(I_x=0.29, I_y=a, I_z=b), np.zeros(5), 1000.0, dt=2e-3)
+                  for a, b in pts])
+    p = hj.HeliParams(I_x=0.29, I_y=jnp.array([a for a, _ in pts]), I_z=jnp.array([b for _, b in pts]))
+    guess = find_cycles(hj.vector_field, Y, p, in_axes=hj.batch_axes(p), backend="xla").period
+    n, x = (find_cycles(hj.vector_field, Y, p, in_axes=hj.batch_axes(p), period_guess=guess, steps=512,
+                        backend=b) for b in ("native", "xla"))
+    assert (n.status == CycleStatus.CONVERGED).all() and (x.status == CycleStatus.CONVERGED).all()
+    assert np.max(np.abs(n.period / x.period - 1)) < 1e-11
+    assert np.max(np.abs(n.multipliers - x.multipliers)) < 1e-9
+    assert (n.iterations == x.iterations).all()
+
+
+def test_the_native_variational_flow_is_the_jacobian_of_the_discrete_flow():
+    from helijax._native.flow import variational_flow
+
+    p = _as_arrays({"a": 0.2, "b": 0.2, "c": 5.7})
+    X = np.array([[0.0, 6.09, 1.3], [1.0, -2.0, 0.1]])
+    T = np.array([5.9, 2.5])
+    Y, Jx, JT = variational_flow(rossler, X, T, p, None, t=0.0, steps=300)
+    for i in range(2):
+        z = jnp.concatenate([jnp.asarray(X[i]), jnp.asarray(T[i])[None]])
+        J = np.asarray(jax.jacfwd(lambda z: _flow(rossler, 0.0, p, z[:3], z[3], 300))(z))
+        ref = np.asarray(_flow(rossler, 0.0, p, jnp.asarray(X[i]), T[i], 300))
+        assert np.max(np.abs(Y[i] - ref)) < 1e-12 * (1 + np.max(np.abs(ref)))
+        assert np.max(np.abs(Jx[i] - J[:, :3])) < 1e-11 * (1 + np.max(np.abs(J)))
+        assert np.max(np.abs(JT[i] - J[:, 3])) < 1e-11 * (1 + np.max(np.abs(J)))
+
+
 def one_line(exc) -> str:
     msg = str(exc.value)
     assert "\n" not in msg
@@ -269,6 +320,9 @@ def test_bad_input_gets_a_one_line_error():
     with pytest.raises(CycleError) as e:
         find_cycle(hopf_nf, [0.0, 0.0], a)
     assert "equilibrium" in one_line(e)
+    with pytest.raises(CycleError) as e:  # the native Newton needs a period per lane
+        find_cycles(hopf_nf, [[0.7, 0.0]], a, backend="native")
+    assert "backend 'native'" in one_line(e)
     with pytest.raises(CycleError) as e:  # a spiral sink: no cycle anywhere near
         find_cycle(hopf_nf, [0.3, 0.0], {"mu": -0.5, "w": 1.0})
     assert "no cycle near y0" in one_line(e)

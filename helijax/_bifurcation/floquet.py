@@ -50,6 +50,11 @@ than the trivial multiplier) and ``MARGIN_FLOOR = 1e-9`` (Newton's tolerance
 3.8e-10). Cycles outside the band are at least ``REFINE_BAND = 1e-2`` from the
 circle, 3e5 times the largest change measured.
 
+**The backend.** On the CPU the Newton steps' flow is native code (:mod:`helijax._native.flow`,
+``backend="auto"``): a steps level's lanes run in one call, each lane stopping on its own, 14x less
+wall time than XLA's batches on the 200 x 200 map's examined points, with every status and verdict equal
+and max|mu| within 3.4e-12 (``benchmarks/floquet_backends.py``).
+
 Lanes not examined keep their label and get NaN (status -1). NumPy in, NumPy
 out; a bad input gets a one-line :class:`CycleError`, a lane without a cycle
 never raises.
@@ -69,7 +74,7 @@ import numpy as np
 from jaxtyping import ArrayLike, Float, Int, PyTree
 
 from .._analysis.regimes import EvidenceFlag, Regime
-from .._engine import bucket
+from .._engine import bucket, resolve_backend
 from .._lyapunov import traceable
 from .continuation import _as_arrays
 from .shooting import CycleError, CycleStatus, Shooting, _first_return, find_cycles
@@ -203,6 +208,7 @@ def floquet_outputs(
     chunk: int = 128,
     devices: Sequence[Any] | None = None,
     spec: Shooting | None = None,
+    backend: str = "auto",
     **settings: Any,
 ) -> dict[str, np.ndarray]:
     """The Floquet outputs and the re-decided regime of a batch of lanes (the rule: the module's docstring).
@@ -223,6 +229,9 @@ def floquet_outputs(
         return_time: how long the first-return search integrates: the longest period looked for.
         chunk: lanes per batch of the search; the batches run on ``devices`` side by side.
         devices: the JAX devices (default: every local one).
+        backend: the Newton shooting's (:func:`helijax.find_cycles`): "auto" (native on the CPU where numba
+            is installed), "native" or "xla". Native, a steps level's lanes run in one call, each lane
+            stopping on its own, with no padding; XLA, in ``chunk``-lane batches padded to a power of two.
         spec: a :class:`Shooting` for the rest (``tol``, ``trivial_tol``, ``period_ratio``,
             ``return_tol``, ``max_iter``: 12 here, as a lane near its cycle converges in a few), or its
             fields as keyword ``settings``.
@@ -256,7 +265,9 @@ def floquet_outputs(
         if hint.shape != (L,):
             raise CycleError(f"period_hint must have one period per lane, shape ({L},), got {hint.shape}")
     take = _lane_args(_as_arrays(args), in_axes, L)
-    run = _Runner(f, t, Y, take, sp, steps, h_max, chunk, list(devices or jax.local_devices()))
+    devs = list(devices or jax.local_devices())
+    native = resolve_backend(backend, devs) == "native" and sp.segments == 1
+    run = _Runner(f, t, Y, take, sp, steps, h_max, chunk, devs, "native" if native else "xla")
 
     out = {"floquet_period": np.full(L, np.nan), "floquet_max_abs": np.full(L, np.nan),
            "floquet_angle": np.full(L, np.nan), "floquet_status": np.full(L, -1, np.int8),
@@ -298,15 +309,19 @@ class _Runner:
     """The kernel's batches: chunks of lanes, padded to a power of two (few shapes to compile), run on the
     devices side by side (one thread each: XLA releases the GIL while it runs)."""
 
-    def __init__(self, f, t, Y, take, sp: Shooting, steps, h_max, chunk, devices):
+    def __init__(self, f, t, Y, take, sp: Shooting, steps, h_max, chunk, devices, backend: str = "xla"):
         # The time as an array, so that it is traced: one compiled search serves every sweep's time.
         self.f, self.t, self.Y, self.take, self.sp = f, jnp.asarray(t, float), Y, take, sp
         self.steps, self.h_max, self.chunk, self.devices = steps, h_max, chunk, devices
+        self.backend = backend
         self.states = np.full(Y.shape, np.nan)  # the cycles' states, once found
         self.coarse = np.full(len(Y), np.nan)  # max|mu| before the refinement
 
-    def _map(self, fn, idx):
-        """``fn(positions, padded positions)`` over the chunks of ``idx``, on the devices in turn."""
+    def _map(self, fn, idx, native: bool = False):
+        """``fn(positions, padded positions)`` over the chunks of ``idx``, on the devices in turn
+        (``native``: one call on every lane, unpadded; the native kernel threads itself)."""
+        if native:
+            return [fn(np.arange(len(idx)), np.arange(len(idx)))] if len(idx) else []
         parts = []
         for k in range(0, len(idx), self.chunk):
             pos = np.arange(k, min(k + self.chunk, len(idx)))
@@ -397,8 +412,9 @@ class _Runner:
             def fn(pos, pad, g=g, s=s):
                 lanes = idx[g[pad]]
                 a, ax = self.take(lanes)
-                return pos, find_cycles(self.f, Y[lanes], a, in_axes=ax, period_guess=Tg[g[pad]], t=self.t, spec=s)
-            for pos, c in self._map(fn, g):
+                return pos, find_cycles(self.f, Y[lanes], a, in_axes=ax, period_guess=Tg[g[pad]], t=self.t, spec=s,
+                                        backend=self.backend)
+            for pos, c in self._map(fn, g, native=self.backend == "native"):
                 k, m = idx[g[pos]], len(pos)
                 st = np.asarray(c.status)[:m]
                 out["floquet_status"][k] = st

@@ -354,10 +354,15 @@ def _newton_lane(f, t, args, y0, T0, spec: Shooting):
 
 
 @eqx.filter_jit
-def _find_lanes(f, t, args, in_axes, Y0, T0, guess, spec: Shooting):
+def _find_lanes(f, t, args, in_axes, Y0, T0, guess, spec: Shooting, search: bool = True):
+    """``search`` (static): some lane has no guess. Under vmap a lane's first-return loop would run to
+    ``max_return_time`` whatever ``guess`` says (``where`` does not skip work): up to 1e5 RK4 steps a lane."""
     def lane(y0, T0, guess, a):
-        Tr, found = _first_return(f, t, a, y0, jnp.asarray(spec.return_dt, y0.dtype),
-                                  int(round(spec.max_return_time / spec.return_dt)), spec.return_tol)
+        if search:
+            Tr, found = _first_return(f, t, a, y0, jnp.asarray(spec.return_dt, y0.dtype),
+                                      int(round(spec.max_return_time / spec.return_dt)), spec.return_tol)
+        else:
+            Tr, found = T0, jnp.asarray(True)
         Tg = jnp.where(guess, T0, Tr)
         ok = jnp.where(guess, True, found)
         x, T, M, fx, r, k, st = _newton_lane(f, t, a, y0, jnp.where(ok, Tg, 1.0), spec)
@@ -430,6 +435,7 @@ def find_cycles(
     period_guess: float | Float[ArrayLike, " lanes"] | None = None,
     t: float = 0.0,
     spec: Shooting | None = None,
+    backend: str = "auto",
     **settings: Any,
 ) -> Cycle:
     """Cycles of ``dy/dt = f(t, y, args)`` near each of ``y0s``, one per lane, with their Floquet multipliers.
@@ -450,6 +456,9 @@ def find_cycles(
         period_guess: a positive period for every lane, one per lane, or None.
         t: the time at which the field is evaluated.
         spec: a :class:`Shooting`, or its fields as keyword ``settings``.
+        backend: "auto" (native on the CPU where numba is installed, for single shooting from a
+            ``period_guess``; else XLA), "native" or "xla". The native Newton's flow is
+            :mod:`helijax._native.flow`, 30x XLA's per step on the CPU; the two agree to rounding.
 
     Returns a :class:`Cycle` of NumPy arrays with a leading lane axis.
     """
@@ -473,9 +482,153 @@ def find_cycles(
         guess = np.ones(L, bool)
     a = _as_arrays(args)
     with traceable(f):
+        if _use_native(backend, spec, guess):
+            try:
+                return _assemble(*_find_lanes_native(f, t, a, in_axes, Y0, T0, spec), spec)
+            except _native_unsupported():
+                if backend == "native":
+                    raise
         x, T, M, fx, r, k, st, _ = (np.asarray(o) for o in _find_lanes(
-            f, t, a, in_axes, jnp.asarray(Y0), jnp.asarray(T0), jnp.asarray(guess), spec))
+            f, t, a, in_axes, jnp.asarray(Y0), jnp.asarray(T0), jnp.asarray(guess), spec, not bool(guess.all())))
     return _assemble(x, T, M, fx, r, k, st, spec)
+
+
+def _use_native(backend: str, spec: Shooting, guess: np.ndarray) -> bool:
+    """The native Newton (:func:`_find_lanes_native`) serves single shooting from given periods on the CPU."""
+    from .._engine import resolve_backend
+
+    if resolve_backend(backend) != "native":
+        return False
+    if spec.segments != 1 or not guess.all():
+        if backend == "native":
+            raise CycleError("backend 'native' does single shooting from a period_guess per lane; "
+                             "use backend='xla' for segments > 1 or the first-return guess")
+        return False
+    return True
+
+
+def _native_unsupported():
+    from .._native.codegen import Unsupported
+    return Unsupported
+
+
+def _take(args: PyTree, in_axes: PyTree):
+    """``take(idx)``: ``args`` with their lane-axis leaves (``in_axes`` 0) indexed by ``idx``."""
+    leaves, tdef = jax.tree_util.tree_flatten(args)
+    axes = [None] * len(leaves) if in_axes is None else \
+        jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+    if len(axes) != len(leaves):
+        raise CycleError(f"in_axes does not match args ({len(axes)} axes for {len(leaves)} leaves)")
+    return lambda idx: tdef.unflatten([np.asarray(x)[idx] if ax == 0 else x for x, ax in zip(leaves, axes)])
+
+
+@eqx.filter_jit
+def _fields(f, t, args, in_axes, Y):
+    return jax.vmap(lambda y, a: f(t, y, a), in_axes=(0, in_axes))(Y, args)
+
+
+@eqx.filter_jit
+def _returns_within(f, t, args, in_axes, Y, dt, n_max, rtol):
+    # n_max traced: one compile serves every number of steps per period.
+    return jax.vmap(lambda y, a, h: _first_return(f, t, a, y, h, n_max, rtol), in_axes=(0, in_axes, 0))(Y, args, dt)
+
+
+def _padded(fn, take, in_axes, idx, *arrays):
+    """``fn(args, in_axes, *arrays)`` on the lanes ``idx``, padded to a power of two (few compiles), trimmed."""
+    from .._engine import bucket
+
+    pad = idx[bucket(len(idx))]
+    out = fn(take(pad), in_axes, *(jnp.asarray(a[pad]) for a in arrays))
+    return jax.tree_util.tree_map(lambda o: np.asarray(o)[:len(idx)], out)
+
+
+def _find_lanes_native(f, t, args, in_axes, Y0, T0, spec: Shooting):
+    """:func:`_newton_lane` on every lane at once, its flow in native code (:mod:`helijax._native.flow`).
+
+    The same iteration, cuts and statuses, with single shooting (``segments`` 1) from given periods; the
+    monodromy is the native variational flow's, equal to XLA's ``jax.jacfwd`` to rounding. Each lane
+    stops on its own: a converged lane costs no further steps, where a vmapped loop runs every lane of its
+    batch until the last one stops (and a batch of few lanes is padded). Returns ``_assemble``'s inputs.
+    """
+    from .._native.flow import variational_flow
+
+    L, n = Y0.shape
+    take = _take(args, in_axes)
+    every = np.arange(L)
+    tt = jnp.asarray(t, float)
+    f_ref = _padded(lambda a, ax, Y: _fields(f, tt, a, ax, Y), take, in_axes, every, Y0)
+    f0n = np.max(np.abs(f_ref), axis=1)
+
+    def evaluate(idx, X, T):
+        with np.errstate(all="ignore"):
+            Y, Jx, JT = variational_flow(f, X, T, take(idx), in_axes, t=float(t), steps=spec.steps)
+            G = np.concatenate([Y - X, np.sum(f_ref[idx] * (X - Y0[idx]), axis=1, keepdims=True)], axis=1)
+            A = np.zeros((len(idx), n + 1, n + 1))
+            A[:, :n, :n] = Jx - np.eye(n)
+            A[:, :n, n] = JT
+            A[:, n, :n] = f_ref[idx]
+        return G, A, Jx
+
+    def done(G, X):
+        return np.max(np.abs(G[:, :-1]), axis=1) <= spec.tol * (1 + np.max(np.abs(X), axis=1))
+
+    X, T = Y0.astype(float).copy(), T0.astype(float).copy()
+    G, A, M = evaluate(every, X, T)
+    stop = done(G, X) | ~np.all(np.isfinite(G), axis=1)
+    k = np.zeros(L, np.int64)
+    while True:
+        i = np.flatnonzero(~stop & (k < spec.max_iter))
+        if not len(i):
+            break
+        dz = _solve(A[i], -G[i])
+        with np.errstate(all="ignore"):
+            # As _newton_lane: a step larger than the orbit (a nearly singular Newton matrix) is cut to its size.
+            size = 0.5 * (1.0 + np.max(np.abs(X[i]), axis=1))
+            cut = np.minimum(1.0, size / np.maximum(np.max(np.abs(dz[:, :-1]), axis=1), 1e-300))
+            cut = np.minimum(cut, 0.5 * T[i] / np.maximum(np.abs(dz[:, -1]), 1e-300))
+            dz = cut[:, None] * dz
+            X1, T1 = X[i] + dz[:, :-1], T[i] + dz[:, -1]
+        G1, A1, M1 = evaluate(i, X1, T1)
+        runaway = ~((T1 > T0[i] / spec.period_ratio) & (T1 < T0[i] * spec.period_ratio))
+        bad = ~np.all(np.isfinite(G1), axis=1) | ~np.all(np.isfinite(dz), axis=1)
+        X[i], T[i], G[i], A[i], M[i] = X1, T1, G1, A1, M1
+        k[i] += 1
+        stop[i] = runaway | bad | done(G1, X1)
+    finite = np.all(np.isfinite(G), axis=1) & np.all(np.isfinite(X), axis=1) & np.isfinite(T)
+    conv = done(G, X) & finite
+    fx = _padded(lambda a, ax, Y: _fields(f, tt, a, ax, Y), take, in_axes, every, np.where(finite[:, None], X, 0.0))
+    fx = np.where(finite[:, None], fx, np.nan)
+    with np.errstate(invalid="ignore"):
+        collapsed = np.max(np.abs(fx), axis=1) * T <= COLLAPSE_TOL * (1 + np.max(np.abs(X), axis=1))
+        runaway = ~((T > T0 / spec.period_ratio) & (T < T0 * spec.period_ratio))
+    # The k-fold traversal test of _newton_lane, on the lanes it can decide.
+    shorter = np.zeros(L, bool)
+    j = np.flatnonzero(conv & ~runaway & ~collapsed)
+    if len(j):
+        _, hit = _padded(lambda a, ax, Y, h: _returns_within(f, tt, a, ax, Y, h, jnp.asarray(int(0.9 * spec.steps)),
+                                                             1e-3),
+                         take, in_axes, j, X, T / spec.steps)
+        shorter[j] = hit
+    status = np.select(
+        [f0n <= EQUILIBRIUM_TOL * (1 + np.max(np.abs(Y0), axis=1)), ~finite, runaway, conv & collapsed,
+         conv & shorter, conv],
+        [CycleStatus.EQUILIBRIUM, CycleStatus.NONFINITE, CycleStatus.PERIOD_RUNAWAY, CycleStatus.EQUILIBRIUM,
+         CycleStatus.MULTIPLE, CycleStatus.CONVERGED], CycleStatus.NEWTON_FAILED)
+    return X, T, M, fx, np.max(np.abs(G[:, :-1]), axis=1), k, status.astype(np.int32)
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched ``A x = b``; a singular lane gets NaN (as XLA's LU gives non-finite values), not an exception."""
+    try:
+        return np.linalg.solve(A, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(b.shape, np.nan)
+        for q in range(len(A)):
+            try:
+                out[q] = np.linalg.solve(A[q], b[q])
+            except np.linalg.LinAlgError:
+                pass
+        return out
 
 
 def _assemble(x, T, M, fx, r, k, st, spec) -> Cycle:

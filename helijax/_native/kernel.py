@@ -97,17 +97,7 @@ def flatten_args(args, in_axes):
 def build(f: Callable, n: int, k: int, dtype: str, args, in_axes) -> tuple[Any, list[int], bool]:
     """Compile (or fetch) the kernel for field ``f``; returns (kernel, per-lane leaf ids, autonomous)."""
     vector_bits()  # before numba's first compilation in this process
-    leaves, tree, axes = flatten_args(args, in_axes)
-    # Every leaf is a per-lane input except unswept Python zeros: a literal
-    # zero lets the field drop what it multiplies (the open loop skips the
-    # tanh feedback and its time dependence). So one kernel serves every
-    # parameter set with the same zeros, compiled once and cached on disk, and
-    # a point alone runs the very code (and bits) it runs inside a sweep.
-    lane_ids = [i for i, (x, a) in enumerate(zip(leaves, axes))
-                if a is not None or not isinstance(x, (int, float, np.integer, np.floating)) or x != 0]
-    baked = tuple((type(leaves[i]).__name__, float(leaves[i])) if i not in lane_ids
-                  else ("lane", np.shape(leaves[i])[1:] if axes[i] is not None else np.shape(leaves[i]))
-                  for i in range(len(leaves)))
+    leaves, tree, axes, lane_ids, baked = lane_leaves(args, in_axes)
     key = (f, n, k, dtype, tree, baked)
     with _lock:
         hit = _built.get(key)
@@ -119,6 +109,60 @@ def build(f: Callable, n: int, k: int, dtype: str, args, in_axes) -> tuple[Any, 
 
 
 _built: dict[Any, tuple[Any, list[int], bool]] = {}
+
+
+def lane_leaves(args, in_axes):
+    """``(leaves, tree, axes, lane_ids, baked)``: which leaves are per-lane inputs, and the key of the rest.
+
+    Every leaf is a per-lane input except unswept Python zeros: a literal
+    zero lets the field drop what it multiplies (the open loop skips the
+    tanh feedback and its time dependence). So one kernel serves every
+    parameter set with the same zeros, compiled once and cached on disk, and
+    a point alone runs the very code (and bits) it runs inside a sweep.
+    """
+    leaves, tree, axes = flatten_args(args, in_axes)
+    lane_ids = [i for i, (x, a) in enumerate(zip(leaves, axes))
+                if a is not None or not isinstance(x, (int, float, np.integer, np.floating)) or x != 0]
+    baked = tuple((type(leaves[i]).__name__, float(leaves[i])) if i not in lane_ids
+                  else ("lane", np.shape(leaves[i])[1:] if axes[i] is not None else np.shape(leaves[i]))
+                  for i in range(len(leaves)))
+    return leaves, tree, axes, lane_ids, baked
+
+
+def build_cached(built: dict, lock, source: Callable, f: Callable, n: int, dtype: str, args, in_axes):
+    """``(kernel, per-lane leaf ids)`` of the text ``source(f, n, dtype, leaves, tree, axes, lane_ids)``, compiled
+    once per field, state size, dtype and baked constants (the state-only and flow kernels' ``build``)."""
+    vector_bits()  # before numba's first compilation in this process
+    leaves, tree, axes, lane_ids, baked = lane_leaves(args, in_axes)
+    key = (f, n, dtype, tree, baked)
+    with lock:
+        hit = built.get(key)
+    if hit is None:
+        hit = (_compile(source(f, n, dtype, leaves, tree, axes, lane_ids)), lane_ids)
+        with lock:
+            built[key] = hit
+    return hit
+
+
+def lane_shapes(leaves, axes, lane_ids) -> list[tuple[int, ...]]:
+    """Each per-lane input's shape within a lane; :class:`Unsupported` for a leaf that is not floating point
+    (the lane inputs are floats in the kernel: an integer, a case index, would change meaning)."""
+    shapes = []
+    for i in lane_ids:
+        x = np.asarray(leaves[i])
+        if not np.issubdtype(x.dtype, np.floating) and not isinstance(leaves[i], float):
+            raise cg.Unsupported(f"argument leaf {i} is not floating point ({x.dtype})")
+        shapes.append(x.shape[1:] if axes[i] is not None else x.shape)
+    return shapes
+
+
+def lane_params(leaves, axes, lane_ids, L: int, dtype: str) -> np.ndarray:
+    """The per-lane inputs as one (L, p) array: a lane-axis leaf by rows, a shared one broadcast."""
+    cols = []
+    for i in lane_ids:
+        x = np.asarray(leaves[i], dtype=dtype)
+        cols.append(x.reshape(L, -1) if axes[i] is not None else np.broadcast_to(x.ravel(), (L, x.size)))
+    return np.ascontiguousarray(np.concatenate(cols, axis=1) if cols else np.zeros((L, 0), dtype))
 
 
 def _build(f, n, k, dtype, leaves, tree, axes, lane_ids):
@@ -443,11 +487,7 @@ def run(f: Callable, spec, y0: np.ndarray, args, in_axes, *, k: int, t0: float =
     L, n = y0.shape
     kern, lane_ids, autonomous = build(f, n, k, dtype, args, in_axes)
     leaves, _, axes = flatten_args(args, in_axes)
-    cols = []
-    for i in lane_ids:
-        x = np.asarray(leaves[i], dtype=dtype)
-        cols.append(x.reshape(L, -1) if axes[i] is not None else np.broadcast_to(x.ravel(), (L, x.size)))
-    P = np.ascontiguousarray(np.concatenate(cols, axis=1) if cols else np.zeros((L, 0), dtype))
+    P = lane_params(leaves, axes, lane_ids, L, dtype)
     nb, rpb, spr = spec.n_blocks, spec.renorms_per_block, spec.steps_per_renorm
     out = {
         "y": np.empty((L, n), dtype), "blogs": np.zeros((L, nb, k), dtype), "bnorm": np.full((L, nb), np.nan, dtype),

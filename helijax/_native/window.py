@@ -43,22 +43,8 @@ def build(f: Callable, n: int, dtype: str, args, in_axes) -> tuple[Any, list[int
     Raises :class:`~helijax._native.codegen.Unsupported` where the field's jaxpr has a
     primitive the transcription does not cover (the caller then uses XLA).
     """
-    nat.vector_bits()  # before numba's first compilation in this process
-    leaves, tree, axes = nat.flatten_args(args, in_axes)
     # As _native.build: unswept Python zeros are baked into the code.
-    lane_ids = [i for i, (x, a) in enumerate(zip(leaves, axes))
-                if a is not None or not isinstance(x, (int, float, np.integer, np.floating)) or x != 0]
-    baked = tuple((type(leaves[i]).__name__, float(leaves[i])) if i not in lane_ids
-                  else ("lane", np.shape(leaves[i])[1:] if axes[i] is not None else np.shape(leaves[i]))
-                  for i in range(len(leaves)))
-    key = (f, n, dtype, tree, baked)
-    with _lock:
-        hit = _built.get(key)
-    if hit is None:
-        hit = (nat._compile(_source(f, n, dtype, leaves, tree, axes, lane_ids)), lane_ids)
-        with _lock:
-            _built[key] = hit
-    return hit
+    return nat.build_cached(_built, _lock, _source, f, n, dtype, args, in_axes)
 
 
 def _source(f, n, dtype, leaves, tree, axes, lane_ids) -> str:
@@ -69,14 +55,7 @@ def _source(f, n, dtype, leaves, tree, axes, lane_ids) -> str:
     from .._tangent import rk4_step
 
     jdt = jnp.dtype(dtype)
-    for i in lane_ids:
-        if not np.issubdtype(np.asarray(leaves[i]).dtype, np.floating) and not isinstance(leaves[i], float):
-            # The lane inputs are floats in the kernel; an integer (a case index) would change meaning.
-            raise cg.Unsupported(f"argument leaf {i} is not floating point ({np.asarray(leaves[i]).dtype})")
-
-    def lane_shape(i):
-        x = np.asarray(leaves[i])
-        return x.shape[1:] if axes[i] is not None else x.shape
+    shapes = nat.lane_shapes(leaves, axes, lane_ids)
 
     def state_step(t, dt, y, *lv):
         full = list(leaves)
@@ -87,9 +66,9 @@ def _source(f, n, dtype, leaves, tree, axes, lane_ids) -> str:
     sc = jax.ShapeDtypeStruct((), jdt)
     with jax.ensure_compile_time_eval():
         jp = jax.make_jaxpr(state_step)(sc, sc, jax.ShapeDtypeStruct((n,), jdt),
-                                        *[jax.ShapeDtypeStruct(lane_shape(i), jdt) for i in lane_ids])
+                                        *[jax.ShapeDtypeStruct(sh, jdt) for sh in shapes])
     em = cg.Emitter(functions=nat._VECTOR_MATH)
-    p_arrays = [cg.names(f"p{j}", lane_shape(i)) for j, i in enumerate(lane_ids)]
+    p_arrays = [cg.names(f"p{j}", sh) for j, sh in enumerate(shapes)]
     p_names = [x for arr in p_arrays for x in arr.ravel().tolist()]
     em.invariant.update(p_names)
     em.invariant.add("dt")
@@ -146,11 +125,7 @@ def record(f: Callable, y0: np.ndarray, args, in_axes, t0: np.ndarray, dt: float
     L, n = y0.shape
     kern, lane_ids = build(f, n, dtype, args, in_axes)
     leaves, _, axes = nat.flatten_args(args, in_axes)
-    cols = []
-    for i in lane_ids:
-        x = np.asarray(leaves[i], dtype=dtype)
-        cols.append(x.reshape(L, -1) if axes[i] is not None else np.broadcast_to(x.ravel(), (L, x.size)))
-    P = np.ascontiguousarray(np.concatenate(cols, axis=1) if cols else np.zeros((L, 0), dtype))
+    P = nat.lane_params(leaves, axes, lane_ids, L, dtype)
     T0 = np.ascontiguousarray(np.broadcast_to(np.asarray(t0, dtype), (L,)))
     F = np.dtype(dtype).type
     out_x = np.empty((L, n_samples), dtype)
