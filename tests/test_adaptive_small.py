@@ -162,6 +162,30 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     assert line.startswith("helijax reproduce --full: expected about 4.5 min") and "41 M point-steps/s" in line
 
 
+def test_a_resumed_or_reused_run_announces_only_the_work_its_files_lack(tmp_path):
+    import h5py
+
+    from helijax._report import jobs as J
+    from helijax.sweeps import fig6c_inertia_map
+
+    spec = dataclasses.replace(tiny_map(), axes=(hj.Axis.linspace("I_y", 0.2, 0.3, 2),
+                                                 hj.Axis.linspace("I_z", 0.2, 0.3, 2)))
+    hj.run_sweep(spec, str(tmp_path / "fig6c_inertia_map.h5"), progress=False)
+    with h5py.File(tmp_path / "fig3_modes.h5", "w") as fh:  # a trajectory job's file, written whole
+        fh.attrs["end_time"] = "2026-12-21T10:00:00"
+    (tmp_path / "fig6a_Iz.h5").write_bytes(b"not hdf5")  # unreadable: counts as not done
+    left = J.work_left(tmp_path, ["fig6c_inertia_map.py", "fig3_modes.py", "fig6a_Iz.py", "fig4_basin.py"])
+    assert left == {"fig6c_inertia_map.py": 0.0, "fig3_modes.py": 0.0}
+    specs = {"fig6c_inertia_map.py": fig6c_inertia_map.build(200)}
+    t_map = J.JOB_SECONDS["full"]["fig6c_inertia_map.py"][0]
+    fixed = J.SPEC_SECONDS["full"] + J.ANALYSIS_SECONDS["full"]
+    assert J.expected_seconds(specs, J.REFERENCE_RATE, "full") == pytest.approx(fixed + t_map)
+    # Finished: only the cycles' curves (recomputed every run) beside nothing, and the analysis.
+    assert J.expected_seconds(specs, J.REFERENCE_RATE, "full", left) == pytest.approx(fixed + J.CYCLE_SECONDS["full"])
+    half = J.expected_seconds(specs, J.REFERENCE_RATE, "full", {"fig6c_inertia_map.py": 0.5})
+    assert half == pytest.approx(fixed + max(t_map / 2, J.CYCLE_SECONDS["full"]))
+
+
 def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
     from helijax._report import jobs as J
     from helijax.sweeps import fig6c_inertia_map
@@ -174,17 +198,18 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
 
 
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
-    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): the quiet runs
-    of 2026-12-21 (benchmarks/results_estimate_*.json): quick 224 s (cold caches) and 258 s (warm), full 646 s
-    (adaptive, cold); and the non-adaptive full run's three adaptive jobs, each at its own seconds."""
+    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): the runs of
+    2026-12-21 with the native Floquet search (benchmarks/results_estimate_*_native_floquet.json): quick 282 s,
+    full 476 s (adaptive), both with cold caches; and the non-adaptive full run's three adaptive jobs, each at its
+    own seconds."""
     import json
     from pathlib import Path
 
     from helijax._report import jobs as J
 
     here = Path(__file__).resolve().parent.parent / "benchmarks"
-    for mode, files in (("quick", ("results_estimate_quick_cold.json", "results_estimate_quick_warm.json")),
-                        ("full", ("results_estimate_full_adaptive.json",))):
+    for mode, files in (("quick", ("results_estimate_quick_native_floquet.json",)),
+                        ("full", ("results_estimate_full_native_floquet.json",))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
         jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))
                 for script, (_, steps) in J.JOB_SECONDS[mode].items()]

@@ -26,7 +26,7 @@ from . import fractions as FR
 from .claims import ONSET_MEMBERS, chaos_ensemble, interval_row, lyapunov_value_row, onset_ensemble, onset_ensemble_row, onset_time, regime_intervals, stable_claim_row
 from .ensembles import control_fraction_rows, map_fraction_rows, point_fraction_rows, window_fraction_rows
 from .equilibria import equilibrium_rows
-from .bifurcation import cycle_curves
+from .bifurcation import cycle_curves, fig6c_curves
 from .jobs import Context, check_backend
 from .tables import R, Row, _pm, file_config, run_params, spectrum_settings, sweep_settings, trajectory_settings
 
@@ -103,20 +103,26 @@ def analyse(ctx: Context, paths: dict[str, str], cycles=None) -> None:
     process while the sweeps run); default: computed here, by a thread beside the rows before theirs.
     """
     figures = _Figures(ctx, paths)
-    pool = concurrent.futures.ThreadPoolExecutor(1)
+    pool = concurrent.futures.ThreadPoolExecutor(2)
     if cycles is None and ctx.mode != "smoke":
         cycles = pool.submit(cycle_curves, ctx.mode).result
+    # The two computations that read no file, started first by a thread beside the rows before theirs: the onset
+    # ensemble (a vmapped Dopri8 solve, 20 s in --full) and E1's fold curves (continuation, 8 s). XLA releases
+    # the GIL while it runs, and the rows' own work is mostly single-threaded: a core was idle.
+    early = {"onset": pool.submit(onset_ensemble, HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode]),
+             "curves": pool.submit(fig6c_curves)}
     try:
-        _analyse(ctx, paths, figures, cycles)
+        _analyse(ctx, paths, figures, cycles, early)
     except BaseException:
         figures.close(kill=True)
         raise
     finally:
-        pool.shutdown(wait=True)
+        pool.shutdown(wait=True, cancel_futures=True)
     figures.close()
 
 
-def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None) -> None:
+def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None, early=None) -> None:
+    early = early or {}
     rows = ctx.rows
     # Equilibria (Sect. 3.2, 5).
     p1 = HeliParams()
@@ -204,7 +210,8 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None
                     f"{t_on:.1f} s (threshold x5..x20: {lo:.1f}..{hi:.1f} s)",
                     f"{trajectory_settings(f5)}; |(omega_x, omega_y)| above 10x its 10-60 s median",
                     "agrees" if ok else "differs", "" if ok else "onset outside the bracket"))
-    onsets, osets = onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode])
+    onsets, osets = early["onset"].result() if "onset" in early else \
+        onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode])
     rows.append(onset_ensemble_row(paper.ONSET_TIME, onsets, osets))
     wz0 = y[(t > 10) & (t < t_on - 5), comp.index("omega_z")] if np.isfinite(t_on) else y[:, 2]
     tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
@@ -299,7 +306,8 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None
                          + ([] if fm is None else figures.get(paths["fig6c_fractions"]))))
     from .bifurcation import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
-    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles)
+    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles,
+                         curves=early["curves"].result if "curves" in early else None)
     from .evidence import add_evidence_rows  # issue 15: what Fig. 6c's quasi-periodic region is
 
     add_evidence_rows(ctx, Row, mp, sweep_settings(mp))

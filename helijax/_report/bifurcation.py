@@ -233,11 +233,12 @@ def overlay_figure(map_ds, curves: list, path: str, agreement: dict | None = Non
     return path
 
 
-def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None) -> None:
+def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None, curves=None) -> None:
     """Append the bifurcation rows and the overlay figure to a report context (the ``helijax reproduce`` hook).
 
     ``cycles``: a callable giving :func:`cycle_curves`'s result, e.g. a future's ``result`` when the
-    report computed them alongside its other rows (default: computed here).
+    report computed them alongside its other rows (default: computed here); ``curves`` likewise for
+    :func:`fig6c_curves`'s.
 
     In the test suite's "smoke" mode the second I_y branch is skipped and the
     Sect. 4 lines are probed at 2 points each with fewer Newton starts.
@@ -247,7 +248,7 @@ def add_bifurcation_rows(ctx, map_path: str, row_cls, cycles=None) -> None:
 
     mp = load(map_path)
     iy, iz, reg = mp.I_y.values, mp.I_z.values, mp.regime.transpose("I_y", "I_z").values
-    branches, curves = fig6c_curves()
+    branches, curves = curves() if curves is not None else fig6c_curves()
     light = ctx.mode == "smoke"
     fs = mp.final_state.transpose("I_y", "I_z", "state").values if "final_state" in mp else None
     rows = bifurcation_rows(iy, iz, reg, branches, curves, row_cls, f"{len(iy)}x{len(iz)} map",

@@ -34,8 +34,11 @@ JOBS: tuple[tuple[str, int | None], ...] = (
     ("fig6d_fractions.py", 32),
 )
 #: The trajectory jobs (a few orbits each, single-threaded, their time mostly XLA compiles): run by a second
-#: process beside the sweeps (``_report.reproduce._Side``), then the cycles' curves there too.
-SIDE_JOBS = ("fig3_modes.py", "fig4b_trajectories.py", "fig5_onset.py", "fig6d_points.py", "fig7_control.py")
+#: process beside the sweeps (``_report.reproduce._Side``), in this order, then the cycles' curves there too.
+#: fig7_control first: it compiles the controlled field's native kernel, which fig7_switch_on (here) loads from
+#: the disk cache. Last, it still compiled when a quick run here reached fig7_switch_on, which compiled it
+#: again (17 s of CPU where the cached kernel costs 3 s: two quick runs, cold caches, 2026-12-21).
+SIDE_JOBS = ("fig7_control.py", "fig3_modes.py", "fig4b_trajectories.py", "fig5_onset.py", "fig6d_points.py")
 #: Adaptive sampling per job (issue 27), by mode. A map of one orbit per point is refined where its
 #: labels change (the 200 x 200 maps of --full; the quick 20 x 20 / 24 x 24 grids are too coarse to gain);
 #: the Fig. 6c ensemble map runs its members in rounds until each cell's claim P(chaotic) > 1/2 is decided
@@ -176,7 +179,9 @@ REFERENCE_RATE = 4.0e7
 #: the sweeps at their seconds there. From the quiet runs of 2026-12-21 (2-core AMD EPYC, family 25 model 17;
 #: their timings.json in benchmarks/results_estimate_*.json): quick, the mean of a cold-cache run (224 s) and a
 #: warm one (258 s), fig6c_fractions divided by its adaptive share; full, the adaptive cold-cache run (646 s) for the
-#: jobs it runs as their scripts build them, and a non-adaptive run for the three adaptive jobs.
+#: jobs it runs as their scripts build them, and a non-adaptive run for the three adaptive jobs. Since the native
+#: Floquet search (:mod:`helijax._native.flow`), quick's Fig. 6c map is 0.67 of its time then (two quick runs,
+#: before and after, back to back, cold caches: 55.7 s and 37.4 s).
 JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
     "full": {"fig3_modes.py": (24.1, 1.4e6), "fig4_basin.py": (549.3, 8e9), "fig4b_trajectories.py": (4.8, 2.1e6),
              "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (16.3, 3e8), "fig6b_Iy.py": (10.4, 3e8),
@@ -186,7 +191,7 @@ JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
              "fig7_control_probability.py": (33.4, 9.216e8), "fig6d_fractions.py": (12.0, 2.56e8)},
     "quick": {"fig3_modes.py": (16.3, 1.4e6), "fig4_basin.py": (21.9, 1.152e8), "fig4b_trajectories.py": (5.6, 2.1e6),
               "fig5_onset.py": (4.3, 8e5), "fig6a_Iz.py": (4.6, 3e7), "fig6b_Iy.py": (2.5, 3e7),
-              "fig6c_inertia_map.py": (29.9, 2e8), "fig6d_points.py": (19.5, 4e6), "fig7_control.py": (14.9, 1.2e6),
+              "fig6c_inertia_map.py": (20.0, 2e8), "fig6d_points.py": (19.5, 4e6), "fig7_control.py": (14.9, 1.2e6),
               "fig7_switch_on.py": (2.8, 9.6e6), "fig6a_fractions.py": (28.7, 4.96e8),
               "fig6b_fractions.py": (22.7, 3.84e8), "fig6c_fractions.py": (51.0, 8e8),
               "fig7_control_probability.py": (15.5, 2.304e8), "fig6d_fractions.py": (21.5, 2.56e8)},
@@ -204,7 +209,9 @@ ADAPTIVE_WORK: dict[str, dict[str, float]] = {
     "quick": {"fig6c_fractions.py": 0.6, "fig6a_fractions.py": 0.3, "fig6b_fractions.py": 0.26,
               "fig7_control_probability.py": 0.52},
     # full: wall seconds of the adaptive run over the non-adaptive one's (2026-12-21); the last three CPU shares.
-    "full": {"fig6c_inertia_map.py": 0.42, "fig4_basin.py": 0.168, "fig6c_fractions.py": 0.523,
+    # The map's and fig6c_fractions' since the native Floquet search: times 142.4 / 283.8 and 77.0 / 84.2, the
+    # adaptive runs after and before it (cold caches; benchmarks/results_estimate_full_native_floquet.json).
+    "full": {"fig6c_inertia_map.py": 0.21, "fig4_basin.py": 0.168, "fig6c_fractions.py": 0.478,
              "fig6a_fractions.py": 0.27, "fig6b_fractions.py": 0.3, "fig7_control_probability.py": 0.64},
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
@@ -268,11 +275,39 @@ def adaptive_share(spec, script: str | None, mode: str) -> float:
     return min(1.0, a.first / spec.ensemble.n)
 
 
-def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full") -> float:
+def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full",
+                     left: dict[str, float] | None = None) -> float:
     """The announced wall time (the model above) of ``specs`` (script -> spec); ``rate`` from
-    :func:`measure_rate`, point-steps/s."""
-    return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode))
+    :func:`measure_rate`, point-steps/s; ``left``: per script the share of its work still to do (default 1:
+    all; :func:`work_left` reads it from the files a resumed or ``--reuse`` run finds)."""
+    left = left or {}
+    return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode) * left.get(script, 1.0))
                                for script, spec in specs.items()], rate, mode)
+
+
+def work_left(data: Path, scripts) -> dict[str, float]:
+    """Per script, the share of its points not yet in ``data/<stem>.h5`` (0 for a finished file, 1 for none):
+    a resumed run or a ``--reuse`` rerun computes only those. A file that cannot be read counts as not done."""
+    from .._store import StoreError, sweep_status
+
+    left = {}
+    for script in scripts:
+        path = Path(data) / f"{script[:-3]}.h5"
+        if not path.exists():
+            continue
+        try:
+            st = sweep_status(str(path))
+            left[script] = 1.0 - st["points_done"] / max(st["n_points"], 1)
+        except StoreError:
+            # A trajectory job's file (helijax-runs) is written whole, once its runs are done.
+            try:
+                import h5py
+
+                with h5py.File(path, "r") as fh:
+                    left[script] = 0.0 if "end_time" in fh.attrs else 1.0
+            except OSError:
+                pass
+    return left
 
 
 def job_seconds(script: str, steps: float, share: float, mode: str) -> float:

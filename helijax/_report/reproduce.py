@@ -17,7 +17,7 @@ from .._errors import SweepError
 from .._sweep.scripts import run_spec
 from .analyse import analyse, render
 from .bifurcation import cycle_curves
-from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir
+from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir, work_left
 
 def _run_job(ctx: Context, script: str, spec: Any, reuse: bool) -> tuple[str, float, float, bool]:
     """One job: (its file, wall s, CPU s of this process, whether the file was reused as it was)."""
@@ -172,6 +172,7 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     # The second process's specs first, so that it starts while the others are built (equilibrium searches).
     side_specs = {s: sp for s, sp in specs.items() if s in SIDE_JOBS} if given else \
         build_specs(mode, backend, scripts=SIDE_JOBS)
+    side_specs = {s: side_specs[s] for s in SIDE_JOBS if s in side_specs}  # SIDE_JOBS' order
     rate = cpu_rate = None
     if announce:
         t_probe = time.perf_counter()
@@ -189,7 +190,9 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         raise
     estimate = None
     if announce:
-        estimate = expected_seconds(specs, rate, mode)
+        # A resumed full run, or a --reuse rerun, computes only what its files lack.
+        left = work_left(ctx.data, specs) if (mode == "full" or reuse) else None
+        estimate = expected_seconds(specs, rate, mode, left)
         print(announcement(mode, out, estimate, rate, t_probe), file=sys.stderr)
     try:
         ctx.timings["specs"] = time.perf_counter() - t_start
