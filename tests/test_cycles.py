@@ -273,6 +273,18 @@ def test_both_newton_backends_find_the_exact_and_the_published_cycles(backend):
     assert bad.status[1] in (CycleStatus.PERIOD_RUNAWAY, CycleStatus.NEWTON_FAILED)
 
 
+def test_a_field_the_native_code_cannot_transcribe_falls_back_to_xla_with_a_warning():
+    def sorted_hopf(t, y, a):  # sort: a primitive the transcription does not cover
+        return hopf_nf(t, y, a) + 0.0 * jnp.sort(y)[0]
+
+    with pytest.warns(UserWarning, match="native backend unavailable"):
+        c = find_cycles(sorted_hopf, [[0.75, 0.0]], {"mu": 0.5, "w": 1.0}, period_guess=6.0)
+    assert c.status[0] == CycleStatus.CONVERGED and abs(c.period[0] - 2 * np.pi) < 1e-9
+    with pytest.raises(CycleError, match="backend 'native' cannot compile this field") as e:
+        find_cycles(sorted_hopf, [[0.75, 0.0]], {"mu": 0.5, "w": 1.0}, period_guess=6.0, backend="native")
+    assert "\n" not in str(e.value)
+
+
 def test_the_native_newton_agrees_with_xla_to_rounding_on_helicopter_cycles():
     pts = [(0.1, 0.2), (0.1, 0.25), (0.15, 0.25)]
     Y = np.stack([settle(hj.vector_field, hj.HeliParams(I_x=0.29, I_y=a, I_z=b), np.zeros(5), 1000.0, dt=2e-3)

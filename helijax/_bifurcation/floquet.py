@@ -266,8 +266,10 @@ def floquet_outputs(
             raise CycleError(f"period_hint must have one period per lane, shape ({L},), got {hint.shape}")
     take = _lane_args(_as_arrays(args), in_axes, L)
     devs = list(devices or jax.local_devices())
+    # Native (the CPU, single shooting): one unpadded call per steps level; find_cycles falls back to XLA
+    # for a field the transcription does not cover, as the engine does.
     native = resolve_backend(backend, devs) == "native" and sp.segments == 1
-    run = _Runner(f, t, Y, take, sp, steps, h_max, chunk, devs, "native" if native else "xla")
+    run = _Runner(f, t, Y, take, sp, steps, h_max, chunk, devs, backend if native else "xla")
 
     out = {"floquet_period": np.full(L, np.nan), "floquet_max_abs": np.full(L, np.nan),
            "floquet_angle": np.full(L, np.nan), "floquet_status": np.full(L, -1, np.int8),
@@ -414,7 +416,7 @@ class _Runner:
                 a, ax = self.take(lanes)
                 return pos, find_cycles(self.f, Y[lanes], a, in_axes=ax, period_guess=Tg[g[pad]], t=self.t, spec=s,
                                         backend=self.backend)
-            for pos, c in self._map(fn, g, native=self.backend == "native"):
+            for pos, c in self._map(fn, g, native=self.backend != "xla"):
                 k, m = idx[g[pos]], len(pos)
                 st = np.asarray(c.status)[:m]
                 out["floquet_status"][k] = st

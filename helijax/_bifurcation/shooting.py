@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -458,7 +459,7 @@ def find_cycles(
         spec: a :class:`Shooting`, or its fields as keyword ``settings``.
         backend: "auto" (native on the CPU where numba is installed, for single shooting from a
             ``period_guess``; else XLA), "native" or "xla". The native Newton's flow is
-            :mod:`helijax._native.flow`, 30x XLA's per step on the CPU; the two agree to rounding.
+            :mod:`helijax._native.flow`, about 30x XLA's per step on the CPU; the two agree to rounding.
 
     Returns a :class:`Cycle` of NumPy arrays with a leading lane axis.
     """
@@ -485,9 +486,10 @@ def find_cycles(
         if _use_native(backend, spec, guess):
             try:
                 return _assemble(*_find_lanes_native(f, t, a, in_axes, Y0, T0, spec), spec)
-            except _native_unsupported():
+            except _native_unsupported() as exc:  # as the engine: an explicit "native" fails, "auto" falls back
                 if backend == "native":
-                    raise
+                    raise CycleError(f"backend 'native' cannot compile this field: {exc}") from None
+                warnings.warn(f"helijax: native backend unavailable for this field ({exc}); using XLA", stacklevel=2)
         x, T, M, fx, r, k, st, _ = (np.asarray(o) for o in _find_lanes(
             f, t, a, in_axes, jnp.asarray(Y0), jnp.asarray(T0), jnp.asarray(guess), spec, not bool(guess.all())))
     return _assemble(x, T, M, fx, r, k, st, spec)

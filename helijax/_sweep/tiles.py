@@ -203,7 +203,7 @@ class TileRunner:
             o = floquet_outputs(spec.model.field, start, params, out["regime"],
                                 in_axes=batch_axes(params), evidence=np.maximum(out["regime_evidence"], 0),
                                 lanes=lanes, t=spec.t_transient + spec.t_measure, h_max=float(dt),
-                                period_hint=hint, devices=self.devices, backend=self.backend)
+                                period_hint=hint, devices=self.devices, backend=spec.backend)
             for k in res:
                 res[k][lanes] = o[k][lanes]
         out.update(res)
