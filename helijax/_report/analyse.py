@@ -121,8 +121,7 @@ def analyse(ctx: Context, paths: dict[str, str], cycles=None) -> None:
     figures.close()
 
 
-def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None, early=None) -> None:
-    early = early or {}
+def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles, early: dict) -> None:
     rows = ctx.rows
     # Equilibria (Sect. 3.2, 5).
     p1 = HeliParams()
@@ -210,8 +209,7 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None
                     f"{t_on:.1f} s (threshold x5..x20: {lo:.1f}..{hi:.1f} s)",
                     f"{trajectory_settings(f5)}; |(omega_x, omega_y)| above 10x its 10-60 s median",
                     "agrees" if ok else "differs", "" if ok else "onset outside the bracket"))
-    onsets, osets = early["onset"].result() if "onset" in early else \
-        onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode])
+    onsets, osets = early["onset"].result()
     rows.append(onset_ensemble_row(paper.ONSET_TIME, onsets, osets))
     wz0 = y[(t > 10) & (t < t_on - 5), comp.index("omega_z")] if np.isfinite(t_on) else y[:, 2]
     tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
@@ -306,8 +304,7 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles=None
                          + ([] if fm is None else figures.get(paths["fig6c_fractions"]))))
     from .bifurcation import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
-    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles,
-                         curves=early["curves"].result if "curves" in early else None)
+    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles, curves=early["curves"].result)
     from .evidence import add_evidence_rows  # issue 15: what Fig. 6c's quasi-periodic region is
 
     add_evidence_rows(ctx, Row, mp, sweep_settings(mp))
