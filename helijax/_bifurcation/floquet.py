@@ -77,7 +77,7 @@ from .._analysis.regimes import EvidenceFlag, Regime
 from .._engine import bucket, resolve_backend
 from .._lyapunov import traceable
 from .continuation import _as_arrays
-from .shooting import CycleError, CycleStatus, Shooting, _first_return, find_cycles
+from .shooting import CycleError, CycleStatus, Shooting, _first_return, _lane_args, find_cycles
 
 #: The labels whose lanes are examined.
 EXAMINED = (Regime.PERIODIC, Regime.QUASI_PERIODIC, Regime.UNDETERMINED)
@@ -109,34 +109,6 @@ OUTPUTS = {
 }
 #: ``floquet_verdict``'s codes (:func:`redecide`).
 VERDICTS = {0: "no_cycle", 1: "attracting", 2: "complex_unstable", 3: "real_unstable", 4: "marginal"}
-
-
-def _lane_args(args: PyTree, in_axes: PyTree, L: int):
-    """``take(idx) -> (args of those lanes, their in_axes)``: lane-axis leaves (at 0) indexed; checked once."""
-    leaves, tdef = jax.tree_util.tree_flatten(args)
-    if in_axes is None:
-        axes = [None] * len(leaves)
-    else:
-        try:
-            axes = tdef.flatten_up_to(in_axes)
-        except (ValueError, TypeError):
-            # in_axes with None leaves (batch_axes' output): flatten it with None as a leaf.
-            ax_leaves, ax_def = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)
-            if ax_def.num_leaves != tdef.num_leaves:
-                raise CycleError(f"in_axes does not match args ({ax_def.num_leaves} axes for {tdef.num_leaves} "
-                                 "leaves); use helijax.batch_axes(args)") from None
-            axes = ax_leaves
-    for ax, leaf in zip(axes, leaves):
-        if ax not in (None, 0):
-            raise CycleError(f"in_axes must be 0 or None per leaf, got {ax!r}")
-        if ax == 0 and (np.ndim(leaf) < 1 or np.shape(leaf)[0] != L):
-            raise CycleError(f"a leaf of args with in_axes 0 has shape {np.shape(leaf)}, not ({L}, ...) lanes")
-    tree_axes = tdef.unflatten(axes)
-
-    def take(idx):
-        return tdef.unflatten([jnp.asarray(leaf)[idx] if ax == 0 else leaf for ax, leaf in zip(axes, leaves)]), \
-            tree_axes
-    return take
 
 
 def _codes(name: str, v, L: int, enum) -> np.ndarray:

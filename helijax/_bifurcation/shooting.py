@@ -514,14 +514,32 @@ def _native_unsupported():
     return Unsupported
 
 
-def _take(args: PyTree, in_axes: PyTree):
-    """``take(idx)``: ``args`` with their lane-axis leaves (``in_axes`` 0) indexed by ``idx``."""
+def _lane_args(args: PyTree, in_axes: PyTree, L: int):
+    """``take(idx) -> (args of those lanes, their in_axes)``: lane-axis leaves (at 0) indexed; checked once."""
     leaves, tdef = jax.tree_util.tree_flatten(args)
-    axes = [None] * len(leaves) if in_axes is None else \
-        jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
-    if len(axes) != len(leaves):
-        raise CycleError(f"in_axes does not match args ({len(axes)} axes for {len(leaves)} leaves)")
-    return lambda idx: tdef.unflatten([np.asarray(x)[idx] if ax == 0 else x for x, ax in zip(leaves, axes)])
+    if in_axes is None:
+        axes = [None] * len(leaves)
+    else:
+        try:
+            axes = tdef.flatten_up_to(in_axes)
+        except (ValueError, TypeError):
+            # in_axes with None leaves (batch_axes' output): flatten it with None as a leaf.
+            ax_leaves, ax_def = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)
+            if ax_def.num_leaves != tdef.num_leaves:
+                raise CycleError(f"in_axes does not match args ({ax_def.num_leaves} axes for {tdef.num_leaves} "
+                                 "leaves); use helijax.batch_axes(args)") from None
+            axes = ax_leaves
+    for ax, leaf in zip(axes, leaves):
+        if ax not in (None, 0):
+            raise CycleError(f"in_axes must be 0 or None per leaf, got {ax!r}")
+        if ax == 0 and (np.ndim(leaf) < 1 or np.shape(leaf)[0] != L):
+            raise CycleError(f"a leaf of args with in_axes 0 has shape {np.shape(leaf)}, not ({L}, ...) lanes")
+    tree_axes = tdef.unflatten(axes)
+
+    def take(idx):
+        return tdef.unflatten([jnp.asarray(leaf)[idx] if ax == 0 else leaf for ax, leaf in zip(axes, leaves)]), \
+            tree_axes
+    return take
 
 
 @eqx.filter_jit
@@ -555,7 +573,8 @@ def _find_lanes_native(f, t, args, in_axes, Y0, T0, spec: Shooting):
     from .._native.flow import variational_flow
 
     L, n = Y0.shape
-    take = _take(args, in_axes)
+    take_axes = _lane_args(args, in_axes, L)
+    take = lambda idx: take_axes(idx)[0]  # noqa: E731  (in_axes stays the caller's)
     every = np.arange(L)
     tt = jnp.asarray(t, float)
     f_ref = _padded(lambda a, ax, Y: _fields(f, tt, a, ax, Y), take, in_axes, every, Y0)
