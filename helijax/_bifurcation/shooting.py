@@ -535,10 +535,12 @@ def _lane_args(args: PyTree, in_axes: PyTree, L: int):
         if ax == 0 and (np.ndim(leaf) < 1 or np.shape(leaf)[0] != L):
             raise CycleError(f"a leaf of args with in_axes 0 has shape {np.shape(leaf)}, not ({L}, ...) lanes")
     tree_axes = tdef.unflatten(axes)
+    # Indexed on the host: a JAX gather compiles anew for every number of lanes, and the native Newton takes
+    # a new number at every iteration (measured: 554 compiles, 28 s of the full Fig. 6c map's 200 s).
+    host = [np.asarray(leaf) if ax == 0 else leaf for ax, leaf in zip(axes, leaves)]
 
     def take(idx):
-        return tdef.unflatten([jnp.asarray(leaf)[idx] if ax == 0 else leaf for ax, leaf in zip(axes, leaves)]), \
-            tree_axes
+        return tdef.unflatten([leaf[idx] if ax == 0 else leaf for ax, leaf in zip(axes, host)]), tree_axes
     return take
 
 
