@@ -1,7 +1,8 @@
 """The announced time's tables (``helijax._report.jobs``) from quiet reproduction runs' ``timings.json`` (issue 27).
 
 A non-adaptive run (``HELIJAX_NO_ADAPTIVE=1``) gives each job's reference seconds at its point-steps
-(``JOB_SECONDS``), scaled to ``REFERENCE_RATE`` by the rate its probe measured; an adaptive run of the same
+(``JOB_SECONDS``): its seconds in the native kernels scaled to ``REFERENCE_RATE`` by the rate its probe measured,
+the rest as they were, and that split as each job's ``KERNEL_SHARE``; an adaptive run of the same
 mode gives the share of that time each adaptive job took (``ADAPTIVE_WORK``); both give the analysis and
 the seconds before the first job. Prints the tables to paste, and each run's estimate against its time.
 
@@ -23,13 +24,31 @@ def main(argv=None) -> None:
     runs = [json.load(open(p)) for p in argv]
     base = runs[0]
     mode = base["mode"]
-    scale = base["rate_point_steps_per_s"] / J.REFERENCE_RATE
-    table = {s: (round(j["wall_s"] * scale, 1), j["point_steps"]) for s, j in base["jobs"].items()}
+    r, R = base["rate_point_steps_per_s"], J.REFERENCE_RATE
+    scale = r / R
+
+    def reference(wall, kernel):
+        """Seconds on the reference machine: the kernels' by the probes' ratio, the rest as they were (a run
+        without kernel_s, from before it was recorded: all of it by the ratio)."""
+        return wall * scale if kernel is None else kernel * scale + (wall - kernel)
+
+    def share(wall, kernel):
+        ref = reference(wall, kernel)
+        return round(kernel * scale / ref, 3) if kernel is not None and ref > 0 else None
+
+    table = {s: (round(reference(j["wall_s"], j.get("kernel_s")), 1), j["point_steps"]) for s, j in base["jobs"].items()}
     print(f"# {mode}: JOB_SECONDS[{mode!r}] (at REFERENCE_RATE = {J.REFERENCE_RATE:g}; this run's probe "
           f"{base['rate_point_steps_per_s']:.3g}/s)")
     print(json.dumps(table))
-    print(f"ANALYSIS_SECONDS[{mode!r}] = {base['analysis_s'] * scale:.0f}; SPEC_SECONDS[{mode!r}] = "
-          f"{base['specs_s']:.0f}; CYCLE_SECONDS[{mode!r}] = {(base.get('cycles_s') or 0.0) * scale:.0f}")
+    cyc = base.get("cycles_s") or 0.0
+    print(f"ANALYSIS_SECONDS[{mode!r}] = {reference(base['analysis_s'], base.get('analysis_kernel_s')):.0f}; "
+          f"SPEC_SECONDS[{mode!r}] = {base['specs_s']:.0f}; "
+          f"CYCLE_SECONDS[{mode!r}] = {reference(cyc, base.get('cycles_kernel_s')):.0f}")
+    if all(j.get("kernel_s") is not None for j in base["jobs"].values()):
+        ks = {s: share(j["wall_s"], j["kernel_s"]) for s, j in base["jobs"].items()}
+        ks["analysis"] = share(base["analysis_s"], base.get("analysis_kernel_s"))
+        ks["cycles"] = share(cyc, base.get("cycles_kernel_s"))
+        print(f"KERNEL_SHARE[{mode!r}] = {json.dumps(ks)}")
     beside = set(base.get("beside", ()))
     sweeps = sum(j["wall_s"] for s, j in base["jobs"].items() if s not in beside)
     side = sum(j["wall_s"] for s, j in base["jobs"].items() if s in beside) + (base.get("cycles_s") or 0.0)

@@ -132,13 +132,23 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     (t_map, s_map), (t_ens, s_ens) = J.JOB_SECONDS["full"]["fig6c_inertia_map.py"], J.JOB_SECONDS["full"]["fig6c_fractions.py"]
     assert (s_map, s_ens) == (200 * 200 * 500_000, 24 * 24 * 16 * 500_000)
     a_map, a_ens = J.ADAPTIVE_WORK["full"]["fig6c_inertia_map.py"], J.ADAPTIVE_WORK["full"]["fig6c_fractions.py"]
-    ref = t_map * a_map + t_ens * a_ens + J.ANALYSIS_SECONDS["full"]
-    assert est == pytest.approx(J.SPEC_SECONDS["full"] + ref * J.REFERENCE_RATE / r, rel=1e-12)
-    # Twice the rate: the machine-dependent part halves. Without the adaptivity the map costs its reference.
-    fixed = J.SPEC_SECONDS["full"]
-    assert J.expected_seconds(specs, 2 * r, "full") - fixed == pytest.approx((est - fixed) / 2)
+    # Each part: its kernel share (KERNEL_SHARE) at the rates' ratio, the rest as on the reference machine.
+    def here(ref_s, part, rate=r):
+        k = J.KERNEL_SHARE["full"].get(part, J.DEFAULT_KERNEL_SHARE)
+        return ref_s * (k * J.REFERENCE_RATE / rate + 1 - k)
+
+    by_hand = (J.SPEC_SECONDS["full"] + here(t_map * a_map, "fig6c_inertia_map.py")
+               + here(t_ens * a_ens, "fig6c_fractions.py") + here(J.ANALYSIS_SECONDS["full"], "analysis"))
+    assert est == pytest.approx(by_hand, rel=1e-12)
+    # Twice the rate: the kernels' part halves, the rest stays. Without the adaptivity the map costs its reference.
+    k_map = J.KERNEL_SHARE["full"].get("fig6c_inertia_map.py", J.DEFAULT_KERNEL_SHARE)
+    assert 0 < k_map < 1
+    assert J.expected_seconds(specs, 2 * r, "full") == pytest.approx(
+        J.SPEC_SECONDS["full"] + here(t_map * a_map, "fig6c_inertia_map.py", 2 * r)
+        + here(t_ens * a_ens, "fig6c_fractions.py", 2 * r) + here(J.ANALYSIS_SECONDS["full"], "analysis", 2 * r))
+    assert J.expected_seconds(specs, 2 * r, "full") < est
     plain = {**specs, "fig6c_inertia_map.py": dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=None)}
-    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(t_map * (1 - a_map) * J.REFERENCE_RATE / r)
+    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(here(t_map * (1 - a_map), "fig6c_inertia_map.py"))
     # Half the resolution: a quarter of the point-steps, a quarter of the reference seconds.
     half = {"fig6c_inertia_map.py": fig6c_inertia_map.build(100)}
     assert J.expected_seconds(half, J.REFERENCE_RATE, "full") == pytest.approx(

@@ -167,6 +167,7 @@ def test_bad_input_gets_a_one_line_error():
         (dict(free=2), "free must be 0 or 1"),
         (dict(span=(0.0, 0.0)), "span is empty"),
         (dict(box=((0.5, 1.0), (0.0, 1.0))), "outside the box"),
+        (dict(backend="gpu"), "backend must be one of"),
     ]
     for change, text in cases:
         kw = dict(event=ev, args=a, parameters=("b", "a"), span=(0.0, 0.8))
@@ -344,3 +345,55 @@ def test_rossler_period_doubling_curve_in_b_and_c():
         e = pd_at(bv)
         (c_on,) = cycle_curve_points(cc, bv)
         assert abs(c_on - e.parameter) < 2e-3, (bv, c_on, e.parameter)
+
+
+# ---------------------------------------------------------------------------
+# The native corrector: the extended system's Jacobian by central differences of the native flow's
+# first derivatives, against XLA's jacfwd of jacfwd (exact for the discrete map)
+# ---------------------------------------------------------------------------
+
+CASES = {
+    "neimark_sacker": (torus, event("neimark_sacker", 0.0, [1.0, 0.0, 0.0], 2 * np.pi, 0.6 * np.pi),
+                       {"a": 0.0, "b": 0.0}, ("b", "a")),
+    "period_doubling": (mobius, event("period_doubling", 0.0, [1.0, 0.0, 0.0], 2 * np.pi, np.pi),
+                        {"a": 0.0, "b": 0.0}, ("b", "a")),
+    "fold": (isola, event("fold", 0.5, [1.0, 0.0], np.pi, 0.0), {"lam": 0.5, "sig": 0.25}, ("sig", "lam")),
+}
+
+
+def _evaluated(kind, backend):
+    """The corrector's (z, ok, k, DF, M, r) with no iteration, 1e-3 off the event in every unknown."""
+    from helijax._bifurcation.continuation import _as_arrays
+    from helijax._bifurcation.cycle_curves import CURVE_KINDS, _Curve, _start
+
+    f, ev, args, pars = CASES[kind]
+    a = _as_arrays(args)
+    pv = np.array([float(a[pars[0]]), float(a[pars[1]])])
+    cv = _Curve(f, 0.0, pars, a, CURVE_KINDS[ev.kind], S, len(ev.state), pv, np.array([0.05, 0.05]), backend)
+    z, ref, c = _start(cv, ev, pv)
+    z = z + 1e-3 * np.random.default_rng(1).standard_normal(len(z))
+    return cv.correct(z, np.eye(cv.N)[-1], ref, c, max_iter=0)
+
+
+# Tier 2: XLA's jacfwd of jacfwd compiles for 5-10 s per kind; tier 1 runs the exact curves on the native corrector.
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", list(CASES))
+def test_the_native_extended_jacobian_matches_xlas_second_derivatives(kind):
+    _, _, _, DFn, Mn, rn = _evaluated(kind, "native")
+    _, _, _, DFx, Mx, rx = _evaluated(kind, "xla")
+    assert np.max(np.abs(Mn - Mx)) < 1e-12 * (1 + np.max(np.abs(Mx)))
+    assert abs(rn - rx) < 1e-12
+    # Central differences of the first derivatives: ~1e-10 relative (a change in how Newton converges,
+    # not in where: the residual is exact).
+    assert np.max(np.abs(DFn - DFx)) < 1e-8 * np.max(np.abs(DFx))
+
+
+# Tier 2: the XLA curve compiles for 15-20 s; the native curves are the exact tests above.
+@pytest.mark.slow
+def test_a_curve_on_either_corrector_has_the_same_points():
+    f, ev, args, pars = CASES["period_doubling"]
+    cn, cx = (continue_cycle_curve(f, ev, args, pars, (0.0, -0.6), spec=S, dp_max=0.05, backend=b)
+              for b in ("native", "xla"))
+    assert len(cn) == len(cx) and cn.end == cx.end
+    assert np.max(np.abs(np.asarray(cn.points) - np.asarray(cx.points))) < 1e-9
+    assert np.max(np.abs(cn.multipliers - cx.multipliers)) < 1e-9

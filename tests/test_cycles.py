@@ -351,3 +351,55 @@ def test_bad_input_gets_a_one_line_error():
     with pytest.raises(CycleError) as e:
         continue_cycle(hopf_nf, c, a, "mu", (0.5, 0.5))
     assert "span" in one_line(e)
+
+
+# ---------------------------------------------------------------------------
+# The continuations' native corrector (helijax._bifurcation.native_system)
+# ---------------------------------------------------------------------------
+
+def test_the_native_parameter_flow_gives_xlas_shooting_jacobian_in_states_period_and_parameter():
+    """The parameters as states that do not move: d/dp of the period map equals jax.jacfwd's, to rounding."""
+    from helijax._bifurcation import native_system
+    from helijax._bifurcation.shooting import _system
+
+    p = _as_arrays({"a": 0.2, "b": 0.2, "c": 5.7})
+    x, T, f_ref = np.array([0.0, 6.09, 1.3]), 5.9, np.array([1.0, 0.5, -0.2])
+    G, A, M = native_system.shooting(rossler, 0.0, ("c",), p, x, T, np.array([5.7]), x, f_ref, 300)
+    Gx, Ax, Mx, _ = _system(rossler, 0.0, "c", p, jnp.asarray(x)[None], jnp.asarray(T), jnp.asarray(5.7),
+                            jnp.asarray(x), jnp.asarray(f_ref), 300)
+    scale = 1 + np.max(np.abs(np.asarray(Ax)))
+    assert np.max(np.abs(G - np.asarray(Gx))) < 1e-12 * scale
+    assert np.max(np.abs(A - np.asarray(Ax))) < 1e-11 * scale
+    assert np.max(np.abs(M - np.asarray(Mx))) < 1e-11 * scale
+
+
+@pytest.mark.parametrize("backend", ["native", "xla"])
+def test_a_cycle_branch_on_either_corrector_follows_the_normal_form(backend):
+    """The Hopf normal form's branch, as above, on each corrector: the same exact values."""
+    w = 1.5
+    c = find_cycle(hopf_nf, [np.sqrt(0.05), 0.0], {"mu": 0.05, "w": w})
+    cb = continue_cycle(hopf_nf, c, {"mu": 0.05, "w": w}, "mu", (0.05, 0.3), backend=backend)
+    mu = np.asarray(cb.params)
+    assert cb.end == "span" and len(cb) > 5 and mu.max() > 0.29
+    assert np.max(np.abs(np.sum(cb.states ** 2, axis=1) - mu)) < 1e-8
+    assert np.max(np.abs(cb.multipliers[:, 1] - np.exp(-4 * np.pi * mu / w))) < 1e-8
+
+
+def test_the_continuations_backend_gets_a_one_line_error_and_falls_back_like_find_cycles():
+    c = find_cycle(hopf_nf, [np.sqrt(0.05), 0.0], {"mu": 0.05, "w": 1.5})
+    with pytest.raises(CycleError, match="backend must be one of") as e:
+        continue_cycle(hopf_nf, c, {"mu": 0.05, "w": 1.5}, "mu", (0.05, 0.3), backend="gpu")
+    assert "\n" not in str(e.value)
+    with pytest.raises(CycleError, match="single shooting") as e:
+        continue_cycle(hopf_nf, c, {"mu": 0.05, "w": 1.5}, "mu", (0.05, 0.3), backend="native",
+                       spec=hj.Shooting(segments=2))
+    assert "\n" not in str(e.value)
+
+    def sorted_hopf(t, y, a):  # sort: a primitive the transcription does not cover
+        return hopf_nf(t, y, a) + 0.0 * jnp.sort(y)[0]
+
+    with pytest.warns(UserWarning, match="native backend unavailable"):
+        cb = continue_cycle(sorted_hopf, c, {"mu": 0.05, "w": 1.5}, "mu", (0.05, 0.1), max_steps=3)
+    assert len(cb) >= 2
+    with pytest.raises(CycleError, match="backend 'native' cannot compile this field"):
+        continue_cycle(sorted_hopf, c, {"mu": 0.05, "w": 1.5}, "mu", (0.05, 0.1), backend="native")

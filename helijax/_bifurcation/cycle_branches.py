@@ -7,6 +7,10 @@ through +1), ``prod(mu_i + 1)`` (period doubling: through -1) and the bialternat
 ``prod_{i<j}(mu_i mu_j - 1)`` (Neimark-Sacker: a complex pair through ``|mu| = 1``; a real pair
 with ``mu_i mu_j = 1`` is a neutral saddle and is not reported). Each is located by the Illinois
 (regula falsi) method in the arclength of its bracketing step.
+
+The corrector's flow: XLA's ``jax.jacfwd`` through RK4, or on the CPU (``backend="auto"``, single shooting)
+the native variational flow with the parameter as a state (:mod:`.native_system`): the same iteration, the
+same Jacobian to rounding.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from .continuation import (
     _set,
 )
 from .._lyapunov import traceable
+from . import native_system
 from .shooting import COLLAPSE_TOL, Cycle, CycleError, CycleStatus, Shooting, _flow, _start_segments, _system, find_cycle, floquet
 
 # ---------------------------------------------------------------------------
@@ -164,11 +169,12 @@ def _complex_outside(mu_nt: np.ndarray) -> int:
 class _Problem:
     """One continuation problem: the jitted corrector and its fixed settings (host side)."""
 
-    def __init__(self, f, t, fld, args, n, spec: Shooting, p0, pscale):
+    def __init__(self, f, t, fld, args, n, spec: Shooting, p0, pscale, backend: str = "auto"):
         self.f, self.t, self.fld, self.args, self.n, self.spec = f, t, fld, args, n, spec
         self.p0, self.pscale = float(p0), float(pscale)
         self.m = spec.segments
         self.N = None if n is None else self.m * n + 2
+        self.backend, self.native = backend, None  # decided at the first correction (it needs a state)
 
     def split(self, u):
         u = np.asarray(u)
@@ -181,11 +187,38 @@ class _Problem:
         return np.asarray(self.f(self.t, jnp.asarray(x), _set(self.args, self.fld, jnp.asarray(p))))
 
     def correct(self, u_pred, tau, x_ref, f_ref, max_iter=12):
+        if self.native is None:
+            X, T, p = self.split(u_pred)
+            self.native = native_system.use_native(self.backend, self.spec, self.f, self.t, (self.fld,), self.args,
+                                                   X[0], T, np.array([p]))
+        if self.native:
+            return self._correct_native(np.asarray(u_pred, float), np.asarray(tau, float), np.asarray(x_ref, float),
+                                        np.asarray(f_ref, float), max_iter)
         out = _correct(self.f, self.t, self.fld, self.args, self.m, self.n, self.spec.steps // self.m,
                        jnp.asarray(u_pred), jnp.asarray(tau), jnp.asarray(x_ref), jnp.asarray(f_ref),
                        jnp.asarray(self.p0), jnp.asarray(self.pscale), jnp.asarray(self.spec.tol), int(max_iter))
         u, ok, k, A, M, r = (np.asarray(o) for o in out)
         return u, bool(ok), int(k), A, M, float(r)
+
+    def _correct_native(self, u_pred, tau, x_ref, f_ref, max_iter):
+        """:func:`_correct` on the native flow (:mod:`.native_system`): the same iteration and tests."""
+        tol = self.spec.tol
+
+        def evaluate(u):
+            X, T, p = self.split(u)
+            G, A, M = native_system.shooting(self.f, self.t, (self.fld,), self.args, X[0], T, np.array([p]), x_ref,
+                                             f_ref, self.spec.steps)
+            A[:, -1] *= self.pscale
+            return np.concatenate([G, [np.dot(tau, u - u_pred)]]), np.vstack([A, tau[None]]), (A, M)
+
+        def small(H, u):
+            return np.max(np.abs(H[:-2])) <= tol * (1 + np.max(np.abs(u[:-2])))
+
+        u, H, (A, M), k = native_system.newton(
+            evaluate, u_pred, max_iter,
+            lambda H, u, du: small(H, u) and np.max(np.abs(du[:-2])) <= 1e-6 * (1 + np.max(np.abs(u[:-2]))))
+        ok = small(H, u) and np.all(np.isfinite(H)) and abs(H[-1]) <= 1e-8 * (1 + np.max(np.abs(u)))
+        return u, bool(ok), k, A, M, float(np.max(np.abs(H[:-2])))
 
     def tangent(self, A, tau_prev):
         """The unit null vector of the shooting Jacobian ``A`` (in the scaled unknowns), along ``tau_prev``."""
@@ -308,6 +341,7 @@ def continue_cycle(
     max_norm: float = 1e4,
     max_period: float | None = None,
     events: bool = True,
+    backend: str = "auto",
 ) -> CycleBranch:
     """Continue a cycle of ``f(t, y, args)`` in ``args[parameter]``: pseudo-arclength on (states, period, parameter).
 
@@ -342,6 +376,8 @@ def continue_cycle(
         max_norm: stop where the state's norm passes this.
         max_period: stop where the period passes this (default 20 times the first period).
         events: detect and locate the bifurcations.
+        backend: where the corrector's flow runs: "auto" (native on the CPU for single shooting, else XLA),
+            "native" or "xla" (:mod:`.native_system`; the two agree to the corrector's tolerance).
 
     Returns a :class:`CycleBranch`. Bad input raises :class:`CycleError` (a ValueError).
     """
@@ -374,7 +410,8 @@ def continue_cycle(
         raise CycleError(f"start must be a Cycle, a Hopf Event or a period_doubling CycleEvent, got {type(start).__name__}")
     pscale = _pscale(p0, p1, ds_max, dp_max)
     lo, hi = min(p0, p1), max(p0, p1)
-    prob = _Problem(f, t, fld, a, None, spec, p_first, pscale)
+    native_system.check_backend_name(backend)
+    prob = _Problem(f, t, fld, a, None, spec, p_first, pscale, backend)
 
     with traceable(f):
         if isinstance(start, Cycle):

@@ -13,8 +13,12 @@ of Applied Bifurcation Theory, 3rd ed., Sect. 10.3; the extended systems of AUTO
 * fold of cycles: ``A w = 0``, ``c . w = 1``, ``A`` the square Jacobian of the shooting system in
   ``(X, T)`` (a second multiplier at +1: the cycle is not isolated at fixed parameters).
 
-The Jacobian of the whole system is ``jax.jacfwd`` through the RK4 flow and its own ``jacfwd`` (the
-monodromy), so Newton converges quadratically on the discretised map. The normalising vector ``c``
+In XLA the Jacobian of the whole system is ``jax.jacfwd`` through the RK4 flow and its own ``jacfwd`` (the
+monodromy), so Newton converges quadratically on the discretised map. On the CPU (``backend="auto"``, single
+shooting) the corrector runs on the native variational flow instead (:mod:`.native_system`): the same
+residual, exact first derivatives, and the monodromy's derivatives by central differences of them (about
+1e-10 relative: the same root, reached at nearly the same rate; 15x faster on the tests' curves, most of
+it XLA's compile of the nested ``jacfwd``). The normalising vector ``c``
 and the phase reference are the previous point's, so both follow the curve. At every point the
 multipliers are recomputed from ``M`` by :func:`.shooting.floquet`, independently of the augmented
 equations: ``CycleCurve.condition`` measures how well the condition holds there.
@@ -33,6 +37,7 @@ from jaxtyping import Array, ArrayLike, Complex, Float, PyTree
 
 from .continuation import ContinuationError, _as_arrays, _check_span, _field_of, _get, _pscale, _set
 from .._lyapunov import traceable
+from . import native_system
 from .cycle_branches import CycleEvent, _Loop, orbit_distance
 from .shooting import COLLAPSE_TOL, CycleError, Shooting, _start_segments, _system, floquet
 
@@ -180,13 +185,47 @@ def _field(f, t, flds, args, x, p):
 # Host-side driver
 # ---------------------------------------------------------------------------
 
+def _extended_native(kind, G, A, M, dM, dJT, e, c):
+    """The extended system ``F`` (as :func:`_residual`, one segment) and its Jacobian from the shooting system
+    ``(G, A, M)`` and the derivatives of ``M`` and ``dY/dT`` along the unknowns ``(x, T, q)`` (``dM``, ``dJT``:
+    :func:`.native_system.shooting_with_derivatives`). Columns: ``(x, T, q1, q2, e)``."""
+    n = M.shape[0]
+    nu = dM.shape[0]  # n + 3
+    I = np.eye(n)
+    if kind == "period_doubling":
+        extra = np.concatenate([M @ e + e, [np.dot(c, e) - 1.0]])
+        du = np.concatenate([np.einsum("jab,b->aj", dM, e), np.zeros((1, nu))])
+        de = np.vstack([M + I, c[None]])
+    elif kind == "neimark_sacker":
+        vr, vi, th = e[:n], e[n:2 * n], e[2 * n]
+        cr, ci = c[:n], c[n:]
+        co, si = np.cos(th), np.sin(th)
+        extra = np.concatenate([M @ vr - co * vr + si * vi, M @ vi - si * vr - co * vi,
+                                [np.dot(cr, vr) + np.dot(ci, vi) - 1.0, np.dot(cr, vi) - np.dot(ci, vr)]])
+        du = np.concatenate([np.einsum("jab,b->aj", dM, vr), np.einsum("jab,b->aj", dM, vi), np.zeros((2, nu))])
+        de = np.zeros((2 * n + 2, 2 * n + 1))
+        de[:n, :n], de[:n, n:2 * n], de[:n, -1] = M - co * I, si * I, si * vr + co * vi
+        de[n:2 * n, :n], de[n:2 * n, n:2 * n], de[n:2 * n, -1] = -si * I, M - co * I, -co * vr + si * vi
+        de[2 * n, :n], de[2 * n, n:2 * n] = cr, ci
+        de[2 * n + 1, :n], de[2 * n + 1, n:2 * n] = -ci, cr
+    else:
+        Axt = A[:, :-2]  # (x, T) columns, the parameters' dropped
+        extra = np.concatenate([Axt @ e, [np.dot(c, e) - 1.0]])
+        du = np.concatenate([np.einsum("jab,b->aj", dM, e[:n]) + dJT.T * e[n], np.zeros((2, nu))])
+        de = np.vstack([Axt, c[None]])
+    H = np.concatenate([G, extra])
+    DF = np.block([[A, np.zeros((A.shape[0], len(e)))], [du, de]])
+    return H, DF
+
+
 class _Curve:
-    def __init__(self, f, t, flds, args, kind, spec: Shooting, n, p0, pscale):
+    def __init__(self, f, t, flds, args, kind, spec: Shooting, n, p0, pscale, backend: str = "auto"):
         self.f, self.t, self.flds, self.args, self.kind, self.spec = f, t, flds, args, kind, spec
         self.m, self.n = spec.segments, n
         self.n_seg = spec.steps // self.m
         self.p0, self.pscale = np.asarray(p0, float), np.asarray(pscale, float)
         self.N = self.m * n + 3 + _extra_size(kind, self.m, n)
+        self.backend, self.native = backend, None  # decided at the first correction
 
     def split(self, z):
         z = np.asarray(z)
@@ -207,12 +246,41 @@ class _Curve:
         return e / np.dot(e, e)
 
     def correct(self, z_pred, tau, ref, c, max_iter=15):
+        if self.native is None:
+            X, T, p, _ = self.split(z_pred)
+            self.native = native_system.use_native(self.backend, self.spec, self.f, self.t, self.flds, self.args,
+                                                   X[0], T, p)
+        if self.native:
+            return self._correct_native(np.asarray(z_pred, float), np.asarray(tau, float),
+                                        (np.asarray(ref[0], float), np.asarray(ref[1], float)), np.asarray(c, float),
+                                        max_iter)
         out = _correct(self.f, self.t, self.flds, self.args, self.kind, self.m, self.n, self.n_seg,
                        jnp.asarray(z_pred), jnp.asarray(tau), jnp.asarray(self.p0), jnp.asarray(self.pscale),
                        jnp.asarray(ref[0]), jnp.asarray(ref[1]), jnp.asarray(c), jnp.asarray(self.spec.tol),
                        int(max_iter))
         z, ok, k, DF, M, r = (np.asarray(o) for o in out)
         return z, bool(ok), int(k), DF, M, float(r)
+
+    def _correct_native(self, z_pred, tau, ref, c, max_iter):
+        """:func:`_correct` on the native flow, its second derivatives by central differences
+        (:mod:`.native_system`): the same iteration and tests."""
+        mn, tol = self.m * self.n, self.spec.tol
+
+        def evaluate(z):
+            X, T, p, e = self.split(z)
+            G, A, M, dM, dJT = native_system.shooting_with_derivatives(
+                self.f, self.t, self.flds, self.args, X[0], T, p, self.pscale, ref[0], ref[1], self.spec.steps)
+            H, DF = _extended_native(self.kind, G, A, M, dM, dJT, e, c)
+            return np.concatenate([H, [np.dot(tau, z - z_pred)]]), np.vstack([DF, tau[None]]), (H, DF, M)
+
+        def small(H, z):
+            return np.max(np.abs(H)) <= tol * (1 + np.max(np.abs(z[:mn])))
+
+        z, _, (H, DF, M), k = native_system.newton(
+            evaluate, z_pred, max_iter,
+            lambda Hf, z, dz: small(Hf[:-1], z) and np.max(np.abs(dz)) <= 1e-7 * (1 + np.max(np.abs(z))))
+        ok = small(H, z) and np.all(np.isfinite(H)) and abs(np.dot(tau, z - z_pred)) <= 1e-8 * (1 + np.max(np.abs(z)))
+        return z, bool(ok), k, DF, M, float(np.max(np.abs(H)))
 
     def tangent(self, DF, tau_prev):
         B = np.vstack([DF, tau_prev[None]])
@@ -274,6 +342,7 @@ def continue_cycle_curve(
     max_steps: int = 400,
     box: tuple[tuple[float, float], tuple[float, float]] | None = None,
     max_period: float | None = None,
+    backend: str = "auto",
 ) -> CycleCurve:
     """Continue a period doubling, Neimark-Sacker point or fold of cycles in two parameters: its curve in their plane.
 
@@ -297,6 +366,10 @@ def continue_cycle_curve(
         box: stop where the curve leaves ``[lo0, hi0] x [lo1, hi1]`` (default: the span in
             ``parameters[free]``, unbounded in the other).
         max_period: stop where the period passes this (default 20 times the first period).
+        backend: where the corrector's flow runs: "auto" (native on the CPU for single shooting, else XLA),
+            "native" or "xla" (:mod:`.native_system`: the second derivatives by central differences of the
+            native flow's exact first ones; XLA's ``jacfwd`` of ``jacfwd`` is exact; the curves agree to the
+            corrector's tolerance).
 
     Returns a :class:`CycleCurve`. Bad input raises :class:`.shooting.CycleError` (one line, before any compile).
     """
@@ -342,7 +415,8 @@ def continue_cycle_curve(
     ps = _pscale(s0, s1, ds_max, dp_max)
     kind = CURVE_KINDS[event.kind]
     n = int(np.asarray(event.state).shape[0])
-    cv = _Curve(f, t, flds, a, kind, spec, n, pv, np.array([ps, ps]))
+    native_system.check_backend_name(backend)
+    cv = _Curve(f, t, flds, a, kind, spec, n, pv, np.array([ps, ps]), backend)
     with traceable(f):
         z, ref, c = _start(cv, event, pv)
         # Polish at fixed parameters[free]: the event's location on its branch was a regula falsi iterate.

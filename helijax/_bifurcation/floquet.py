@@ -293,12 +293,18 @@ class _Runner:
 
     def _map(self, fn, idx, native: bool = False):
         """``fn(positions, padded positions)`` over the chunks of ``idx``, on the devices in turn
-        (``native``: one call on every lane, unpadded; the native kernel threads itself)."""
+        (``native``: one call on every lane, unpadded; the native kernel threads itself).
+
+        On the native backend's CPU the XLA calls left (the first returns) take MIN_LANES lanes each, padded:
+        there XLA's cost per lane and step does not fall with the batch's width (measured 1.2-1.5 us from 4 to
+        512 lanes), so one width costs no more and compiles once, where each power of two compiled anew
+        (2-3 s each: six widths in the full Fig. 6c map)."""
         if native:
             return [fn(np.arange(len(idx)), np.arange(len(idx)))] if len(idx) else []
+        chunk = min(MIN_LANES, self.chunk) if self.backend == "native" else self.chunk
         parts = []
-        for k in range(0, len(idx), self.chunk):
-            pos = np.arange(k, min(k + self.chunk, len(idx)))
+        for k in range(0, len(idx), chunk):
+            pos = np.arange(k, min(k + chunk, len(idx)))
             pad = bucket(len(pos))
             # At least MIN_LANES lanes: each batch width is a compile of the search (seconds each), a map's
             # small groups (one per steps level) would otherwise compile 1, 2, 4, ... lanes in turn.

@@ -555,13 +555,21 @@ def _returns_within(f, t, args, in_axes, Y, dt, n_max, rtol):
     return jax.vmap(lambda y, a, h: _first_return(f, t, a, y, h, n_max, rtol), in_axes=(0, in_axes, 0))(Y, args, dt)
 
 
-def _padded(fn, take, in_axes, idx, *arrays):
-    """``fn(args, in_axes, *arrays)`` on the lanes ``idx``, padded to a power of two (few compiles), trimmed."""
-    from .._engine import bucket
+#: Lanes per XLA call of the native Newton's helpers (the fields, the k-fold traversal test): one width, one
+#: compile. On the CPU XLA's cost per lane does not fall with the width; a power of two per call compiled up to
+#: six widths (2-3 s each) in the full Fig. 6c map.
+HELPER_LANES = 64
 
-    pad = idx[bucket(len(idx))]
-    out = fn(take(pad), in_axes, *(jnp.asarray(a[pad]) for a in arrays))
-    return jax.tree_util.tree_map(lambda o: np.asarray(o)[:len(idx)], out)
+
+def _padded(fn, take, in_axes, idx, *arrays):
+    """``fn(args, in_axes, *arrays)`` on the lanes ``idx`` in calls of HELPER_LANES lanes (the last padded), joined."""
+    parts = []
+    for lo in range(0, len(idx), HELPER_LANES):
+        part = idx[lo:lo + HELPER_LANES]
+        pad = np.concatenate([part, np.full(HELPER_LANES - len(part), part[-1])])
+        out = fn(take(pad), in_axes, *(jnp.asarray(a[pad]) for a in arrays))
+        parts.append(jax.tree_util.tree_map(lambda o, m=len(part): np.asarray(o)[:m], out))
+    return jax.tree_util.tree_map(lambda *o: np.concatenate(o), *parts)
 
 
 def _find_lanes_native(f, t, args, in_axes, Y0, T0, spec: Shooting):

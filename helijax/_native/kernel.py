@@ -36,6 +36,7 @@ import os
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -539,12 +540,30 @@ def block_sizes(L: int, threads: int, W: int) -> list[int]:
     return sizes
 
 
+#: Wall seconds this process has spent in the lane kernels (:func:`_parallel`): the share of a job's time
+#: that the SIMD probe's rate predicts (``helijax reproduce``'s estimate, ``_report.jobs``).
+_kernel_wall = [0.0]
+
+
+def kernel_seconds() -> float:
+    """Wall seconds spent so far in this process's native lane kernels (Lyapunov, window, variational flow)."""
+    return _kernel_wall[0]
+
+
 def _parallel(kern, sizes: list[int], threads: int, argv) -> None:
     """Run consecutive blocks of ``sizes`` lanes on ``threads`` threads that each take the next one (dynamic).
 
     A block is one kernel call ``kern(lo, hi, *argv)``; it returns when all its
     lanes have stopped, and the thread takes the next block.
     """
+    t0 = time.perf_counter()
+    try:
+        _run_blocks(kern, sizes, threads, argv)
+    finally:
+        _kernel_wall[0] += time.perf_counter() - t0
+
+
+def _run_blocks(kern, sizes: list[int], threads: int, argv) -> None:
     bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
     threads = max(1, min(threads, len(bounds) - 1))
     nxt = iter(range(len(bounds) - 1))

@@ -95,6 +95,7 @@ class Context:
     sections: list[tuple[str, str, list[str]]] = dataclasses.field(default_factory=list)
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     cpu: dict[str, float] = dataclasses.field(default_factory=dict)  # CPU seconds of this process, per job
+    kernel: dict[str, float] = dataclasses.field(default_factory=dict)  # wall seconds in the native lane kernels
     reused: list[str] = dataclasses.field(default_factory=list)  # files kept from an earlier run (--reuse)
 
 
@@ -155,16 +156,17 @@ def with_adaptive(spec, script: str, mode: str):
 
 # --- the announced time: a cost model calibrated by a measured rate on this machine ------------------
 #
-# expected = SPEC_SECONDS + (max(sweeps, beside) + the analysis's reference seconds) x REFERENCE_RATE / rate,
+# expected = SPEC_SECONDS + max(sweeps, beside) + here(the analysis's reference seconds),
+# here(s) = s x (kappa x REFERENCE_RATE / rate + 1 - kappa)   (kappa: the part's KERNEL_SHARE),
 #
-# where ``sweeps`` sums the reference seconds of the jobs this process runs, and ``beside`` those of the
+# where ``sweeps`` sums here() of the jobs this process runs, and ``beside`` those of the
 # second process's (:data:`SIDE_JOBS`, then the cycles' curves, :data:`CYCLE_SECONDS`): the two run at
 # the same time, and the analysis waits for both. A job's reference seconds are scaled to its point-steps
 # and its adaptive share.
 #
 # ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate`
 # just before the announcement (a chaotic batch, every lane every step): the model's only
-# machine-dependent input. A job's reference seconds are a quiet run of it on the reference machine
+# machine-dependent input; it scales the kernels' share of each part's time only (:data:`KERNEL_SHARE`). A job's reference seconds are a quiet run of it on the reference machine
 # (2 AMD EPYC cores) without adaptivity, where the probe measured REFERENCE_RATE; they carry what
 # point-steps alone do not (early exits of sinks and escapes, dt refinement, per-job overheads, the
 # second process's share of the cores). A job at another resolution scales with its point-steps; an
@@ -220,6 +222,19 @@ ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 40.0, "full": 55.0}
 #: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
 CYCLE_SECONDS = {"smoke": 0.0, "quick": 93.0, "full": 135.0}
 SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 25.0}
+#: Per mode and part, the share of its reference seconds spent in the native lane kernels (the Lyapunov
+#: runs, the evidence windows, the variational flows: ``_native.kernel.kernel_seconds``), the part that the
+#: probe's rate predicts. The rest (compiles, XLA, Python, the evidence's spectra, the store) is taken to run
+#: at the reference machine's speed. Why: the probe is one SIMD loop, and SIMD width differs between CPUs more
+#: than the rest does. On a 2-core AMD EPYC Zen 3 (AVX2; the reference is a Zen 4 with AVX-512) the probe
+#: read 13-20 M point-steps/s against 40 M, and the full run took 1.4x the reference's time, not 2-3x
+#: (2026-12-21: 674 s announced as 1376 s by the probe alone).
+#: Measured on that Zen 3 run (``kernel_s`` in its timings.json) and converted to the reference machine:
+#: ``K r / (K r + (W - K) R)``, ``K`` the kernel seconds, ``W`` the wall seconds, ``r`` its probe, ``R`` the
+#: reference rate (``benchmarks/calibrate_estimate.py`` prints them).
+KERNEL_SHARE: dict[str, dict[str, float]] = {"full": {}, "quick": {}}
+#: A part the tables do not know.
+DEFAULT_KERNEL_SHARE = 0.3
 
 
 def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.0, repeats: int = 5,
@@ -318,15 +333,24 @@ def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
     return base * share
 
 
+def seconds_here(reference_s: float, part: str, rate: float, mode: str) -> float:
+    """Reference seconds of one part (a job's script, "analysis" or "cycles") on a machine whose probe measured
+    ``rate``: its kernel share (:data:`KERNEL_SHARE`) scaled by ``REFERENCE_RATE / rate``, the rest as it was."""
+    kappa = KERNEL_SHARE.get(mode, {}).get(part, DEFAULT_KERNEL_SHARE)
+    return reference_s * (kappa * REFERENCE_RATE / rate + 1.0 - kappa)
+
+
 def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
     """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
-    sweeps = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script not in SIDE_JOBS)
-    beside = sum(job_seconds(script, steps, share, mode) for script, steps, share in jobs if script in SIDE_JOBS)
-    beside += CYCLE_SECONDS.get(mode, 0.0)
-    return SPEC_SECONDS.get(mode, 23.0) + (max(sweeps, beside) + ANALYSIS_SECONDS.get(mode, 100.0)) \
-        * REFERENCE_RATE / rate
+    here = {script: seconds_here(job_seconds(script, steps, share, mode), script, rate, mode)
+            for script, steps, share in jobs}
+    sweeps = sum(v for script, v in here.items() if script not in SIDE_JOBS)
+    beside = sum(v for script, v in here.items() if script in SIDE_JOBS)
+    beside += seconds_here(CYCLE_SECONDS.get(mode, 0.0), "cycles", rate, mode)
+    return SPEC_SECONDS.get(mode, 23.0) + max(sweeps, beside) \
+        + seconds_here(ANALYSIS_SECONDS.get(mode, 100.0), "analysis", rate, mode)
 
 
 def point_steps(spec) -> float:

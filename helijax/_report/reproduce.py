@@ -19,13 +19,20 @@ from .analyse import analyse, render
 from .bifurcation import cycle_curves
 from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir, work_left
 
-def _run_job(ctx: Context, script: str, spec: Any, reuse: bool) -> tuple[str, float, float, bool]:
-    """One job: (its file, wall s, CPU s of this process, whether the file was reused as it was)."""
+def _kernel_seconds() -> float:
+    from .._native.kernel import kernel_seconds
+
+    return kernel_seconds()
+
+
+def _run_job(ctx: Context, script: str, spec: Any, reuse: bool) -> tuple[str, float, float, bool, float]:
+    """One job: (its file, wall s, CPU s of this process, whether the file was reused as it was, wall s in the
+    native lane kernels)."""
     stem = script[:-3]
     path = ctx.data / f"{stem}.h5"
     if ctx.mode != "full" and path.exists() and not reuse:
         path.unlink()  # quick results are cheap: never reuse a stale file unless asked to
-    t, c = time.perf_counter(), time.process_time()
+    t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
     if ctx.progress:
         print(f"[{stem}] {point_steps(spec):.3g} point-steps", file=sys.stderr, flush=True)
     # Resuming a file refuses one of another config (one line naming it) and completes a partial one;
@@ -34,14 +41,15 @@ def _run_job(ctx: Context, script: str, spec: Any, reuse: bool) -> tuple[str, fl
                        config_text=(sweeps_dir() / script).read_text())
     if not summary["complete"]:
         raise KeyboardInterrupt
-    return str(path), time.perf_counter() - t, time.process_time() - c, reuse and summary["points"] == 0
+    return (str(path), time.perf_counter() - t, time.process_time() - c, reuse and summary["points"] == 0,
+            _kernel_seconds() - k)
 
 
 def _run_jobs(ctx: Context, specs: dict[str, Any], reuse: bool = False) -> dict[str, str]:
     paths = {}
     for script, spec in specs.items():
         stem = script[:-3]
-        paths[stem], ctx.timings[stem], ctx.cpu[stem], reused = _run_job(ctx, script, spec, reuse)
+        paths[stem], ctx.timings[stem], ctx.cpu[stem], reused, ctx.kernel[stem] = _run_job(ctx, script, spec, reuse)
         if reused:
             ctx.reused.append(stem)
     return paths
@@ -70,7 +78,7 @@ def _side_init(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="helijax-orphan-watch").start()
 
 
-def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tuple[str, float, float, bool]]:
+def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tuple[str, float, float, bool, float]]:
     """The second process's jobs (:data:`SIDE_JOBS`), one after the other; their progress is one line each."""
     ctx = dataclasses.replace(ctx, progress=False)
     out = {}
@@ -80,12 +88,12 @@ def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tu
     return out
 
 
-def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float]:
-    t, c = time.perf_counter(), time.process_time()
+def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float, float]:
+    t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
     out = cycle_curves(mode)
     wall = time.perf_counter() - t
     print(f"[cycle curves] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
-    return out, wall, time.process_time() - c
+    return out, wall, time.process_time() - c, _kernel_seconds() - k
 
 
 class _Side:
@@ -114,15 +122,16 @@ class _Side:
     def paths(self) -> dict[str, str]:
         """Wait for the jobs: their files, with their seconds entered in the context."""
         paths = {}
-        for stem, (path, wall, cpu, reused) in (self.jobs.result() if self.jobs is not None else {}).items():
-            paths[stem], self.ctx.timings[stem], self.ctx.cpu[stem] = path, wall, cpu
+        for stem, (path, wall, cpu, reused, kern) in (self.jobs.result() if self.jobs is not None else {}).items():
+            paths[stem], self.ctx.timings[stem], self.ctx.cpu[stem], self.ctx.kernel[stem] = path, wall, cpu, kern
             if reused:
                 self.ctx.reused.append(stem)
         return paths
 
     def cycle_curves(self) -> dict[str, Any]:
-        result, wall, cpu = self.cycles.result()
+        result, wall, cpu, kern = self.cycles.result()
         self.ctx.timings["cycle curves (beside)"], self.ctx.cpu["cycle curves (beside)"] = wall, cpu
+        self.ctx.kernel["cycle curves (beside)"] = kern
         return result
 
     def close(self, kill: bool = False) -> None:
@@ -200,10 +209,11 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         paths = _run_jobs(ctx, {s: sp for s, sp in specs.items() if s not in SIDE_JOBS}, reuse)
         paths.update(side.paths())
         paths = {s[:-3]: paths[s[:-3]] for s in specs}  # the jobs' order
-        t, c = time.perf_counter(), time.process_time()
+        t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
         analyse(ctx, paths, cycles=side.cycle_curves if side.cycles is not None else None)
         ctx.timings["analysis"] = time.perf_counter() - t
         ctx.cpu["analysis"] = time.process_time() - c
+        ctx.kernel["analysis"] = _kernel_seconds() - k
     except BaseException:
         side.close(kill=True)
         raise
@@ -227,7 +237,7 @@ def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rat
     (``_report.jobs``; CPU seconds too, less sensitive to other users' load)."""
     import json
 
-    from .jobs import REFERENCE_RATE, adaptive_share, job_seconds
+    from .jobs import REFERENCE_RATE, adaptive_share, job_seconds, seconds_here
 
     jobs = {}
     scale = rate / REFERENCE_RATE  # seconds here -> seconds on the reference machine
@@ -235,15 +245,19 @@ def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rat
         stem = script[:-3]
         if stem in ctx.timings:
             ps, share = point_steps(spec), adaptive_share(spec, script, ctx.mode)
-            jobs[script] = {"wall_s": ctx.timings[stem], "cpu_s": ctx.cpu.get(stem), "point_steps": ps,
+            jobs[script] = {"wall_s": ctx.timings[stem], "cpu_s": ctx.cpu.get(stem), "kernel_s": ctx.kernel.get(stem),
+                            "point_steps": ps,
                             "reference_s": ctx.timings[stem] * scale,
                             "model_reference_s": job_seconds(script, ps, share, ctx.mode),
+                            "model_here_s": seconds_here(job_seconds(script, ps, share, ctx.mode), script, rate,
+                                                         ctx.mode),
                             "adaptive_share_assumed": share}
     out = {"mode": ctx.mode, "rate_point_steps_per_s": rate, "cpu_rate_point_steps_per_cpu_s": cpu_rate,
            "reference_rate": REFERENCE_RATE, "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
            "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
            "analysis_s": ctx.timings.get("analysis"), "analysis_reference_s": ctx.timings.get("analysis", 0.0) * scale,
            "cycles_s": ctx.timings.get("cycle curves (beside)"), "cycles_cpu_s": ctx.cpu.get("cycle curves (beside)"),
+           "cycles_kernel_s": ctx.kernel.get("cycle curves (beside)"), "analysis_kernel_s": ctx.kernel.get("analysis"),
            "beside": sorted(s for s in SIDE_JOBS if s in jobs),
            "load_average": os.getloadavg()[0], "jobs": jobs}
     (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
