@@ -357,19 +357,21 @@ def test_bad_input_gets_a_one_line_error():
 # The continuations' native corrector (helijax._bifurcation.native_system)
 # ---------------------------------------------------------------------------
 
-def test_the_native_parameter_flow_gives_xlas_shooting_jacobian_in_states_period_and_parameter():
-    """The parameters as states that do not move: d/dp of the period map equals jax.jacfwd's, to rounding."""
+def test_the_native_shooting_system_gives_xlas_jacobian_in_states_period_and_parameter():
+    """The native lanes' shooting system against XLA's jacfwd: exact in the states and the period, d/dp by
+    central differences (about 1e-10 relative)."""
     from helijax._bifurcation import native_system
     from helijax._bifurcation.shooting import _system
 
     p = _as_arrays({"a": 0.2, "b": 0.2, "c": 5.7})
     x, T, f_ref = np.array([0.0, 6.09, 1.3]), 5.9, np.array([1.0, 0.5, -0.2])
-    G, A, M = native_system.shooting(rossler, 0.0, ("c",), p, x, T, np.array([5.7]), x, f_ref, 300)
+    G, A, M = native_system.shooting(rossler, 0.0, ("c",), p, x, T, np.array([5.7]), np.array([0.1]), x, f_ref, 300)
     Gx, Ax, Mx, _ = _system(rossler, 0.0, "c", p, jnp.asarray(x)[None], jnp.asarray(T), jnp.asarray(5.7),
                             jnp.asarray(x), jnp.asarray(f_ref), 300)
     scale = 1 + np.max(np.abs(np.asarray(Ax)))
     assert np.max(np.abs(G - np.asarray(Gx))) < 1e-12 * scale
-    assert np.max(np.abs(A - np.asarray(Ax))) < 1e-11 * scale
+    assert np.max(np.abs(A[:, :-1] - np.asarray(Ax)[:, :-1])) < 1e-11 * scale
+    assert np.max(np.abs(A[:, -1] - np.asarray(Ax)[:, -1])) < 1e-8 * scale
     assert np.max(np.abs(M - np.asarray(Mx))) < 1e-11 * scale
 
 

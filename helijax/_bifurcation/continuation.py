@@ -93,6 +93,15 @@ def _set(args: PyTree, fld: str, value):
     return eqx.tree_at(lambda a: getattr(a, fld), args, value)
 
 
+@eqx.filter_jit
+def field_at(f, t, flds: tuple[str, ...], args, x, p):
+    """``f(t, x, args)`` with ``args``' fields ``flds`` set to ``p`` (jitted: the continuations call it at every
+    point, and an eager evaluation of the helicopter's field costs about 7 ms)."""
+    for fl, v in zip(flds, p):
+        args = _set(args, fl, v)
+    return f(t, x, args)
+
+
 def _as_arrays(args: PyTree) -> PyTree:
     """Numeric leaves as float64 arrays, so one compiled program serves every parameter value."""
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, float) if isinstance(x, (int, float)) else x, args)

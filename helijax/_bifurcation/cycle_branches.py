@@ -35,6 +35,7 @@ from .continuation import (
     _pscale,
     _save_groups,
     _set,
+    field_at,
 )
 from .._lyapunov import traceable
 from . import native_system
@@ -184,7 +185,7 @@ class _Problem:
         return np.concatenate([np.asarray(X, float).reshape(-1), [T, (p - self.p0) / self.pscale]])
 
     def field(self, x, p):
-        return np.asarray(self.f(self.t, jnp.asarray(x), _set(self.args, self.fld, jnp.asarray(p))))
+        return np.asarray(field_at(self.f, self.t, (self.fld,), self.args, jnp.asarray(x), jnp.asarray([p], float)))
 
     def correct(self, u_pred, tau, x_ref, f_ref, max_iter=12):
         if self.native is None:
@@ -206,8 +207,8 @@ class _Problem:
 
         def evaluate(u):
             X, T, p = self.split(u)
-            G, A, M = native_system.shooting(self.f, self.t, (self.fld,), self.args, X[0], T, np.array([p]), x_ref,
-                                             f_ref, self.spec.steps)
+            G, A, M = native_system.shooting(self.f, self.t, (self.fld,), self.args, X[0], T, np.array([p]),
+                                             np.array([self.pscale]), x_ref, f_ref, self.spec.steps)
             A[:, -1] *= self.pscale
             return np.concatenate([G, [np.dot(tau, u - u_pred)]]), np.vstack([A, tau[None]]), (A, M)
 

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Complex, Float, PyTree
 
-from .continuation import ContinuationError, _as_arrays, _check_span, _field_of, _get, _pscale, _set
+from .continuation import ContinuationError, _as_arrays, _check_span, _field_of, _get, _pscale, _set, field_at
 from .._lyapunov import traceable
 from . import native_system
 from .cycle_branches import CycleEvent, _Loop, orbit_distance
@@ -176,11 +176,6 @@ def _correct(f, t, flds, args, kind, m, n, n_seg, z_pred, tau, p0, pscale, x_ref
     return z, ok, k, DF, M, jnp.max(jnp.abs(H))
 
 
-@eqx.filter_jit
-def _field(f, t, flds, args, x, p):
-    return f(t, x, _set(_set(args, flds[0], p[0]), flds[1], p[1]))
-
-
 # ---------------------------------------------------------------------------
 # Host-side driver
 # ---------------------------------------------------------------------------
@@ -236,7 +231,7 @@ class _Curve:
         return _set(_set(self.args, self.flds[0], jnp.asarray(p[0])), self.flds[1], jnp.asarray(p[1]))
 
     def field(self, x, p):
-        return np.asarray(_field(self.f, self.t, self.flds, self.args, jnp.asarray(x), jnp.asarray(p, float)))
+        return np.asarray(field_at(self.f, self.t, self.flds, self.args, jnp.asarray(x), jnp.asarray(p, float)))
 
     def normaliser(self, e):
         """``c`` with ``c . v = 1`` (``conj(c) . v = 1`` for NS) for the current eigenvector: ``v / |v|^2``."""

@@ -3,16 +3,16 @@
 :func:`.cycle_branches.continue_cycle` and :func:`.cycle_curves.continue_cycle_curve` solve, point after point,
 the single-shooting system of :mod:`.shooting` with free parameters. In XLA every Newton step differentiates
 the RK4 loop with ``jax.jacfwd`` (the curves: ``jacfwd`` of ``jacfwd``, since their extended systems hold the
-monodromy), and that loop was most of the cost: 93 of the 145 s of the report's cycle curves
-(``helijax reproduce --full``, 2-core EPYC).
+monodromy), and that loop, with its compiles, was most of the cost: 93 of the 145 s of the report's cycle
+curves (``helijax reproduce --full``, 2-core EPYC).
 
-Here the parameters become states. The field ``g(t, (y, p)) = (f(t, y, args(p)), 0)`` has the flow
-``(phi_T(y; p), p)``, so one lane of the native variational flow of ``g`` gives the period map, its Jacobian
-in ``y`` (the monodromy), in ``T`` and in ``p``, exactly as XLA's first derivatives (to rounding). The curves'
-second derivatives (of the monodromy, and of the shooting Jacobian for a fold) are central differences of
-those first derivatives along each unknown, one lane per side: ``2 (n + 3)`` more lanes of the same call. Their
-error (about 1e-10 relative) enters only the Newton matrix, not the residual: Newton then converges to the
-same root (the residual's own tolerance), linearly at a rate of about that error.
+Here one native call runs the lanes of one Newton evaluation: the point itself, whose lane gives the period
+map, the monodromy and d/dT exactly (to rounding, as XLA's first derivatives), and the point moved by
+``+-h`` along each unknown whose derivative is not exact: the parameters (each a lane input, so the kernel is
+the Floquet output's, compiled once per field and cached on disk), and for the curves the states and the
+period too, since their extended systems need the monodromy's derivatives. Those are central differences,
+about 1e-10 relative. The error enters only the Newton matrix, not the residual: Newton converges to the same
+root (the residual's own tolerance), linearly at a rate of about that error.
 
 Single shooting only (``segments == 1``); multiple shooting, GPUs and fields the transcription does not cover
 use XLA (``backend="auto"`` falls back with a warning, an explicit ``"native"`` gets a one-line
@@ -25,53 +25,59 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
 from .continuation import _set
-from .shooting import CycleError, Shooting
-
-_wrapped: dict[Any, Callable] = {}
+from .shooting import CycleError, Shooting, host_scalars
 
 #: The relative step of the central differences (the cube root of the float64 epsilon: truncation and
 #: rounding errors of the same size, about 1e-10 relative).
 FD_STEP = 6e-6
 
 
-def with_parameters(f: Callable, flds: tuple[str, ...]) -> Callable:
-    """``g(t, (y, p), args) = (f(t, y, args with flds = p), 0)``: the parameters as states that do not move.
+_layouts: dict[Any, tuple[Any, list, Any, list[int]]] = {}
 
-    One function object per ``(f, flds)``: the native kernel is compiled (and cached) per field object."""
-    key = (f, tuple(flds))
-    g = _wrapped.get(key)
-    if g is None:
-        k = len(flds)
 
-        def g(t, w, args):
-            n = w.shape[0] - k
-            a = args
-            for i, fl in enumerate(flds):
-                a = _set(a, fl, w[n + i])
-            return jnp.concatenate([f(t, w[:n], a), jnp.zeros((k,), w.dtype)])
+def _lane_args(args, flds: tuple[str, ...], P: np.ndarray):
+    """``(args, in_axes)`` with each of ``flds`` a lane array (the columns of ``P``), and the other scalar float
+    leaves as Python floats: the Floquet output's parameters look so (:func:`.floquet.floquet_outputs` from a
+    sweep's points), so these lanes run the kernel it compiled, loaded from the disk cache (a zero is baked in).
 
-        _wrapped[key] = g
-    return g
+    The layout (which leaves the fields are) is found once per ``args`` object: ``eqx.tree_at`` costs about a
+    millisecond a field, and a curve evaluates its lanes thousands of times."""
+    import jax
+
+    key = (id(args), tuple(flds))
+    hit = _layouts.get(key)
+    if hit is None or hit[0] is not args:
+        leaves, tree = jax.tree_util.tree_flatten(host_scalars(args))
+        marks = [object() for _ in flds]
+        marked = args
+        for fl, mk in zip(flds, marks):
+            marked = _set(marked, fl, mk)
+        flat = jax.tree_util.tree_leaves(marked, is_leaf=lambda x: any(x is mk for mk in marks))
+        pos = [next(i for i, x in enumerate(flat) if x is mk) for mk in marks]
+        if len(_layouts) > 64:  # one entry per continuation's args: keep a few
+            _layouts.clear()
+        hit = _layouts[key] = (args, leaves, tree, pos)
+    _, leaves, tree, pos = hit
+    leaves, axes = list(leaves), [None] * len(leaves)
+    for i, j in enumerate(pos):
+        leaves[j], axes[j] = np.ascontiguousarray(P[:, i], dtype=float), 0
+    return jax.tree_util.tree_unflatten(tree, leaves), jax.tree_util.tree_unflatten(tree, axes)
 
 
 def flows(f: Callable, t: float, flds: tuple[str, ...], args, X: np.ndarray, T: np.ndarray, P: np.ndarray,
           steps: int):
-    """Per lane, ``steps`` RK4 steps over ``T`` from ``X`` at parameters ``P``: ``(Y, dY/dX, dY/dT, dY/dP)``.
+    """Per lane, ``steps`` RK4 steps over ``T`` from ``X`` at parameters ``P``: ``(Y, dY/dX, dY/dT)``.
 
-    ``X`` (L, n), ``T`` (L,), ``P`` (L, len(flds)); returns arrays (L, n), (L, n, n), (L, n), (L, n, k)."""
+    ``X`` (L, n), ``T`` (L,), ``P`` (L, len(flds)); returns arrays (L, n), (L, n, n), (L, n)."""
     from .._native.flow import variational_flow
 
     X, P = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(P, float))
-    n = X.shape[1]
-    W = np.concatenate([X, P], axis=1)
+    a, ax = _lane_args(args, flds, P)
     with np.errstate(all="ignore"):
-        Yw, Jw, JTw = variational_flow(with_parameters(f, flds), W, np.asarray(T, float).reshape(-1), args, None,
-                                       t=float(t), steps=int(steps))
-    return Yw[:, :n], Jw[:, :n, :n], JTw[:, :n], Jw[:, :n, n:]
+        return variational_flow(f, X, np.asarray(T, float).reshape(-1), a, ax, t=float(t), steps=int(steps))
 
 
 def check_backend_name(backend: str) -> None:
@@ -106,11 +112,22 @@ def use_native(backend: str, spec: Shooting, f: Callable, t: float, flds: tuple[
     return True
 
 
-def shooting(f, t, flds, args, x, T, p, x_ref, f_ref, steps):
-    """Single shooting at one point: ``(G, A, M)`` as :func:`.shooting._system` gives them (``A`` with one column
-    per parameter after d/dT)."""
-    Y, Jx, JT, Jp = (v[0] for v in flows(f, t, flds, args, x[None], np.array([T]), np.asarray(p)[None], steps))
-    return _assemble(x, Y, Jx, JT, Jp, x_ref, f_ref)
+def _perturbed(u: np.ndarray, h: np.ndarray, dirs) -> tuple[np.ndarray, np.ndarray]:
+    """Lanes ``u``, then ``u + h_j e_j`` and ``u - h_j e_j`` for each ``j`` of ``dirs``; the steps as represented."""
+    U = np.repeat(u[None], 1 + 2 * len(dirs), axis=0)
+    for i, j in enumerate(dirs):
+        U[1 + 2 * i, j] += h[j]
+        U[2 + 2 * i, j] -= h[j]
+    return U, np.array([U[1 + 2 * i, j] - U[2 + 2 * i, j] for i, j in enumerate(dirs)])
+
+
+def _steps(x, T, p, pscale):
+    u = np.concatenate([x, [T], p])
+    h = FD_STEP * np.maximum(1.0, np.abs(u))
+    # A parameter's own scale (its value, or its continuation step's scale), not 1; 1 where both are 0.
+    ps = np.maximum(np.abs(p), np.abs(pscale))
+    h[len(x) + 1:] = FD_STEP * np.where(ps > 0, ps, 1.0)
+    return u, h
 
 
 def _assemble(x, Y, Jx, JT, Jp, x_ref, f_ref):
@@ -124,24 +141,31 @@ def _assemble(x, Y, Jx, JT, Jp, x_ref, f_ref):
     return G, A, Jx
 
 
+def shooting(f, t, flds, args, x, T, p, pscale, x_ref, f_ref, steps):
+    """Single shooting at one point: ``(G, A, M)`` as :func:`.shooting._system` gives them (``A`` with one column
+    per parameter after d/dT, per unit of p: central differences of the period map, the rest exact; ``pscale``
+    the parameters' continuation scale, which sets the differences' step where a parameter is 0)."""
+    n, k = len(x), len(p)
+    u, h = _steps(x, T, p, np.asarray(pscale, float))
+    U, d = _perturbed(u, h, range(n + 1, n + 1 + k))
+    Y, Jx, JT = flows(f, t, flds, args, U[:, :n], U[:, n], U[:, n + 1:], steps)
+    Jp = ((Y[1::2] - Y[2::2]) / d[:, None]).T
+    return _assemble(x, Y[0], Jx[0], JT[0], Jp, x_ref, f_ref)
+
+
 def shooting_with_derivatives(f, t, flds, args, x, T, p, pscale, x_ref, f_ref, steps):
     """:func:`shooting` and the derivatives of the monodromy ``M`` and of ``dY/dT`` along each of the ``n + 1 + k``
     unknowns ``(x, T, q)``, ``p = p0 + pscale q``: central differences, all in one native call.
 
     Returns ``(G, A, M, dM (n + 1 + k, n, n), dJT (n + 1 + k, n))``; ``A``'s parameter columns are per unit of q."""
     n, k = len(x), len(p)
-    u = np.concatenate([x, [T], p])
-    h = FD_STEP * np.maximum(1.0, np.abs(u))
-    h[n + 1:] = FD_STEP * np.maximum(np.abs(p), np.abs(pscale))  # a parameter's own scale, not 1
-    U = np.repeat(u[None], 1 + 2 * len(u), axis=0)
-    for j in range(len(u)):
-        U[1 + 2 * j, j] += h[j]
-        U[2 + 2 * j, j] -= h[j]
-    h = (U[1::2] - U[2::2]).diagonal()  # the steps as represented: (u + h) - (u - h)
-    Y, Jx, JT, Jp = flows(f, t, flds, args, U[:, :n], U[:, n], U[:, n + 1:], steps)
-    G, A, M = _assemble(x, Y[0], Jx[0], JT[0], Jp[0] * pscale, x_ref, f_ref)
-    dM = (Jx[1::2] - Jx[2::2]) / h[:, None, None]
-    dJT = (JT[1::2] - JT[2::2]) / h[:, None]
+    u, h = _steps(x, T, p, pscale)
+    U, d = _perturbed(u, h, range(len(u)))
+    Y, Jx, JT = flows(f, t, flds, args, U[:, :n], U[:, n], U[:, n + 1:], steps)
+    Jp = ((Y[2 * n + 3::2] - Y[2 * n + 4::2]) / d[n + 1:, None]).T
+    G, A, M = _assemble(x, Y[0], Jx[0], JT[0], Jp * pscale, x_ref, f_ref)
+    dM = (Jx[1::2] - Jx[2::2]) / d[:, None, None]
+    dJT = (JT[1::2] - JT[2::2]) / d[:, None]
     scale = np.concatenate([np.ones(n + 1), pscale])  # d/dq = pscale d/dp
     return G, A, M, dM * scale[:, None, None], dJT * scale[:, None]
 

@@ -544,6 +544,14 @@ def _lane_args(args: PyTree, in_axes: PyTree, L: int):
     return take
 
 
+def host_scalars(args: PyTree) -> PyTree:
+    """``args`` with its 0-d float leaves as Python floats, as a sweep's parameters hold them: the native kernel
+    bakes a Python zero into its code (``_native.kernel.lane_leaves``), so the continuations' arrays and a
+    sweep's floats then share one kernel, compiled once per field and cached on disk (about 10 s each, cold)."""
+    return jax.tree_util.tree_map(
+        lambda x: float(x) if np.ndim(x) == 0 and np.issubdtype(np.asarray(x).dtype, np.floating) else x, args)
+
+
 @eqx.filter_jit
 def _fields(f, t, args, in_axes, Y):
     return jax.vmap(lambda y, a: f(t, y, a), in_axes=(0, in_axes))(Y, args)
@@ -592,7 +600,7 @@ def _find_lanes_native(f, t, args, in_axes, Y0, T0, spec: Shooting):
 
     def evaluate(idx, X, T):
         with np.errstate(all="ignore"):
-            Y, Jx, JT = variational_flow(f, X, T, take(idx), in_axes, t=float(t), steps=spec.steps)
+            Y, Jx, JT = variational_flow(f, X, T, host_scalars(take(idx)), in_axes, t=float(t), steps=spec.steps)
             G = np.concatenate([Y - X, np.sum(f_ref[idx] * (X - Y0[idx]), axis=1, keepdims=True)], axis=1)
             A = np.zeros((len(idx), n + 1, n + 1))
             A[:, :n, :n] = Jx - np.eye(n)
