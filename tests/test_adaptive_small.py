@@ -208,10 +208,12 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
 
 
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
-    """At the reference rate, the model gives the reference runs' measured times back (within 30 %): the runs of
-    2026-12-21 with the native Floquet search (benchmarks/results_estimate_*_native_floquet.json): quick 282 s,
-    full 476 s (adaptive), both with cold caches; and the non-adaptive full run's three adaptive jobs, each at its
-    own seconds."""
+    """The model, at each run's own probe rate, gives the runs' measured times back within 30 %: quick, the run
+    of 2026-12-21 with the native Floquet search on the Zen 4 reference machine (282 s, cold caches); full, the
+    cold-cache run on a Zen 3 (AVX2) EPYC the tables now come from (661 s), and the Zen 4 run of the code before
+    it (476 s; the code since is faster, so the model may read low there, not high). Without the kernel split
+    (every second scaled by the probe) the Zen 3 run would be announced 41 % high on these tables (and was
+    announced at 2.1x its time on the tables before, 1392 s for 661 s)."""
     import json
     from pathlib import Path
 
@@ -219,16 +221,24 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
 
     here = Path(__file__).resolve().parent.parent / "benchmarks"
     for mode, files in (("quick", ("results_estimate_quick_native_floquet.json",)),
-                        ("full", ("results_estimate_full_native_floquet.json",))):
+                        ("full", ("results_estimate_full_zen3.json", "results_estimate_full_native_floquet.json"))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
         jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))
                 for script, (_, steps) in J.JOB_SECONDS[mode].items()]
-        est = J.expected_from_work(jobs, J.REFERENCE_RATE, mode)
         for f in files:
             run = json.loads((here / f).read_text())
             assert run["mode"] == mode
+            est = J.expected_from_work(jobs, run["rate_point_steps_per_s"], mode)
             assert abs(est / run["measured_s"] - 1) <= 0.30, (f, est, run["measured_s"])
-    base = json.loads((here / "results_estimate_full_base.json").read_text())
-    # the jobs that run recomputed (the three adaptive ones of its day; the others it reused from the full run)
-    for script in ("fig6c_inertia_map.py", "fig4_basin.py", "fig6c_fractions.py"):
-        assert J.JOB_SECONDS["full"][script][0] == pytest.approx(base["jobs"][script]["wall_s"], abs=0.1)
+    zen3 = json.loads((here / "results_estimate_full_zen3.json").read_text())
+    probe_only = (J.expected_from_work(jobs, J.REFERENCE_RATE, "full") - J.SPEC_SECONDS["full"]) \
+        * J.REFERENCE_RATE / zen3["rate_point_steps_per_s"] + J.SPEC_SECONDS["full"]
+    assert probe_only > 1.3 * zen3["measured_s"]  # 935 s against 661 s: outside the 30 %
+    # Each job's entry is the run's seconds (kernel share at REFERENCE_RATE, the rest as measured) over its
+    # adaptive share.
+    r, R = zen3["rate_point_steps_per_s"], J.REFERENCE_RATE
+    for script, j in zen3["jobs"].items():
+        ref = j["kernel_s"] * r / R + j["wall_s"] - j["kernel_s"]
+        share = J.ADAPTIVE_WORK["full"].get(script, 1.0)
+        assert J.JOB_SECONDS["full"][script][0] == pytest.approx(ref / share, abs=0.1), script
+        assert J.KERNEL_SHARE["full"][script] == pytest.approx(j["kernel_s"] * r / R / ref, abs=1e-3), script

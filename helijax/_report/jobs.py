@@ -185,12 +185,15 @@ REFERENCE_RATE = 4.0e7
 #: Floquet search (:mod:`helijax._native.flow`), quick's Fig. 6c map is 0.67 of its time then (two quick runs,
 #: before and after, back to back, cold caches: 55.7 s and 37.4 s).
 JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
-    "full": {"fig3_modes.py": (24.1, 1.4e6), "fig4_basin.py": (549.3, 8e9), "fig4b_trajectories.py": (4.8, 2.1e6),
-             "fig5_onset.py": (3.2, 8e5), "fig6a_Iz.py": (16.3, 3e8), "fig6b_Iy.py": (10.4, 3e8),
-             "fig6c_inertia_map.py": (563.0, 2e10), "fig6d_points.py": (15.2, 4e6), "fig7_control.py": (19.8, 1.2e6),
-             "fig7_switch_on.py": (3.0, 7.68e7), "fig6a_fractions.py": (33.7, 9.76e8),
-             "fig6b_fractions.py": (34.4, 9.28e8), "fig6c_fractions.py": (176.6, 4.608e9),
-             "fig7_control_probability.py": (33.4, 9.216e8), "fig6d_fractions.py": (12.0, 2.56e8)},
+    # From the run of 15:10 on a 2-core AMD EPYC Zen 3 (benchmarks/results_estimate_full_zen3.json; cold caches,
+    # its probe 18.7 M/s): each job's kernel seconds at REFERENCE_RATE, the rest as measured, an adaptive job's
+    # divided by its ADAPTIVE_WORK share (``benchmarks/calibrate_estimate.py``).
+    "full": {"fig3_modes.py": (31.4, 1.4e6), "fig4_basin.py": (606.4, 8e9), "fig4b_trajectories.py": (7.2, 2.1e6),
+             "fig5_onset.py": (4.9, 8e5), "fig6a_Iz.py": (16.3, 3e8), "fig6b_Iy.py": (8.5, 3e8),
+             "fig6c_inertia_map.py": (399.6, 2e10), "fig6d_points.py": (25.1, 4e6), "fig7_control.py": (33.2, 1.2e6),
+             "fig7_switch_on.py": (5.5, 7.68e7), "fig6a_fractions.py": (58.7, 9.76e8),
+             "fig6b_fractions.py": (43.0, 9.28e8), "fig6c_fractions.py": (186.5, 4.608e9),
+             "fig7_control_probability.py": (35.5, 9.216e8), "fig6d_fractions.py": (9.4, 2.56e8)},
     "quick": {"fig3_modes.py": (16.3, 1.4e6), "fig4_basin.py": (21.9, 1.152e8), "fig4b_trajectories.py": (5.6, 2.1e6),
               "fig5_onset.py": (4.3, 8e5), "fig6a_Iz.py": (4.6, 3e7), "fig6b_Iy.py": (2.5, 3e7),
               "fig6c_inertia_map.py": (20.0, 2e8), "fig6d_points.py": (19.5, 4e6), "fig7_control.py": (14.9, 1.2e6),
@@ -218,10 +221,10 @@ ADAPTIVE_WORK: dict[str, dict[str, float]] = {
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
-ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 40.0, "full": 55.0}
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 40.0, "full": 55.0}  # full: the Zen 3 run's 64 s (55 at the reference rate)
 #: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
-CYCLE_SECONDS = {"smoke": 0.0, "quick": 93.0, "full": 135.0}
-SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 25.0}
+CYCLE_SECONDS = {"smoke": 0.0, "quick": 93.0, "full": 59.0}  # full: since the native corrector (65 s there)
+SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 34.0}
 #: Per mode and part, the share of its reference seconds spent in the native lane kernels (the Lyapunov
 #: runs, the evidence windows, the variational flows: ``_native.kernel.kernel_seconds``), the part that the
 #: probe's rate predicts. The rest (compiles, XLA, Python, the evidence's spectra, the store) is taken to run
@@ -232,7 +235,14 @@ SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 25.0}
 #: Measured on that Zen 3 run (``kernel_s`` in its timings.json) and converted to the reference machine:
 #: ``K r / (K r + (W - K) R)``, ``K`` the kernel seconds, ``W`` the wall seconds, ``r`` its probe, ``R`` the
 #: reference rate (``benchmarks/calibrate_estimate.py`` prints them).
-KERNEL_SHARE: dict[str, dict[str, float]] = {"full": {}, "quick": {}}
+KERNEL_SHARE: dict[str, dict[str, float]] = {
+    "full": {"fig3_modes.py": 0.013, "fig4_basin.py": 0.316, "fig4b_trajectories.py": 0.079, "fig5_onset.py": 0.057,
+             "fig6a_Iz.py": 0.656, "fig6b_Iy.py": 0.686, "fig6c_inertia_map.py": 0.548, "fig6d_points.py": 0.062,
+             "fig7_control.py": 0.004, "fig7_switch_on.py": 0.339, "fig6a_fractions.py": 0.319,
+             "fig6b_fractions.py": 0.551, "fig6c_fractions.py": 0.508, "fig7_control_probability.py": 0.546,
+             "fig6d_fractions.py": 0.468, "analysis": 0.148, "cycles": 0.092},
+    "quick": {},
+}
 #: A part the tables do not know.
 DEFAULT_KERNEL_SHARE = 0.3
 
