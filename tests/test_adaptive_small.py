@@ -208,8 +208,8 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
 
 
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
-    """The model, at each run's own probe rate, gives the runs' measured times back within 30 %: quick, the run
-    of 2026-12-21 with the native Floquet search on the Zen 4 reference machine (282 s, cold caches); full, the
+    """The model, at each run's own probe rate, gives the runs' measured times back within 30 %: quick, the
+    Quickstart run on a Zen 3 the tables come from (306 s) and the Zen 4 run of the code before (282 s); full, the
     cold-cache run on a Zen 3 (AVX2) EPYC the tables now come from (661 s), and the Zen 4 run of the code before
     it (476 s; the code since is faster, so the model may read low there, not high). Without the kernel split
     (every second scaled by the probe) the Zen 3 run would be announced 41 % high on these tables (and was
@@ -220,7 +220,7 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
     from helijax._report import jobs as J
 
     here = Path(__file__).resolve().parent.parent / "benchmarks"
-    for mode, files in (("quick", ("results_estimate_quick_native_floquet.json",)),
+    for mode, files in (("quick", ("results_estimate_quick_zen3.json", "results_estimate_quick_native_floquet.json")),
                         ("full", ("results_estimate_full_zen3.json", "results_estimate_full_native_floquet.json"))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
         jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))

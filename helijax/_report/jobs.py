@@ -194,12 +194,14 @@ JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
              "fig7_switch_on.py": (5.5, 7.68e7), "fig6a_fractions.py": (58.7, 9.76e8),
              "fig6b_fractions.py": (43.0, 9.28e8), "fig6c_fractions.py": (186.5, 4.608e9),
              "fig7_control_probability.py": (35.5, 9.216e8), "fig6d_fractions.py": (9.4, 2.56e8)},
-    "quick": {"fig3_modes.py": (16.3, 1.4e6), "fig4_basin.py": (21.9, 1.152e8), "fig4b_trajectories.py": (5.6, 2.1e6),
-              "fig5_onset.py": (4.3, 8e5), "fig6a_Iz.py": (4.6, 3e7), "fig6b_Iy.py": (2.5, 3e7),
-              "fig6c_inertia_map.py": (20.0, 2e8), "fig6d_points.py": (19.5, 4e6), "fig7_control.py": (14.9, 1.2e6),
-              "fig7_switch_on.py": (2.8, 9.6e6), "fig6a_fractions.py": (28.7, 4.96e8),
-              "fig6b_fractions.py": (22.7, 3.84e8), "fig6c_fractions.py": (51.0, 8e8),
-              "fig7_control_probability.py": (15.5, 2.304e8), "fig6d_fractions.py": (21.5, 2.56e8)},
+    # quick: from the Quickstart run of 15:30 on the same Zen 3 (fresh clone and venv, cold caches, its probe 19.2 M/s;
+    # benchmarks/results_estimate_quick_zen3.json), converted as full's.
+    "quick": {"fig3_modes.py": (32.3, 1.4e6), "fig4_basin.py": (50.5, 1.152e8), "fig4b_trajectories.py": (6.7, 2.1e6),
+              "fig5_onset.py": (7.0, 8e5), "fig6a_Iz.py": (5.1, 3e7), "fig6b_Iy.py": (2.6, 3e7),
+              "fig6c_inertia_map.py": (25.3, 2e8), "fig6d_points.py": (22.5, 4e6), "fig7_control.py": (34.2, 1.2e6),
+              "fig7_switch_on.py": (3.0, 9.6e6), "fig6a_fractions.py": (49.9, 4.96e8),
+              "fig6b_fractions.py": (22.5, 3.84e8), "fig6c_fractions.py": (53.5, 8e8),
+              "fig7_control_probability.py": (19.9, 2.304e8), "fig6d_fractions.py": (16.4, 2.56e8)},
 }
 #: A job the tables do not know: reference seconds per point-step (the Fig. 6c map's), and a fixed cost.
 SECONDS_PER_STEP, JOB_FIXED_SECONDS = 563.0 / 2e10, 2.0
@@ -221,10 +223,10 @@ ADAPTIVE_WORK: dict[str, dict[str, float]] = {
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
-ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 40.0, "full": 55.0}  # full: the Zen 3 run's 64 s (55 at the reference rate)
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 45.0, "full": 55.0}  # the Zen 3 runs' (53 s and 64 s there)
 #: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
-CYCLE_SECONDS = {"smoke": 0.0, "quick": 93.0, "full": 59.0}  # full: since the native corrector (65 s there)
-SPEC_SECONDS = {"smoke": 10.0, "quick": 19.0, "full": 34.0}
+CYCLE_SECONDS = {"smoke": 0.0, "quick": 29.0, "full": 59.0}  # since the native corrector (31 s and 65 s there)
+SPEC_SECONDS = {"smoke": 10.0, "quick": 35.0, "full": 34.0}
 #: Per mode and part, the share of its reference seconds spent in the native lane kernels (the Lyapunov
 #: runs, the evidence windows, the variational flows: ``_native.kernel.kernel_seconds``), the part that the
 #: probe's rate predicts. The rest (compiles, XLA, Python, the evidence's spectra, the store) is taken to run
@@ -241,7 +243,11 @@ KERNEL_SHARE: dict[str, dict[str, float]] = {
              "fig7_control.py": 0.004, "fig7_switch_on.py": 0.339, "fig6a_fractions.py": 0.319,
              "fig6b_fractions.py": 0.551, "fig6c_fractions.py": 0.508, "fig7_control_probability.py": 0.546,
              "fig6d_fractions.py": 0.468, "analysis": 0.148, "cycles": 0.092},
-    "quick": {},
+    "quick": {"fig3_modes.py": 0.012, "fig4_basin.py": 0.096, "fig4b_trajectories.py": 0.084, "fig5_onset.py": 0.064,
+              "fig6a_Iz.py": 0.357, "fig6b_Iy.py": 0.416, "fig6c_inertia_map.py": 0.398, "fig6d_points.py": 0.052,
+              "fig7_control.py": 0.004, "fig7_switch_on.py": 0.091, "fig6a_fractions.py": 0.27,
+              "fig6b_fractions.py": 0.533, "fig6c_fractions.py": 0.368, "fig7_control_probability.py": 0.347,
+              "fig6d_fractions.py": 0.33, "analysis": 0.176, "cycles": 0.046},
 }
 #: A part the tables do not know.
 DEFAULT_KERNEL_SHARE = 0.3
