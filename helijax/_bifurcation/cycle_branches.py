@@ -9,8 +9,8 @@ with ``mu_i mu_j = 1`` is a neutral saddle and is not reported). Each is located
 (regula falsi) method in the arclength of its bracketing step.
 
 The corrector's flow: XLA's ``jax.jacfwd`` through RK4, or on the CPU (``backend="auto"``, single shooting)
-the native variational flow with the parameter as a state (:mod:`.native_system`): the same iteration, the
-same Jacobian to rounding.
+the native variational flow (:mod:`.native_system`): the same iteration, the Jacobian in the states and the
+period to rounding, its parameter column by central differences (about 1e-10 relative).
 """
 
 from __future__ import annotations

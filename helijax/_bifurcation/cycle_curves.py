@@ -16,8 +16,8 @@ of Applied Bifurcation Theory, 3rd ed., Sect. 10.3; the extended systems of AUTO
 In XLA the Jacobian of the whole system is ``jax.jacfwd`` through the RK4 flow and its own ``jacfwd`` (the
 monodromy), so Newton converges quadratically on the discretised map. On the CPU (``backend="auto"``, single
 shooting) the corrector runs on the native variational flow instead (:mod:`.native_system`): the same
-residual, exact first derivatives, and the monodromy's derivatives by central differences of them (about
-1e-10 relative: the same root, reached at nearly the same rate; 15x faster on the tests' curves, most of
+residual, the monodromy and d/dT exact, and the derivatives in the parameters and the monodromy's by central
+differences (about 1e-10 relative: the same root, reached at nearly the same rate; 15x faster on the tests' curves, most of
 it XLA's compile of the nested ``jacfwd``). The normalising vector ``c``
 and the phase reference are the previous point's, so both follow the curve. At every point the
 multipliers are recomputed from ``M`` by :func:`.shooting.floquet`, independently of the augmented
@@ -362,9 +362,9 @@ def continue_cycle_curve(
             ``parameters[free]``, unbounded in the other).
         max_period: stop where the period passes this (default 20 times the first period).
         backend: where the corrector's flow runs: "auto" (native on the CPU for single shooting, else XLA),
-            "native" or "xla" (:mod:`.native_system`: the second derivatives by central differences of the
-            native flow's exact first ones; XLA's ``jacfwd`` of ``jacfwd`` is exact; the curves agree to the
-            corrector's tolerance).
+            "native" or "xla" (:mod:`.native_system`: the monodromy's derivatives and d/dp by central
+            differences of the native flow, whose monodromy and d/dT are exact; XLA's ``jacfwd`` of ``jacfwd``
+            is exact; the curves agree to the corrector's tolerance).
 
     Returns a :class:`CycleCurve`. Bad input raises :class:`.shooting.CycleError` (one line, before any compile).
     """
