@@ -158,7 +158,7 @@ def shooting_with_derivatives(f, t, flds, args, x, T, p, pscale, x_ref, f_ref, s
     unknowns ``(x, T, q)``, ``p = p0 + pscale q``: central differences, all in one native call.
 
     Returns ``(G, A, M, dM (n + 1 + k, n, n), dJT (n + 1 + k, n))``; ``A``'s parameter columns are per unit of q."""
-    n, k = len(x), len(p)
+    n = len(x)
     u, h = _steps(x, T, p, pscale)
     U, d = _perturbed(u, h, range(len(u)))
     Y, Jx, JT = flows(f, t, flds, args, U[:, :n], U[:, n], U[:, n + 1:], steps)
