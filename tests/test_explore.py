@@ -59,18 +59,20 @@ def _browser_or_skip():
 # --- files ----------------------------------------------------------------------------
 
 
-def _basin_spec(name: str = "explore_test", t: float = 40.0):
+def _basin_spec(name: str = "explore_test", t: float = 60.0):
     """A 3 x 3 basin map of Table 1 over (omega_x, omega_y) with omega_z, a, b at E1: sinks (E1) and the
-    hidden chaotic attractor within 40 + 40 s (Fig. 4b's starts are among its cells' neighbours)."""
+    hidden chaotic attractor within 60 + 60 s (Fig. 4b's starts are among its cells' neighbours)."""
     from helijax.sweeps import fig4_basin
 
     E1 = tuple(float(v) for v in fig4_basin.e1())
     return hj.SweepSpec(name=name, axes=(hj.Axis.of("omega_x", [-20.0, 20.0, 60.0]),
                                          hj.Axis.of("omega_y", [0.0, 35.0, 70.0])),
                         y0=E1, equilibria={"E1": E1}, k=3, dt=2e-3, t_transient=t, t_measure=t, tile_size=3,
-                        # The exponents' labels: this UI test needs a chaotic and a sink cell, and at 40 + 40 s the
-                        # evidence may call the chaotic cell undetermined (it did once, in a process that had run
-                        # Dask clusters first; in a fresh one it calls it chaotic: see the session note).
+                        # This UI test needs a chaotic and a sink cell, and one orbit's label is a sample: at
+                        # 40 + 40 s the map had one or two chaotic cells, and which ones changed with the last
+                        # bits (dt 2e-3 against 1.99e-3, 2.01e-3, 1.98e-3; and once in CI, after other tiers).
+                        # At 60 + 60 s it has four sinks and three or four chaotic cells under all four dts
+                        # (2026-12-21). The evidence is left out: at these lengths it may call chaos undetermined.
                         outputs=hj.OUTPUTS)
 
 

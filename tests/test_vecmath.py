@@ -135,3 +135,75 @@ def test_trig_near_multiples_of_half_pi(dtype):
         err = ulps(evaluate(fn + suffix, x), getattr(np, fn)(x.astype(np.float64)))
         worst = int(np.argmax(err))
         assert err[worst] <= 2.0, f"{fn}({x[worst]!r}): {err[worst]} ulp"
+
+
+# --- numba's flag inheritance: the same bits whoever compiles first ---------------------------------------------
+
+_FIRST_CALLER = r"""
+import sys, numpy as np, numba
+from helijax._native import vecmath as vm
+x = np.random.default_rng(0).uniform(-50.0, 50.0, 200_000)
+if sys.argv[1] == "contract":  # a kernel with FMA contraction is the first to compile sin64, as a lane loop is
+    @numba.njit(fastmath={"contract"})
+    def first(x):
+        s = 0.0
+        for i in range(x.size):
+            s += vm.sin64(x[i]) * 2.0 + 1.0
+        return s
+    first(x[:4])
+@numba.njit(error_model="numpy")
+def apply(x, out):
+    for i in range(x.size):
+        out[i] = vm.sin64(x[i])
+out = np.empty_like(x)
+apply(x, out)
+np.save(sys.argv[2], out)
+"""
+
+
+def test_the_math_rounds_the_same_whoever_compiles_it_first(tmp_path):
+    """numba gives a callee with no fastmath of its own the first caller's, and caches that code under the same key
+    for every later caller and process: sin64 compiled first inside a contracting kernel fused its multiply-adds,
+    1021 of these 2e5 values differed in the last bit (2026-12-21), and which came first depended on what had run
+    before. Two fresh processes (fresh numba caches), two orders: bitwise equal."""
+    import os
+    import subprocess
+    import sys
+
+    outs = []
+    for order in ("contract", "alone"):
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / f"nc_{order}")}
+        out = tmp_path / f"{order}.npy"
+        r = subprocess.run([sys.executable, "-c", _FIRST_CALLER, order, str(out)], env=env, capture_output=True,
+                           text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        outs.append(np.load(out))
+    assert np.array_equal(outs[0], outs[1]), int((outs[0] != outs[1]).sum())
+
+
+def test_every_native_function_sets_its_own_fastmath():
+    """The static lint behind the test above: every numba function of the package and of its kernel templates names
+    fastmath (and error_model), so none inherits a caller's; an ``inline="always"`` helper is compiled as part of
+    its caller, whose flags it has by design."""
+    from pathlib import Path
+
+    import helijax._native as native
+    from helijax._native import lanes, spectrum
+
+    root = Path(native.__file__).parent
+    missing = []
+    for path in sorted([*root.glob("*.py"), *root.glob("templates/*.tmpl")]):
+        text = path.read_text(encoding="utf-8")
+        for m in re.finditer(r"@(?:numba\.)?_?njit\((.*?)\)\s*(?:#[^\n]*)?\n\s*def (\w+)", text, re.S):
+            args, name = m.group(1), m.group(2)
+            if 'inline="always"' in args or "cache=False" in args:
+                continue
+            shared = re.search(r"_A?JIT\b", args) is not None  # the module's flags dict, checked below
+            if not shared and not ("fastmath" in args and "error_model" in args):
+                missing.append(f"{path.name}:{name}")
+    assert not missing, missing
+    for module in (vm, spectrum, lanes):
+        for name in dir(module):
+            disp = getattr(module, name)
+            if isinstance(disp, numba.core.registry.CPUDispatcher):
+                assert "fastmath" in disp.targetoptions and "error_model" in disp.targetoptions, (module, name)

@@ -35,7 +35,8 @@ from .window import _lock
 # _vecmath's branch-free ones, so the loops over samples vectorise.
 # tests/test_evidence_native.py compares the two on varied series.
 
-_AJIT = dict(cache=True, nogil=True, error_model="numpy")
+# fastmath given, never inherited from a caller (see _vecmath._JIT); the two reductions set their own.
+_AJIT = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
 _TWO_PI = 2.0 * np.pi
 
 
@@ -65,7 +66,7 @@ def _centre(lo, hi, x, w, xc, wr, finite):
 
 # Sums over the samples may be reassociated (vectorised): they differ from XLA's, which
 # sums in its own blocked order, at rounding either way.
-@_njit(fastmath={"reassoc", "contract"}, **_AJIT)
+@_njit(**{**_AJIT, "fastmath": {"reassoc", "contract"}})
 def _dot(a, b):
     s = 0.0
     for k in range(a.shape[0]):
@@ -73,7 +74,7 @@ def _dot(a, b):
     return s
 
 
-@_njit(fastmath={"reassoc", "contract"}, **_AJIT)
+@_njit(**{**_AJIT, "fastmath": {"reassoc", "contract"}})
 def _sums6(a, tw, c, s):
     """The windowed Fourier sum of ``a`` at the phases whose cos and sin are ``c``, ``s``, and its first two
     derivatives in f (up to the factors 2 pi t, in ``tw``): C, S, C', S', C'', S''."""

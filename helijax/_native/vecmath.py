@@ -82,7 +82,12 @@ def as_float(typingctx, i):
     return out(i), codegen
 
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+# fastmath and error_model are given, never left unset: numba lets an unset one inherit the first caller's, and
+# caches that compilation under the same key for every later caller and process. A kernel's
+# fastmath={"contract"} compiling sin64 first fused its multiply-adds: 1021 of 2e5 results differed in the last bit
+# from sin64 compiled first on its own, and which came first depended on what had run before (a CI tier's
+# tests). Contraction would also change the Cody-Waite reduction and TwoSum written here. (2026-12-21)
+_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
 
 # --- float64 ----------------------------------------------------------------------------
 
