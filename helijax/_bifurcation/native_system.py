@@ -21,14 +21,13 @@ use XLA (``backend="auto"`` falls back with a warning, an explicit ``"native"`` 
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from .continuation import _set
-from .shooting import CycleError, Shooting, host_scalars
+from .shooting import CycleError, Shooting, host_scalars, native_unavailable, native_unsupported, native_wanted
 
 #: The relative step of the central differences (the cube root of the float64 epsilon: truncation and
 #: rounding errors of the same size, about 1e-10 relative).
@@ -93,21 +92,12 @@ def use_native(backend: str, spec: Shooting, f: Callable, t: float, flds: tuple[
     """Whether the continuation's corrector runs natively: ``backend`` resolved to native, single shooting, and
     the field transcribable (tried here on one lane; ``auto`` falls back to XLA with a warning where it is not,
     an explicit ``native`` raises a one-line :class:`CycleError`)."""
-    from .._engine import resolve_backend
-    from .._native.codegen import Unsupported
-
-    if resolve_backend(backend) != "native":
-        return False
-    if spec.segments != 1:
-        if backend == "native":
-            raise CycleError("backend 'native' does single shooting; use backend='xla' for segments > 1")
+    if not native_wanted(backend, spec):
         return False
     try:
         flows(f, t, flds, args, np.asarray(x, float)[None], np.array([T]), np.asarray(p, float)[None], spec.steps)
-    except Unsupported as exc:
-        if backend == "native":
-            raise CycleError(f"backend 'native' cannot compile this field: {exc}") from None
-        warnings.warn(f"helijax: native backend unavailable for this field ({exc}); using XLA", stacklevel=3)
+    except native_unsupported() as exc:
+        native_unavailable(backend, exc, stacklevel=3)
         return False
     return True
 

@@ -483,33 +483,44 @@ def find_cycles(
         guess = np.ones(L, bool)
     a = _as_arrays(args)
     with traceable(f):
-        if _use_native(backend, spec, guess):
+        # The native Newton serves single shooting from given periods (the first-return guess is XLA's).
+        if native_wanted(backend, spec, guess.all(), " from a period_guess per lane; use backend='xla' for "
+                                                     "segments > 1 or the first-return guess"):
             try:
                 return _assemble(*_find_lanes_native(f, t, a, in_axes, Y0, T0, spec), spec)
-            except _native_unsupported() as exc:  # as the engine: an explicit "native" fails, "auto" falls back
-                if backend == "native":
-                    raise CycleError(f"backend 'native' cannot compile this field: {exc}") from None
-                warnings.warn(f"helijax: native backend unavailable for this field ({exc}); using XLA", stacklevel=2)
+            except native_unsupported() as exc:
+                native_unavailable(backend, exc, stacklevel=2)
         x, T, M, fx, r, k, st, _ = (np.asarray(o) for o in _find_lanes(
             f, t, a, in_axes, jnp.asarray(Y0), jnp.asarray(T0), jnp.asarray(guess), spec, not bool(guess.all())))
     return _assemble(x, T, M, fx, r, k, st, spec)
 
 
-def _use_native(backend: str, spec: Shooting, guess: np.ndarray) -> bool:
-    """The native Newton (:func:`_find_lanes_native`) serves single shooting from given periods on the CPU."""
+def native_wanted(backend: str, spec: Shooting, single: bool = True,
+                  why: str = "; use backend='xla' for segments > 1") -> bool:
+    """Whether a cycle computation takes the native path: ``backend`` resolves to native and ``single`` (its own
+    condition, e.g. periods given) holds with single shooting. Where they do not, an explicit ``"native"`` gets a
+    one-line :class:`CycleError` (``why`` says what to do); ``"auto"`` takes XLA silently."""
     from .._engine import resolve_backend
 
     if resolve_backend(backend) != "native":
         return False
-    if spec.segments != 1 or not guess.all():
+    if spec.segments != 1 or not single:
         if backend == "native":
-            raise CycleError("backend 'native' does single shooting from a period_guess per lane; "
-                             "use backend='xla' for segments > 1 or the first-return guess")
+            raise CycleError(f"backend 'native' does single shooting{why}")
         return False
     return True
 
 
-def _native_unsupported():
+def native_unavailable(backend: str, exc: Exception, stacklevel: int = 3) -> None:
+    """The field could not be transcribed (``exc``, a ``codegen.Unsupported``): a one-line :class:`CycleError` for an
+    explicit ``"native"``, a warning for ``"auto"``, which then falls back to XLA (as the engine does)."""
+    if backend == "native":
+        raise CycleError(f"backend 'native' cannot compile this field: {exc}") from None
+    warnings.warn(f"helijax: native backend unavailable for this field ({exc}); using XLA", stacklevel=stacklevel + 1)
+
+
+def native_unsupported() -> type[Exception]:
+    """``codegen.Unsupported``, imported when first needed (numba-free imports of this module)."""
     from .._native.codegen import Unsupported
     return Unsupported
 
