@@ -498,7 +498,8 @@ def test_point_command_runs(small_map):
     from helijax.cli import build_parser
 
     ns = build_parser().parse_args(["point", *args])
-    assert ns.t_measure == 40.0 and ns.n_exponents == 3
+    spec = _basin_spec()
+    assert ns.t_measure == spec.t_measure and ns.n_exponents == spec.k  # the file's settings, not the CLI's defaults
 
 
 def _fig6c_quick(tmp_path_factory) -> str:
