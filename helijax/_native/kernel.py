@@ -297,7 +297,7 @@ def _compile(src: str):
 
 #: Bump when the template's numerics change (the text is part of the cache key anyway).
 #: lanes-2: per-block means of y and |y|; lanes-3: tangents as J @ Q; lanes-4: refilled slots;
-#: lanes-5: fastmath given on every helper (the prelude uncontracted, as its comment says; _vecmath._JIT).
+#: lanes-5: fastmath given on every helper, as they inherited it from their kernel (_vecmath._JIT).
 TEMPLATE_VERSION = "lanes-5"
 
 @functools.cache

@@ -12,7 +12,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=False)  # explicit: see _vecmath._JIT
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})  # explicit, as its kernels: see _vecmath._JIT
 def runaway(bn, m, z_sigma, dominance, late_frac):
     """True where the first ``m`` block norms ``bn`` grow as :func:`helijax._analysis.regimes.growth` calls unbounded.
 

@@ -86,8 +86,10 @@ def as_float(typingctx, i):
 # caches that compilation under the same key for every later caller and process. A kernel's
 # fastmath={"contract"} compiling sin64 first fused its multiply-adds: 1021 of 2e5 results differed in the last bit
 # from sin64 compiled first on its own, and which came first depended on what had run before (a CI tier's
-# tests). Contraction would also change the Cody-Waite reduction and TwoSum written here. (2026-12-21)
-_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
+# tests; 2026-12-21). Contracted, as every run's kernels compiled them: uncontracted lane loops were 5-40 % slower
+# (four interleaved pairs, benchmarks/throughput.py). The contractions only fuse a product into the add that
+# follows it; the products of the Cody-Waite reduction are exact either way and the TwoSum has none.
+_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 # --- float64 ----------------------------------------------------------------------------
 
