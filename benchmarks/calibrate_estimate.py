@@ -41,18 +41,22 @@ def main(argv=None) -> None:
           f"{base['rate_point_steps_per_s']:.3g}/s)")
     print(json.dumps(table))
     cyc = base.get("cycles_s") or 0.0
+    inp = base.get("analysis_inputs_s") or 0.0
     print(f"ANALYSIS_SECONDS[{mode!r}] = {reference(base['analysis_s'], base.get('analysis_kernel_s')):.0f}; "
           f"SPEC_SECONDS[{mode!r}] = {base['specs_s']:.0f}; "
-          f"CYCLE_SECONDS[{mode!r}] = {reference(cyc, base.get('cycles_kernel_s')):.0f}")
+          f"CYCLE_SECONDS[{mode!r}] = {reference(cyc, base.get('cycles_kernel_s')):.0f}; "
+          f"INPUT_SECONDS[{mode!r}] = {reference(inp, base.get('analysis_inputs_kernel_s')):.0f}")
     if all(j.get("kernel_s") is not None for j in base["jobs"].values()):
         ks = {s: share(j["wall_s"], j["kernel_s"]) for s, j in base["jobs"].items()}
         ks["analysis"] = share(base["analysis_s"], base.get("analysis_kernel_s"))
         ks["cycles"] = share(cyc, base.get("cycles_kernel_s"))
+        if inp:
+            ks["inputs"] = share(inp, base.get("analysis_inputs_kernel_s"))
         print(f"KERNEL_SHARE[{mode!r}] = {json.dumps(ks)}")
     beside = set(base.get("beside", ()))
     sweeps = sum(j["wall_s"] for s, j in base["jobs"].items() if s not in beside)
-    side = sum(j["wall_s"] for s, j in base["jobs"].items() if s in beside) + (base.get("cycles_s") or 0.0)
-    print(f"this run: the sweeps {sweeps:.0f} s, beside them {side:.0f} s (jobs and the cycles' curves), "
+    side = sum(j["wall_s"] for s, j in base["jobs"].items() if s in beside) + cyc + inp
+    print(f"this run: the sweeps {sweeps:.0f} s, beside them {side:.0f} s (jobs, the cycles' curves and the analysis's inputs), "
           f"the analysis {base['analysis_s']:.0f} s, before the first job {base['specs_s']:.0f} s")
     if len(runs) > 1:
         ad = runs[1]

@@ -137,22 +137,31 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
         k = J.KERNEL_SHARE["full"].get(part, J.DEFAULT_KERNEL_SHARE)
         return ref_s * (k * J.REFERENCE_RATE / rate + 1 - k)
 
-    by_hand = (J.SPEC_SECONDS["full"] + here(t_map * a_map, "fig6c_inertia_map.py")
-               + here(t_ens * a_ens, "fig6c_fractions.py") + here(J.ANALYSIS_SECONDS["full"], "analysis"))
+    # The second process's work after its jobs (the cycles' curves, the analysis's inputs): the sweeps overlap it.
+    def beside(rate=r):
+        return here(J.CYCLE_SECONDS["full"], "cycles", rate) + here(J.INPUT_SECONDS["full"], "inputs", rate)
+
+    by_hand = (J.SPEC_SECONDS["full"] + max(here(t_map * a_map, "fig6c_inertia_map.py")
+                                            + here(t_ens * a_ens, "fig6c_fractions.py"), beside())
+               + here(J.ANALYSIS_SECONDS["full"], "analysis"))
     assert est == pytest.approx(by_hand, rel=1e-12)
     # Twice the rate: the kernels' part halves, the rest stays. Without the adaptivity the map costs its reference.
     k_map = J.KERNEL_SHARE["full"].get("fig6c_inertia_map.py", J.DEFAULT_KERNEL_SHARE)
     assert 0 < k_map < 1
     assert J.expected_seconds(specs, 2 * r, "full") == pytest.approx(
-        J.SPEC_SECONDS["full"] + here(t_map * a_map, "fig6c_inertia_map.py", 2 * r)
-        + here(t_ens * a_ens, "fig6c_fractions.py", 2 * r) + here(J.ANALYSIS_SECONDS["full"], "analysis", 2 * r))
+        J.SPEC_SECONDS["full"] + max(here(t_map * a_map, "fig6c_inertia_map.py", 2 * r)
+                                     + here(t_ens * a_ens, "fig6c_fractions.py", 2 * r), beside(2 * r))
+        + here(J.ANALYSIS_SECONDS["full"], "analysis", 2 * r))
     assert J.expected_seconds(specs, 2 * r, "full") < est
     plain = {**specs, "fig6c_inertia_map.py": dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=None)}
-    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(here(t_map * (1 - a_map), "fig6c_inertia_map.py"))
+    assert J.expected_seconds(plain, r, "full") - est == pytest.approx(
+        here(t_map, "fig6c_inertia_map.py") + here(t_ens * a_ens, "fig6c_fractions.py")
+        - max(here(t_map * a_map, "fig6c_inertia_map.py") + here(t_ens * a_ens, "fig6c_fractions.py"), beside()))
     # Half the resolution: a quarter of the point-steps, a quarter of the reference seconds.
     half = {"fig6c_inertia_map.py": fig6c_inertia_map.build(100)}
     assert J.expected_seconds(half, J.REFERENCE_RATE, "full") == pytest.approx(
-        J.SPEC_SECONDS["full"] + max(t_map / 4, J.CYCLE_SECONDS["full"]) + J.ANALYSIS_SECONDS["full"])
+        J.SPEC_SECONDS["full"] + max(t_map / 4, J.CYCLE_SECONDS["full"] + J.INPUT_SECONDS["full"])
+        + J.ANALYSIS_SECONDS["full"])
     # A spec the tables do not know: the refinement's planned minimum, coarse grid (26 of 200 per axis) + guard.
     s = dataclasses.replace(specs["fig6c_inertia_map.py"], adaptive=hj.Refinement(coarse=8, guard=0.02))
     assert J.adaptive_share(s, "mine.py", "full") == pytest.approx((26 / 200) ** 2 + 0.02)
@@ -162,7 +171,7 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     steps = J.point_steps(side["fig3_modes.py"])
     alone = J.expected_seconds(side, J.REFERENCE_RATE, "full")
     assert alone == pytest.approx(J.SPEC_SECONDS["full"] + J.job_seconds("fig3_modes.py", steps, 1.0, "full")
-                                  + J.CYCLE_SECONDS["full"] + J.ANALYSIS_SECONDS["full"])
+                                  + J.CYCLE_SECONDS["full"] + J.INPUT_SECONDS["full"] + J.ANALYSIS_SECONDS["full"])
     both = J.expected_seconds({**specs, **side}, r, "full")
     assert both == pytest.approx(J.expected_seconds(specs, r, "full"))  # the sweeps are the longer
     with pytest.raises(hj.SweepError, match="needs a measured rate > 0") as e:
@@ -170,6 +179,9 @@ def test_the_time_estimate_is_its_model_on_the_measured_rate():
     assert "\n" not in str(e.value)
     line = __import__("helijax._report.reproduce", fromlist=["x"]).announcement("full", "o", 270.0, 4.1e7, 1.2)
     assert line.startswith("helijax reproduce --full: expected about 4.5 min") and "41 M point-steps/s" in line
+    assert line.endswith("cold caches: compiles included)")
+    warm = __import__("helijax._report.reproduce", fromlist=["x"]).announcement("quick", "o", 150.0, 4.1e7, 1.2, True)
+    assert warm.endswith("warm caches)") and "expected about 2.5 min" in warm
 
 
 def test_a_resumed_or_reused_run_announces_only_the_work_its_files_lack(tmp_path):
@@ -190,10 +202,12 @@ def test_a_resumed_or_reused_run_announces_only_the_work_its_files_lack(tmp_path
     t_map = J.JOB_SECONDS["full"]["fig6c_inertia_map.py"][0]
     fixed = J.SPEC_SECONDS["full"] + J.ANALYSIS_SECONDS["full"]
     assert J.expected_seconds(specs, J.REFERENCE_RATE, "full") == pytest.approx(fixed + t_map)
-    # Finished: only the cycles' curves (recomputed every run) beside nothing, and the analysis.
-    assert J.expected_seconds(specs, J.REFERENCE_RATE, "full", left) == pytest.approx(fixed + J.CYCLE_SECONDS["full"])
+    # Finished: only the cycles' curves and the analysis's inputs (recomputed every run) beside nothing, and the
+    # analysis.
+    after = J.CYCLE_SECONDS["full"] + J.INPUT_SECONDS["full"]
+    assert J.expected_seconds(specs, J.REFERENCE_RATE, "full", left) == pytest.approx(fixed + after)
     half = J.expected_seconds(specs, J.REFERENCE_RATE, "full", {"fig6c_inertia_map.py": 0.5})
-    assert half == pytest.approx(fixed + max(t_map / 2, J.CYCLE_SECONDS["full"]))
+    assert half == pytest.approx(fixed + max(t_map / 2, after))
 
 
 def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
@@ -207,29 +221,42 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
     assert J.with_adaptive(spec, "fig6c_inertia_map.py", "full") is spec
 
 
-def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
-    """The model, at each run's own probe rate, gives the runs' measured times back within 30 %: quick, the
-    Quickstart run on a Zen 3 the tables come from (306 s) and the Zen 4 run of the code before (282 s); full, the
-    cold-cache run on a Zen 3 (AVX2) EPYC the tables now come from (661 s), and the Zen 4 run of the code before
-    it (476 s; the code since is faster, so the model may read low there, not high). Without the kernel split
-    (every second scaled by the probe) the Zen 3 run would be announced 41 % high on these tables (and was
-    announced at 2.1x its time on the tables before, 1392 s for 661 s)."""
+def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on(monkeypatch):
+    """The model, at each run's own probe rate and cache state, gives the runs' measured times back within 30 %:
+    quick, the Quickstart run on a Zen 3 the tables come from (306 s), the Zen 4 run of the code before (282 s) and
+    the cold and warm runs since the analysis's inputs moved to the second process (312 s and 168 s); full, the cold-cache run on a
+    Zen 3 (AVX2) EPYC the jobs' tables come from (661 s), the Zen 4 run of the code before it (476 s; the code
+    since is faster, so the model may read low there, not high), and the cold and warm pair the analysis's and
+    the warm caches' numbers come from (671 s and 503 s); these runs at the model of their code (without
+    SINCE_TABLES), and the runs since (``..._evidence_warm.json``) at today's. Without the kernel split (every second scaled by the
+    probe) the Zen 3 run would be announced 41 % high on these tables (and was announced at 2.1x its time on the
+    tables before, 1392 s for 661 s)."""
     import json
     from pathlib import Path
 
     from helijax._report import jobs as J
 
     here = Path(__file__).resolve().parent.parent / "benchmarks"
-    for mode, files in (("quick", ("results_estimate_quick_zen3.json", "results_estimate_quick_native_floquet.json")),
-                        ("full", ("results_estimate_full_zen3.json", "results_estimate_full_native_floquet.json"))):
+    since = J.SINCE_TABLES
+    assert since["full"] and since["quick"]  # the change since the tables is in the model
+    for mode, files in (("quick", ("results_estimate_quick_zen3.json", "results_estimate_quick_native_floquet.json",
+                                   "results_estimate_quick_zen3_inputs_cold.json",
+                                   "results_estimate_quick_zen3_inputs_warm.json",
+                                   "results_estimate_quick_zen3_evidence_warm.json")),
+                        ("full", ("results_estimate_full_zen3.json", "results_estimate_full_native_floquet.json",
+                                  "results_estimate_full_zen3_inputs_cold.json",
+                                  "results_estimate_full_zen3_inputs_warm.json",
+                                  "results_estimate_full_zen3_evidence_warm.json"))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
         jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))
                 for script, (_, steps) in J.JOB_SECONDS[mode].items()]
         for f in files:
             run = json.loads((here / f).read_text())
             assert run["mode"] == mode
-            est = J.expected_from_work(jobs, run["rate_point_steps_per_s"], mode)
+            monkeypatch.setattr(J, "SINCE_TABLES", since if "evidence" in f else {})
+            est = J.expected_from_work(jobs, run["rate_point_steps_per_s"], mode, run.get("warm_caches", False))
             assert abs(est / run["measured_s"] - 1) <= 0.30, (f, est, run["measured_s"])
+    monkeypatch.setattr(J, "SINCE_TABLES", {})
     zen3 = json.loads((here / "results_estimate_full_zen3.json").read_text())
     probe_only = (J.expected_from_work(jobs, J.REFERENCE_RATE, "full") - J.SPEC_SECONDS["full"]) \
         * J.REFERENCE_RATE / zen3["rate_point_steps_per_s"] + J.SPEC_SECONDS["full"]
@@ -242,3 +269,70 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on():
         share = J.ADAPTIVE_WORK["full"].get(script, 1.0)
         assert J.JOB_SECONDS["full"][script][0] == pytest.approx(ref / share, abs=0.1), script
         assert J.KERNEL_SHARE["full"][script] == pytest.approx(j["kernel_s"] * r / R / ref, abs=1e-3), script
+    # The analysis, its inputs (beside the sweeps) and the warm share come from the cold and warm pair of full runs
+    # (the same code and machine, back to back): WARM_REST is the warm run's seconds outside the kernels on the
+    # path the analysis waits on (the sweeps' rest, the analysis, the seconds before the first job) over the
+    # cold run's.
+    cold, warm = (json.loads((here / f"results_estimate_full_zen3_inputs_{c}.json").read_text()) for c in ("cold", "warm"))
+    assert not cold["warm_caches"] and warm["warm_caches"]
+
+    def rest(run):
+        sweeps = [j for s, j in run["jobs"].items() if s not in run["beside"]]
+        return sum(j["wall_s"] - j["kernel_s"] for j in sweeps) + run["analysis_s"] + run["specs_s"]
+
+    assert J.WARM_REST == pytest.approx(rest(warm) / rest(cold), abs=0.005)
+    assert J.ANALYSIS_SECONDS["full"] == pytest.approx(cold["analysis_s"], abs=0.5)
+    assert J.INPUT_SECONDS["full"] == pytest.approx(cold["analysis_inputs_s"], abs=0.5)
+    quick = json.loads((here / "results_estimate_quick_zen3_inputs_cold.json").read_text())
+    assert J.ANALYSIS_SECONDS["quick"] == pytest.approx(quick["analysis_s"], abs=0.5)
+    assert J.INPUT_SECONDS["quick"] == pytest.approx(quick["analysis_inputs_s"], abs=0.5)
+
+
+def test_warm_caches_shorten_only_what_is_not_kernel_time():
+    """Warm caches (the probe's kernel loaded from numba's disk cache) scale every part's seconds outside the
+    kernels, and the seconds before the first job, by WARM_REST; the kernels' share stays the probe's. A warm
+    estimate is therefore shorter, and by exactly that share (checked part by part against the formula)."""
+    from helijax._report import jobs as J
+
+    mode, r = "full", 2.0e7
+    work = [(s, steps, J.ADAPTIVE_WORK[mode].get(s, 1.0)) for s, (_, steps) in J.JOB_SECONDS[mode].items()]
+    cold, warm = J.expected_from_work(work, r, mode), J.expected_from_work(work, r, mode, warm=True)
+    assert 0.0 < J.WARM_REST < 1.0 and warm < cold
+    for part in ("fig6c_inertia_map.py", "analysis", "cycles"):
+        k = J.KERNEL_SHARE[mode][part]
+        s_cold, s_warm = J.seconds_here(100.0, part, r, mode), J.seconds_here(100.0, part, r, mode, warm=True)
+        assert s_cold - s_warm == pytest.approx(100.0 * (1 - k) * (1 - J.WARM_REST))
+    # The kernels' share alone does not move: at an infinitely fast probe only the rest is left.
+    assert J.seconds_here(100.0, "analysis", 1e30, mode, warm=True) == pytest.approx(
+        100.0 * (1 - J.KERNEL_SHARE[mode]["analysis"]) * J.WARM_REST)
+
+
+_FIRST_KERNEL = """
+import numpy as np, helijax as hj
+from helijax._native.kernel import first_calls
+def f(t, y, args):
+    return -args * y
+r = hj.lyapunov_batch(f, np.ones((4, 2)), np.full(4, 0.5), k=2, in_axes=0,
+                      spec=hj.Benettin(dt=1e-2, t_transient=0.0, t_measure=2.0, t_renorm=0.1), backend="native")
+assert np.allclose(r.exponents, -0.5, atol=1e-6), r.exponents
+print(first_calls())
+"""
+
+
+@pytest.mark.slow
+def test_the_probe_tells_a_warm_cache_from_a_cold_one(tmp_path):
+    """The estimate's warm switch reads numba's own record: a fresh cache compiles the lane kernel, a second
+    process with the same cache loads it (and the kernel is right both times: a linear field's exponents)."""
+    import ast
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "HELIJAX_CACHE_DIR": str(tmp_path / "cache")}
+    seen = []
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", _FIRST_KERNEL], env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        seen.append(ast.literal_eval(r.stdout.strip().splitlines()[-1]))
+    assert seen[0]["compiled"] >= 1 and seen[0]["loaded"] == 0, seen
+    assert seen[1]["compiled"] == 0 and seen[1]["loaded"] >= 1, seen

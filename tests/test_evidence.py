@@ -202,6 +202,25 @@ def test_a_cycle_reached_late_is_run_on_and_the_budget_matters(runs):
     assert short["regime_evidence"][0] & EvidenceFlag.CONVERGING
 
 
+# Tier 2: the module fixture's 40 s compile, as above.
+@pytest.mark.slow
+def test_a_chaotic_lane_is_not_run_on_after_a_broadband_window(runs):
+    """The chaotic lanes (L1 above the band) whose window is broadband stop after that one window and are not
+    flagged converging: the trend of a broadband orbit's strongest peak is no convergence. Lorenz's window is
+    broadband; the slowly attracting cycle is still run on (above)."""
+    r, out = runs
+    es, b = EvidenceSpec(), r.benettin
+    window = es.sample_steps(b.t_measure, b.dt) * es.n_samples * b.dt  # one window: about the run's t_measure
+    chaotic = [i for i in range(len(NAMES)) if out["regime_exponents"][i] == Regime.CHAOTIC]
+    assert NAMES.index("lorenz") in chaotic
+    assert out["regime_evidence"][NAMES.index("lorenz")] & EvidenceFlag.BROADBAND
+    for i in chaotic:
+        if out["regime_evidence"][i] & EvidenceFlag.BROADBAND:
+            assert out["t_measure_used"][i] == pytest.approx(b.t_measure + window, abs=1e-6), NAMES[i]
+            assert not out["converging"][i] and not out["regime_evidence"][i] & EvidenceFlag.CONVERGING
+            assert Regime(int(out["regime"][i])) == Regime.CHAOTIC
+
+
 def test_refine_rules_on_flag_combinations():
     E, R = EvidenceFlag, Regime
     ex = int(E.EXAMINED)

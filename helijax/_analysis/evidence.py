@@ -64,7 +64,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._errors import EvidenceError
 # The rules' numbers and the helpers the native analysis shares live in a leaf module, so that
@@ -570,7 +570,7 @@ def analyse_batch(x: np.ndarray, dt_s: float, spec: EvidenceSpec, f1: np.ndarray
 
 def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Float[Array, " b"], dt: float,
                    t_measure: float, spec: EvidenceSpec, *, in_axes: Any = None, lanes: Int[Array, " l"] | None = None,
-                   backend: str = "auto") -> dict[str, np.ndarray]:
+                   backend: str = "auto", chaotic: Bool[ArrayLike, " b"] | None = None) -> dict[str, np.ndarray]:
     """The evidence of each lane's orbit, from its state at the end of the Lyapunov run (see the module docstring).
 
     Arguments:
@@ -587,9 +587,21 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         backend: where the window is integrated and analysed: "native" (numba, see
             :mod:`helijax._native`), "xla", or "auto" (as for the Lyapunov
             run: native on a CPU with numba).
+        chaotic: the lanes whose exponents say chaotic (L1 above the zero band;
+            default none). A broadband window of such a lane is its evidence:
+            it is not run on, and not flagged converging.
 
     An orbit still converging after a window is run on from where it ended,
     up to ``spec.max_windows`` windows; the last window's evidence counts.
+    Why not a chaotic lane's broadband window: the trend of a broadband orbit's
+    strongest peak is the chaos's own fluctuation, not a convergence (as for
+    ``decaying``), and :func:`~helijax._analysis.regimes.refine_regime` keeps
+    such a lane chaotic whatever its trend. Run on, it looked geometric often
+    enough that 2198 of the 2558 chaotic lanes of the full Fig. 4 map ran the
+    whole budget (4 windows), as much kernel time as their Lyapunov runs
+    (2026-12-21). Whether a later window would have caught a chaotic
+    transient's end depended on that noise; now it never does, as it never
+    did for a lane whose trend happened to be flat.
     Returns NumPy arrays per lane: ``frequency``, ``amplitude`` (n_peaks),
     ``base_frequency`` (2), ``flags`` (:class:`EvidenceFlag` without the
     exponent-dependent CONFLICT bit), ``converging``, ``k01``, ``t_evidence``, and
@@ -614,6 +626,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
     t_win = steps * spec.n_samples * dt
     y = y_end.copy()
     t = np.asarray(t_end, float) + np.zeros(b)
+    chaos = np.zeros(b, bool) if chaotic is None else np.broadcast_to(np.asarray(chaotic, bool), (b,))
     for window in range(spec.max_windows):
         sub = _take(args, in_axes, todo) if in_axes is not None else args
         x, y_new, status = window_series(f, y[todo], sub, t[todo], dt, steps, spec, in_axes=in_axes, backend=backend)
@@ -622,6 +635,8 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         t[todo] += t_win
         out["t_evidence"][todo] += t_win
         ok = (status == Status.OK) & ev["finite"]
+        broadband = ~ev["one_base"] & ~ev["two_base"] & ok
+        ev["converging"] = ev["converging"] & ~(broadband & chaos[todo])
         # The 0-1 test only on the window whose evidence counts (it is a third of the analysis).
         goes_on = ev["converging"] & ok & (window < spec.max_windows - 1)
         last = np.flatnonzero(~goes_on)
@@ -634,7 +649,7 @@ def evidence_batch(f: Callable, y_end: Float[Array, "b n"], args: Any, t_end: Fl
         fl = np.full(len(todo), int(EvidenceFlag.EXAMINED), np.int16)
         fl |= np.where(ev["one_base"], int(EvidenceFlag.ONE_BASE), 0).astype(np.int16)
         fl |= np.where(ev["two_base"], int(EvidenceFlag.TWO_BASE), 0).astype(np.int16)
-        fl |= np.where(~ev["one_base"] & ~ev["two_base"] & ok, int(EvidenceFlag.BROADBAND), 0).astype(np.int16)
+        fl |= np.where(broadband, int(EvidenceFlag.BROADBAND), 0).astype(np.int16)
         fl |= np.where(ev["converging"], int(EvidenceFlag.CONVERGING), 0).astype(np.int16)
         fl |= np.where(ev["decaying"], int(EvidenceFlag.DECAYING), 0).astype(np.int16)
         fl |= np.where(ev["k01"] > K01_CHAOS, int(EvidenceFlag.CHAOS_01), 0).astype(np.int16)
@@ -671,7 +686,7 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
     ``base_frequency`` (2), ``converging``, ``k01`` and ``t_measure_used``
     (the Lyapunov run's measured time plus the evidence windows run).
     """
-    from .regimes import NEEDS_EVIDENCE, classify, refine_regime
+    from .regimes import NEEDS_EVIDENCE, Regime, classify, refine_regime
 
     spec = spec or EvidenceSpec()
     r = result
@@ -684,7 +699,7 @@ def regime_with_evidence(f: Callable, result, args: Any = None, *, spec: Evidenc
     need = np.isin(reg0, [int(x) for x in NEEDS_EVIDENCE]) & (np.asarray(r.status) == Status.OK)
     t_end = np.full(len(y_end), t0 + b.t_transient + b.t_measure)
     ev = evidence_batch(f, y_end, args, t_end, b.dt, b.t_measure, spec, in_axes=in_axes, lanes=np.flatnonzero(need),
-                        backend=backend)
+                        backend=backend, chaotic=reg0 == int(Regime.CHAOTIC))
     reg, flags = refine_regime(reg0, ev["flags"])
     used = np.asarray(r.blocks_used) * b.t_block + ev["t_evidence"]
     return {"regime": reg, "regime_exponents": reg0, "regime_evidence": flags, "frequency": ev["frequency"],

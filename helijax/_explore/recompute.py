@@ -164,7 +164,10 @@ class Recomputer:
                 res["wall_orbit_s"] = time.perf_counter() - t1
             if evidence and int(out["status"]) == int(_deps.Status.OK):
                 t1 = time.perf_counter()
-                res["evidence"] = self.evidence(out["final_state"], params, dt)
+                # the windows depend on the exponents' label, as in the sweep (evidence_batch's chaotic)
+                chaotic = bool(runner.exponent_chaotic[0]) if spec.uses_evidence else \
+                    int(out["regime"]) == int(_deps.Regime.CHAOTIC)
+                res["evidence"] = self.evidence(out["final_state"], params, dt, chaotic=chaotic)
                 res["wall_evidence_s"] = time.perf_counter() - t1
             res["wall_s"] = time.perf_counter() - t0
         return res
@@ -231,8 +234,9 @@ class Recomputer:
         return _deps.EvidenceSpec(observable=_deps.observable_index(spec.evidence_observable, spec.model.state_names),
                                   budget=spec.evidence_budget)
 
-    def evidence(self, y_end: np.ndarray, params, dt: float) -> dict[str, Any]:
-        """The evidence of the orbit (helijax._analysis.evidence) from the Lyapunov run's end, with the window's series."""
+    def evidence(self, y_end: np.ndarray, params, dt: float, chaotic: bool = False) -> dict[str, Any]:
+        """The evidence of the orbit (helijax._analysis.evidence) from the Lyapunov run's end, with the window's series
+        (``chaotic``: whether the exponents call the orbit chaotic, as the sweep passed it)."""
         spec = self.spec
         ev_spec = self.evidence_spec()
         axes = _deps.batch_axes(params)
@@ -240,7 +244,7 @@ class Recomputer:
         backend = spec.config()["backend"]
         y = np.asarray(y_end, float)[None]
         ev = _deps.evidence_batch(spec.model.field, y, params, np.array([t_end]), dt, spec.t_measure, ev_spec,
-                                  in_axes=axes, backend=backend)
+                                  in_axes=axes, backend=backend, chaotic=np.array([chaotic]))
         steps = ev_spec.sample_steps(spec.t_measure, dt)
         t_win = steps * ev_spec.n_samples * dt
         windows = max(1, int(round(float(ev["t_evidence"][0]) / t_win)))

@@ -551,6 +551,17 @@ def kernel_seconds() -> float:
     return _kernel_wall[0]
 
 
+#: The lane kernels this process has called for the first time, by whether numba compiled them or loaded them
+#: from its disk cache: whether this machine's caches are warm (``helijax reproduce``'s estimate: a cold run
+#: also pays the compiles).
+_first_calls = {"compiled": 0, "loaded": 0}
+
+
+def first_calls() -> dict[str, int]:
+    """How many lane kernels this process compiled, and how many it loaded from the disk cache."""
+    return dict(_first_calls)
+
+
 def _parallel(kern, sizes: list[int], threads: int, argv) -> None:
     """Run consecutive blocks of ``sizes`` lanes on ``threads`` threads that each take the next one (dynamic).
 
@@ -563,6 +574,9 @@ def _parallel(kern, sizes: list[int], threads: int, argv) -> None:
         # not kernel time. Its first block runs then, alone, outside the count.
         kern(0, sizes[0], *argv)
         first, sizes = sizes[0], sizes[1:]
+        stats = getattr(kern, "stats", None)
+        if stats is not None:
+            _first_calls["loaded" if sum(stats.cache_hits.values()) else "compiled"] += 1
     t0 = time.perf_counter()
     try:
         _run_blocks(kern, sizes, threads, argv, first)

@@ -13,6 +13,7 @@ import platform
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -96,23 +97,42 @@ def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
     return [os.path.relpath(path, ctx.out)]
 
 
-def analyse(ctx: Context, paths: dict[str, str], cycles=None) -> None:
+#: Starts along the chaotic orbit of Fig. 3f for the ensemble L1 (32 runs: the mean is then 5 s.e. from the
+#: printed value, not 2.2 (8 runs), so the verdict stands on any backend).
+CHAOS_MEMBERS = {"smoke": 2, "quick": 32, "full": 64}
+
+
+def file_free(mode: str, backend: str, t_measure: float) -> dict[str, Any]:
+    """The analysis's computations that read no result file: the onset ensemble (a vmapped Dopri8 solve, 20 s
+    in --full), E1's fold curves (continuation, 8 s) and the chaos ensemble of Fig. 3f (``t_measure``: Fig. 3's
+    run, 10 s). ``helijax reproduce`` computes them in its second process while the sweeps run."""
+    return {"onset": onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[mode]), "curves": fig6c_curves(),
+            "chaos": ((CHAOS_MEMBERS[mode], float(t_measure), check_backend(backend)),
+                      chaos_ensemble(HeliParams(), paper.CHAOS_Y0, CHAOS_MEMBERS[mode], t_measure, backend))}
+
+
+def analyse(ctx: Context, paths: dict[str, str], cycles=None, early=None) -> None:
     """Compute every row and section from the result files (the figures drawn alongside).
 
     ``cycles``: a callable giving :func:`cycle_curves`'s result (``reproduce`` computes them in its second
     process while the sweeps run); default: computed here, by a thread beside the rows before theirs.
+    ``early``: a callable giving :func:`file_free`'s result (computed there too); default: the onset ensemble and
+    the fold curves by that thread, the chaos ensemble by the rows.
     """
     figures = _Figures(ctx, paths)
     pool = concurrent.futures.ThreadPoolExecutor(2)
     if cycles is None and ctx.mode != "smoke":
         cycles = pool.submit(cycle_curves, ctx.mode).result
-    # The two computations that read no file, started first by a thread beside the rows before theirs: the onset
-    # ensemble (a vmapped Dopri8 solve, 20 s in --full) and E1's fold curves (continuation, 8 s). XLA releases
-    # the GIL while it runs, and the rows' own work is mostly single-threaded: a core was idle.
-    early = {"onset": pool.submit(onset_ensemble, HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode]),
-             "curves": pool.submit(fig6c_curves)}
+    if early is None:
+        # The two computations that read no file, started first by a thread beside the rows before theirs. XLA
+        # releases the GIL while it runs, and the rows' own work is mostly single-threaded: a core was idle.
+        onset = pool.submit(onset_ensemble, HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode])
+        curves = pool.submit(fig6c_curves)
+        got = {"onset": onset.result, "curves": curves.result, "chaos": lambda: (None, None)}
+    else:
+        got = {k: (lambda k=k: early()[k]) for k in ("onset", "curves", "chaos")}
     try:
-        _analyse(ctx, paths, figures, cycles, early)
+        _analyse(ctx, paths, figures, cycles, got)
     except BaseException:
         figures.close(kill=True)
         raise
@@ -144,9 +164,11 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles, ear
                                    exact=float(exact_exponents(vector_field, E1, p1)[0])))
     lam = ds.lyapunov.sel(run="chaos").values
     se = ds.lyapunov_stderr.sel(run="chaos").values
-    # 32 runs: the mean is then 5 s.e. from the printed value, not 2.2 (8 runs), so the verdict stands on any backend
-    members = {"smoke": 2, "quick": 32}.get(ctx.mode, 64)
-    m, m_se, scatter = chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure, ctx.backend)
+    members = CHAOS_MEMBERS[ctx.mode]
+    key, done = early["chaos"]()
+    # computed beside the sweeps where its settings are this file's (a --reuse of another helijax's file may not be)
+    m, m_se, scatter = done if key == (members, float(t_measure), check_backend(ctx.backend)) else \
+        chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure, ctx.backend)
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
     rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
@@ -209,7 +231,7 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles, ear
                     f"{t_on:.1f} s (threshold x5..x20: {lo:.1f}..{hi:.1f} s)",
                     f"{trajectory_settings(f5)}; |(omega_x, omega_y)| above 10x its 10-60 s median",
                     "agrees" if ok else "differs", "" if ok else "onset outside the bracket"))
-    onsets, osets = early["onset"].result()
+    onsets, osets = early["onset"]()
     rows.append(onset_ensemble_row(paper.ONSET_TIME, onsets, osets))
     wz0 = y[(t > 10) & (t < t_on - 5), comp.index("omega_z")] if np.isfinite(t_on) else y[:, 2]
     tt = t[(t > 10) & (t < t_on - 5)] if np.isfinite(t_on) else t
@@ -304,7 +326,7 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles, ear
                          + ([] if fm is None else figures.get(paths["fig6c_fractions"]))))
     from .bifurcation import add_bifurcation_rows  # issue 13: which bifurcations bound the sink region
 
-    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles, curves=early["curves"].result)
+    add_bifurcation_rows(ctx, paths["fig6c_inertia_map"], Row, cycles, curves=early["curves"])
     from .evidence import add_evidence_rows  # issue 15: what Fig. 6c's quasi-periodic region is
 
     add_evidence_rows(ctx, Row, mp, sweep_settings(mp))

@@ -164,7 +164,7 @@ def with_adaptive(spec, script: str, mode: str):
 # the same time, and the analysis waits for both. A job's reference seconds are scaled to its point-steps
 # and its adaptive share.
 #
-# ``rate`` is the point-steps per second this machine integrates, measured by :func:`measure_rate`
+# ``rate`` is the point-steps per second this machine integrates, measured by :func:`probe`
 # just before the announcement (a chaotic batch, every lane every step): the model's only
 # machine-dependent input; it scales the kernels' share of each part's time only (:data:`KERNEL_SHARE`). A job's reference seconds are a quiet run of it on the reference machine
 # (2 AMD EPYC cores) without adaptivity, where the probe measured REFERENCE_RATE; they carry what
@@ -203,6 +203,12 @@ JOB_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
               "fig6b_fractions.py": (22.5, 3.84e8), "fig6c_fractions.py": (53.5, 8e8),
               "fig7_control_probability.py": (19.9, 2.304e8), "fig6d_fractions.py": (16.4, 2.56e8)},
 }
+#: Per mode and job, its seconds now over its seconds when the tables were measured: a change of the work since,
+#: measured side by side on one machine (warm caches, the same hour). 2026-12-21: a chaotic lane's broadband
+#: evidence window is no longer run on (``_analysis.evidence.evidence_batch``); the Fig. 4 basin map is the job
+#: with many chaotic lanes. Measured alone, old code against new, back to back on a 2-core Zen 3: full (200 x 200,
+#: adaptive) 63.9 s -> 34.1 s; quick (24 x 24) 12.3 s -> 8.3 s.
+SINCE_TABLES: dict[str, dict[str, float]] = {"full": {"fig4_basin.py": 0.53}, "quick": {"fig4_basin.py": 0.67}}
 #: A job the tables do not know: reference seconds per point-step (the Fig. 6c map's), and a fixed cost.
 SECONDS_PER_STEP, JOB_FIXED_SECONDS = 563.0 / 2e10, 2.0
 #: The share of the non-adaptive work that a job's adaptive sampling (:data:`ADAPTIVE`) leaves: quick, measured
@@ -223,9 +229,12 @@ ADAPTIVE_WORK: dict[str, dict[str, float]] = {
 }
 #: The analysis after the sweeps (equilibria, the chaos and onset ensembles, continuation, figures) and the
 #: seconds before the first job (imports, the scripts' equilibrium searches), quiet on the reference machine.
-ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 45.0, "full": 55.0}  # the Zen 3 runs' (53 s and 64 s there)
+ANALYSIS_SECONDS = {"smoke": 30.0, "quick": 46.0, "full": 41.0}
 #: The cycles' curves (``_report.bifurcation.cycle_curves``), computed by the second process after its jobs.
 CYCLE_SECONDS = {"smoke": 0.0, "quick": 29.0, "full": 59.0}  # since the native corrector (31 s and 65 s there)
+#: The analysis's inputs that read no file (``_report.analyse.file_free``), computed by the second process after
+#: the cycles' curves.
+INPUT_SECONDS = {"smoke": 0.0, "quick": 70.0, "full": 92.0}
 SPEC_SECONDS = {"smoke": 10.0, "quick": 35.0, "full": 34.0}
 #: Per mode and part, the share of its reference seconds spent in the native lane kernels (the Lyapunov
 #: runs, the evidence windows, the variational flows: ``_native.kernel.kernel_seconds``), the part that the
@@ -242,23 +251,42 @@ KERNEL_SHARE: dict[str, dict[str, float]] = {
              "fig6a_Iz.py": 0.656, "fig6b_Iy.py": 0.686, "fig6c_inertia_map.py": 0.548, "fig6d_points.py": 0.062,
              "fig7_control.py": 0.004, "fig7_switch_on.py": 0.339, "fig6a_fractions.py": 0.319,
              "fig6b_fractions.py": 0.551, "fig6c_fractions.py": 0.508, "fig7_control_probability.py": 0.546,
-             "fig6d_fractions.py": 0.468, "analysis": 0.148, "cycles": 0.092},
+             "fig6d_fractions.py": 0.468, "analysis": 0.0, "cycles": 0.092, "inputs": 0.04},
     "quick": {"fig3_modes.py": 0.012, "fig4_basin.py": 0.096, "fig4b_trajectories.py": 0.084, "fig5_onset.py": 0.064,
               "fig6a_Iz.py": 0.357, "fig6b_Iy.py": 0.416, "fig6c_inertia_map.py": 0.398, "fig6d_points.py": 0.052,
               "fig7_control.py": 0.004, "fig7_switch_on.py": 0.091, "fig6a_fractions.py": 0.27,
               "fig6b_fractions.py": 0.533, "fig6c_fractions.py": 0.368, "fig7_control_probability.py": 0.347,
-              "fig6d_fractions.py": 0.33, "analysis": 0.176, "cycles": 0.046},
+              "fig6d_fractions.py": 0.33, "analysis": 0.0, "cycles": 0.046, "inputs": 0.04},
 }
 #: A part the tables do not know.
 DEFAULT_KERNEL_SHARE = 0.3
+#: Where the probe's kernel came from numba's disk cache (:attr:`Probe.warm`: an earlier run's caches are
+#: there), every part's seconds outside the kernels, and the seconds before the first job, times this: the
+#: tables are cold-cache runs, and a warm run does not compile its kernels and XLA programs again.
+WARM_REST = 0.64
 
 
-def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.0, repeats: int = 5,
-                 cpu: bool = False):
-    """Point-steps per second this machine integrates: a batch of chaotic orbits (Sect. 3.2's start,
-    every lane runs every step, k = 3, dt = 2 ms, the maps' settings), best of ``repeats`` after a first call
-    that loads the kernel. About 2 s on 2 cores after the kernel's compile. With ``cpu``: also point-steps
-    per CPU second of this process (the best repeat's).
+@dataclasses.dataclass(frozen=True)
+class Probe:
+    """What :func:`probe` measured: the model's machine-dependent inputs.
+
+    Attributes:
+        rate: point-steps per wall second (the best repeat's).
+        cpu_rate: point-steps per CPU second of this process (the best repeat's).
+        warm: whether numba loaded the probe's kernel from its disk cache (or this process had it already):
+            the caches of an earlier run are there, and the run will not pay its compiles
+            (:data:`WARM_REST`). False on the XLA backend, whose compile cache this does not see.
+    """
+
+    rate: float
+    cpu_rate: float
+    warm: bool
+
+
+def probe(backend: str = "auto", points: int = 128, seconds: float = 100.0, repeats: int = 5) -> Probe:
+    """This machine's speed now: a batch of chaotic orbits (Sect. 3.2's start, every lane runs every step,
+    k = 3, dt = 2 ms, the maps' settings), best of ``repeats`` after a first call that compiles or loads
+    the kernel. About 2 s on 2 cores after the kernel's compile (its first call tells a warm cache).
 
     Each repeat is 6.4 M point-steps (0.2-0.3 s here): at 40 s per orbit, best of 3, the probe's repeats
     were 0.1 s and its rate moved by 30 % between two runs on the same quiet machine."""
@@ -266,16 +294,20 @@ def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.
 
     import numpy as np
 
+    from .._native.kernel import first_calls
     from .._paper import CHAOS_Y0
     from .._sweep import Axis, SweepSpec
     from .._sweep.tiles import TileRunner
 
+    resolved = check_backend(backend)
     spec = SweepSpec("rate", axes=(Axis.linspace("I_z", 0.2799, 0.2801, points),), y0=CHAOS_Y0, k=3, dt=2e-3,
                      t_transient=0.0, t_measure=seconds, early_exit=False, refine=0, outputs=("regime", "lyapunov"),
-                     backend=check_backend(backend))
+                     backend=resolved)
     runner = TileRunner(spec)
     flat = np.arange(points)
+    before = first_calls()
     runner(flat[:runner.tile_size])
+    warm = resolved == "native" and first_calls()["compiled"] == before["compiled"]
     best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
         t, c = time.perf_counter(), time.process_time()
@@ -283,7 +315,7 @@ def measure_rate(backend: str = "auto", points: int = 128, seconds: float = 100.
             runner(flat[i:i + runner.tile_size])
         best, best_cpu = min(best, time.perf_counter() - t), min(best_cpu, time.process_time() - c)
     steps = points * round(seconds / spec.dt)
-    return (steps / best, steps / max(best_cpu, 1e-9)) if cpu else steps / best
+    return Probe(steps / best, steps / max(best_cpu, 1e-9), warm)
 
 
 def adaptive_share(spec, script: str | None, mode: str) -> float:
@@ -307,13 +339,14 @@ def adaptive_share(spec, script: str | None, mode: str) -> float:
 
 
 def expected_seconds(specs: dict[str, Any], rate: float, mode: str = "full",
-                     left: dict[str, float] | None = None) -> float:
+                     left: dict[str, float] | None = None, warm: bool = False) -> float:
     """The announced wall time (the model above) of ``specs`` (script -> spec); ``rate`` from
-    :func:`measure_rate`, point-steps/s; ``left``: per script the share of its work still to do (default 1:
-    all; :func:`work_left` reads it from the files a resumed or ``--reuse`` run finds)."""
+    :func:`probe`, point-steps/s; ``left``: per script the share of its work still to do (default 1:
+    all; :func:`work_left` reads it from the files a resumed or ``--reuse`` run finds); ``warm``: the probe's
+    :attr:`Probe.warm`."""
     left = left or {}
     return expected_from_work([(script, point_steps(spec), adaptive_share(spec, script, mode) * left.get(script, 1.0))
-                               for script, spec in specs.items()], rate, mode)
+                               for script, spec in specs.items()], rate, mode, warm)
 
 
 def work_left(data: Path, scripts) -> dict[str, float]:
@@ -343,30 +376,33 @@ def work_left(data: Path, scripts) -> dict[str, float]:
 
 def job_seconds(script: str, steps: float, share: float, mode: str) -> float:
     """A job's seconds on the reference machine: its reference run scaled to ``steps`` point-steps, times the
-    adaptive ``share`` of that work it integrates."""
+    adaptive ``share`` of that work it integrates, times what changed since the tables' run (:data:`SINCE_TABLES`)."""
     ref = JOB_SECONDS.get(mode, {}).get(script)
     base = steps * SECONDS_PER_STEP + JOB_FIXED_SECONDS if ref is None else ref[0] * steps / ref[1]
-    return base * share
+    return base * share * SINCE_TABLES.get(mode, {}).get(script, 1.0)
 
 
-def seconds_here(reference_s: float, part: str, rate: float, mode: str) -> float:
+def seconds_here(reference_s: float, part: str, rate: float, mode: str, warm: bool = False) -> float:
     """Reference seconds of one part (a job's script, "analysis" or "cycles") on a machine whose probe measured
-    ``rate``: its kernel share (:data:`KERNEL_SHARE`) scaled by ``REFERENCE_RATE / rate``, the rest as it was."""
+    ``rate``: its kernel share (:data:`KERNEL_SHARE`) scaled by ``REFERENCE_RATE / rate``, the rest as it was
+    (times :data:`WARM_REST` where the caches are ``warm``)."""
     kappa = KERNEL_SHARE.get(mode, {}).get(part, DEFAULT_KERNEL_SHARE)
-    return reference_s * (kappa * REFERENCE_RATE / rate + 1.0 - kappa)
+    return reference_s * (kappa * REFERENCE_RATE / rate + (1.0 - kappa) * (WARM_REST if warm else 1.0))
 
 
-def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str) -> float:
-    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode."""
+def expected_from_work(jobs: list[tuple[str, float, float]], rate: float, mode: str, warm: bool = False) -> float:
+    """The model on its inputs: per job (script, point-steps, adaptive share), the measured rate, the mode, and
+    whether the caches are warm (:attr:`Probe.warm`)."""
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
         raise SweepError(f"the time estimate needs a measured rate > 0 point-steps/s, got {rate!r}")
-    here = {script: seconds_here(job_seconds(script, steps, share, mode), script, rate, mode)
+    here = {script: seconds_here(job_seconds(script, steps, share, mode), script, rate, mode, warm)
             for script, steps, share in jobs}
     sweeps = sum(v for script, v in here.items() if script not in SIDE_JOBS)
     beside = sum(v for script, v in here.items() if script in SIDE_JOBS)
-    beside += seconds_here(CYCLE_SECONDS.get(mode, 0.0), "cycles", rate, mode)
-    return SPEC_SECONDS.get(mode, 23.0) + max(sweeps, beside) \
-        + seconds_here(ANALYSIS_SECONDS.get(mode, 100.0), "analysis", rate, mode)
+    beside += seconds_here(CYCLE_SECONDS.get(mode, 0.0), "cycles", rate, mode, warm) \
+        + seconds_here(INPUT_SECONDS.get(mode, 0.0), "inputs", rate, mode, warm)
+    return SPEC_SECONDS.get(mode, 23.0) * (WARM_REST if warm else 1.0) + max(sweeps, beside) \
+        + seconds_here(ANALYSIS_SECONDS.get(mode, 100.0), "analysis", rate, mode, warm)
 
 
 def point_steps(spec) -> float:

@@ -1,4 +1,4 @@
-"""``helijax reproduce``: run the jobs (the trajectory jobs and the cycles' curves in a second process, beside the sweeps), draw the figures, analyse the files, write report.md.
+"""``helijax reproduce``: run the jobs (the trajectory jobs, the cycles' curves and the analysis's inputs that read no file in a second process, beside the sweeps), draw the figures, analyse the files, write report.md.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from .._errors import SweepError
 from .._sweep.scripts import run_spec
 from .analyse import analyse, render
 from .bifurcation import cycle_curves
-from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, measure_rate, point_steps, sweeps_dir, work_left
+from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, point_steps, probe, sweeps_dir, work_left
 
 def _kernel_seconds() -> float:
     from .._native.kernel import kernel_seconds
@@ -88,6 +88,18 @@ def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tu
     return out
 
 
+def _side_early(mode: str, backend: str, t_measure: float) -> tuple[dict[str, Any], float, float, float]:
+    """The analysis's computations that read no file (:func:`~helijax._report.analyse.file_free`), after the
+    cycles' curves: the second process is idle for most of the sweeps, and the analysis waits for nothing."""
+    from .analyse import file_free
+
+    t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
+    out = file_free(mode, backend, t_measure)
+    wall = time.perf_counter() - t
+    print(f"[analysis inputs] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
+    return out, wall, time.process_time() - c, _kernel_seconds() - k
+
+
 def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float, float]:
     t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
     out = cycle_curves(mode)
@@ -97,17 +109,19 @@ def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float, float]:
 
 
 class _Side:
-    """A second process, started before the sweeps: it runs the trajectory jobs (:data:`SIDE_JOBS`) and then the
-    cycles' curves (which need nothing from the run), while this process runs the sweeps.
+    """A second process, started before the sweeps: it runs the trajectory jobs (:data:`SIDE_JOBS`), then the
+    cycles' curves, then the analysis's inputs (:func:`~helijax._report.analyse.file_free`; the curves and the
+    inputs need nothing from the run), while this process runs the sweeps.
 
     Why: the trajectory jobs are single-threaded and bound by XLA compiles (about 50 s of the quick run), and
     the curves are 60-120 s of shooting (quick; 130 s in --full); the sweeps keep about 1.5 of 2 cores busy. A
     second process fills the rest; a thread would not (the compiles and the numba dispatch hold the GIL). Its
     files are written by the same crash-proof store, so a killed run resumes them like any other. Measured
-    (quick, fresh clone, 2-core EPYC): 224 s against 283 s with every job in this process.
+    (quick, fresh clone, 2-core EPYC): 224 s against 283 s with every job in this process. The inputs moved
+    there on 2026-12-21 (Zen 3, the full run's analysis 77 s -> 41 s cold, 42 s -> 25 s warm).
     """
 
-    def __init__(self, ctx: Context, specs: dict[str, Any], reuse: bool, cycles: bool):
+    def __init__(self, ctx: Context, specs: dict[str, Any], reuse: bool, cycles: bool, t_measure: float | None = None):
         import concurrent.futures
         import multiprocessing
 
@@ -117,7 +131,11 @@ class _Side:
                                                            initializer=_side_init, initargs=(os.getpid(),))
         self.jobs = self.pool.submit(_side_jobs, ctx, specs, reuse) if specs else None
         self.cycles = self.pool.submit(_side_cycles, ctx.mode) if cycles else None
+        # t_measure: Fig. 3's Lyapunov run, whose settings the chaos ensemble takes (None: computed by the rows)
+        self.early = self.pool.submit(_side_early, ctx.mode, ctx.backend, t_measure) \
+            if cycles and t_measure is not None else None
         self.ctx = ctx
+        self._early = None
 
     def paths(self) -> dict[str, str]:
         """Wait for the jobs: their files, with their seconds entered in the context."""
@@ -133,6 +151,14 @@ class _Side:
         self.ctx.timings["cycle curves (beside)"], self.ctx.cpu["cycle curves (beside)"] = wall, cpu
         self.ctx.kernel["cycle curves (beside)"] = kern
         return result
+
+    def early_inputs(self) -> dict[str, Any]:
+        """Wait for the analysis's inputs (:func:`_side_early`), with their seconds entered in the context."""
+        if self._early is None:
+            self._early, wall, cpu, kern = self.early.result()
+            self.ctx.timings["analysis inputs (beside)"], self.ctx.cpu["analysis inputs (beside)"] = wall, cpu
+            self.ctx.kernel["analysis inputs (beside)"] = kern
+        return self._early
 
     def close(self, kill: bool = False) -> None:
         if kill:
@@ -187,9 +213,12 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         t_probe = time.perf_counter()
         # This machine's speed now: the model's only machine-dependent input (measured before the second
         # process starts, which would share the cores).
-        rate, cpu_rate = measure_rate(backend, cpu=True)
+        measured = probe(backend)
+        rate, cpu_rate = measured.rate, measured.cpu_rate
         t_probe = time.perf_counter() - t_probe
-    side = _Side(ctx, side_specs, reuse, cycles=mode != "smoke")
+    fig3 = side_specs.get("fig3_modes.py")
+    t3 = None if fig3 is None or getattr(fig3, "lyapunov", None) is None else fig3.lyapunov.t_measure
+    side = _Side(ctx, side_specs, reuse, cycles=mode != "smoke", t_measure=t3)
     try:
         if not given:
             rest = build_specs(mode, backend, scripts=[s for s, _ in JOBS if s not in SIDE_JOBS])
@@ -201,8 +230,8 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     if announce:
         # A resumed full run, or a --reuse rerun, computes only what its files lack.
         left = work_left(ctx.data, specs) if (mode == "full" or reuse) else None
-        estimate = expected_seconds(specs, rate, mode, left)
-        print(announcement(mode, out, estimate, rate, t_probe), file=sys.stderr)
+        estimate = expected_seconds(specs, rate, mode, left, measured.warm)
+        print(announcement(mode, out, estimate, rate, t_probe, measured.warm), file=sys.stderr)
     try:
         ctx.timings["specs"] = time.perf_counter() - t_start
         t0 = time.perf_counter()
@@ -210,7 +239,8 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
         paths.update(side.paths())
         paths = {s[:-3]: paths[s[:-3]] for s in specs}  # the jobs' order
         t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
-        analyse(ctx, paths, cycles=side.cycle_curves if side.cycles is not None else None)
+        analyse(ctx, paths, cycles=side.cycle_curves if side.cycles is not None else None,
+                early=side.early_inputs if side.early is not None else None)
         ctx.timings["analysis"] = time.perf_counter() - t
         ctx.cpu["analysis"] = time.process_time() - c
         ctx.kernel["analysis"] = _kernel_seconds() - k
@@ -222,7 +252,7 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     if estimate is not None:
         ctx.timings["announced estimate"] = estimate
         ctx.timings["since the start"] = time.perf_counter() - t_start
-        _write_calibration(ctx, specs, rate, cpu_rate, estimate)
+        _write_calibration(ctx, specs, rate, cpu_rate, estimate, measured.warm)
     text = render(ctx)
     report = outp / "report.md"
     tmp = report.with_suffix(".md.tmp")
@@ -231,7 +261,8 @@ def reproduce(mode: str = "quick", out: str = "reproduction", *, progress: bool 
     return str(report)
 
 
-def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rate: float, estimate: float) -> None:
+def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rate: float, estimate: float,
+                       warm: bool = False) -> None:
     """``out/timings.json``: the estimate against what happened, and per job its seconds here and scaled to the
     reference machine (x rate / REFERENCE_RATE) beside the model's, the numbers the cost model's tables hold
     (``_report.jobs``; CPU seconds too, less sensitive to other users' load)."""
@@ -250,25 +281,28 @@ def _write_calibration(ctx: Context, specs: dict[str, Any], rate: float, cpu_rat
                             "reference_s": ctx.timings[stem] * scale,
                             "model_reference_s": job_seconds(script, ps, share, ctx.mode),
                             "model_here_s": seconds_here(job_seconds(script, ps, share, ctx.mode), script, rate,
-                                                         ctx.mode),
+                                                         ctx.mode, warm),
                             "adaptive_share_assumed": share}
     out = {"mode": ctx.mode, "rate_point_steps_per_s": rate, "cpu_rate_point_steps_per_cpu_s": cpu_rate,
-           "reference_rate": REFERENCE_RATE, "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
+           "reference_rate": REFERENCE_RATE, "warm_caches": warm, "estimate_s": estimate, "analysis_cpu_s": ctx.cpu.get("analysis"),
            "measured_s": ctx.timings["since the start"], "specs_s": ctx.timings.get("specs"),
            "analysis_s": ctx.timings.get("analysis"), "analysis_reference_s": ctx.timings.get("analysis", 0.0) * scale,
            "cycles_s": ctx.timings.get("cycle curves (beside)"), "cycles_cpu_s": ctx.cpu.get("cycle curves (beside)"),
            "cycles_kernel_s": ctx.kernel.get("cycle curves (beside)"), "analysis_kernel_s": ctx.kernel.get("analysis"),
+           "analysis_inputs_s": ctx.timings.get("analysis inputs (beside)"),
+           "analysis_inputs_kernel_s": ctx.kernel.get("analysis inputs (beside)"),
            "beside": sorted(s for s in SIDE_JOBS if s in jobs),
            "load_average": os.getloadavg()[0], "jobs": jobs}
     (ctx.out / "timings.json").write_text(json.dumps(out, indent=1), encoding="utf-8")
 
 
-def announcement(mode: str, out: str, estimate: float, rate: float, probe_s: float) -> str:
-    """The line printed before a run: the expected time, and the rate it was computed from."""
+def announcement(mode: str, out: str, estimate: float, rate: float, probe_s: float, warm: bool = False) -> str:
+    """The line printed before a run: the expected time, and the rate (and caches) it was computed from."""
     where = (f" on this machine ({jax.local_device_count()} devices); results in {out}/data, resumable with --{mode}"
              if mode == "full" else "")
     return (f"helijax reproduce --{mode}: expected about {estimate / 60:.1f} min{where} "
-            f"(from {rate / 1e6:.0f} M point-steps/s measured in {probe_s:.1f} s)")
+            f"(from {rate / 1e6:.0f} M point-steps/s measured in {probe_s:.1f} s, "
+            f"{'warm caches' if warm else 'cold caches: compiles included'})")
 
 
 def main_reproduce(mode: str, out: str, progress: bool = True, backend: str = "auto", reuse: bool = False) -> int:

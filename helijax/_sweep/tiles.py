@@ -155,13 +155,15 @@ class TileRunner:
         res = {"frequency": np.full((n, P), np.nan), "flags": np.zeros(n, np.int16), "converging": np.zeros(n, bool),
                "t_evidence": np.zeros(n), "state_end": out["final_state"].copy()}
         need = np.isin(out["regime"], [int(r) for r in NEEDS_EVIDENCE]) & (out["status"] == Status.OK)
+        # the exponents' label, before the evidence refines it (its windows depend on it: evidence_batch)
+        chaotic = self.exponent_chaotic = out["regime"] == int(Regime.CHAOTIC)
         y0, pvals = spec.point_inputs(flat)
         params = spec.make_params(**pvals)
         for dt in np.unique(out["dt"][need]):
             lanes = np.flatnonzero(need & (out["dt"] == dt))
             ev = evidence_batch(spec.model.field, out["final_state"], params, np.full(n, spec.t_transient + spec.t_measure),
                                 float(dt), spec.t_measure, ev_spec, in_axes=batch_axes(params), lanes=lanes,
-                                backend=spec.backend)
+                                backend=spec.backend, chaotic=chaotic)
             for k in res:
                 res[k][lanes] = ev[k][lanes]
         out["regime"], out["regime_evidence"] = refine_regime(out["regime"], res["flags"])
