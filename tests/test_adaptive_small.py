@@ -223,14 +223,14 @@ def test_the_reproduction_can_run_without_adaptivity(monkeypatch):
 
 def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on(monkeypatch):
     """The model, at each run's own probe rate and cache state, gives the runs' measured times back within 30 %:
-    quick, the Quickstart run on a Zen 3 the tables come from (306 s), the Zen 4 run of the code before (282 s) and
-    the cold and warm runs since the analysis's inputs moved to the second process (312 s and 168 s); full, the cold-cache run on a
-    Zen 3 (AVX2) EPYC the jobs' tables come from (661 s), the Zen 4 run of the code before it (476 s; the code
-    since is faster, so the model may read low there, not high), and the cold and warm pair the analysis's and
-    the warm caches' numbers come from (671 s and 503 s); these runs at the model of their code (without
-    SINCE_TABLES), and the runs since (``..._evidence_warm.json``) at today's. Without the kernel split (every second scaled by the
-    probe) the Zen 3 run would be announced 41 % high on these tables (and was announced at 2.1x its time on the
-    tables before, 1392 s for 661 s)."""
+    quick, the Quickstart run on a Zen 3 the tables come from (306 s), the Zen 4 run of the code before (282 s)
+    and the cold and warm runs since the analysis's inputs moved to the second process (312 s and 168 s); full,
+    the cold-cache run on a Zen 3 (AVX2) EPYC the jobs' tables come from (661 s), the Zen 4 run of the code before
+    it (476 s; the code since is faster, so the model may read low there, not high), and the cold and warm pair
+    the analysis's and the warm caches' numbers come from (671 s and 503 s). These runs are checked at the model
+    of their code (without SINCE_TABLES), the runs since (``..._evidence_warm.json``) at today's. Without the
+    kernel split (every second scaled by the probe) the Zen 3 run would be announced 41 % high on these tables
+    (and was announced at 2.1x its time on the tables before, 1392 s for 661 s)."""
     import json
     from pathlib import Path
 
