@@ -15,7 +15,7 @@ import jax
 
 from .._errors import SweepError
 from .._sweep.scripts import run_spec
-from .analyse import analyse, render
+from .analyse import analyse, file_free, render
 from .bifurcation import cycle_curves
 from .jobs import JOBS, SIDE_JOBS, Context, build_specs, check_backend, expected_seconds, point_steps, probe, sweeps_dir, work_left
 
@@ -88,23 +88,12 @@ def _side_jobs(ctx: Context, specs: dict[str, Any], reuse: bool) -> dict[str, tu
     return out
 
 
-def _side_early(mode: str, backend: str, t_measure: float) -> tuple[dict[str, Any], float, float, float]:
-    """The analysis's computations that read no file (:func:`~helijax._report.analyse.file_free`), after the
-    cycles' curves: the second process is idle for most of the sweeps, and the analysis waits for nothing."""
-    from .analyse import file_free
-
+def _beside(label: str, fn, *args) -> tuple[Any, float, float, float]:
+    """``fn(*args)`` in the second process, after its jobs: its result, and its wall, CPU and kernel seconds."""
     t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
-    out = file_free(mode, backend, t_measure)
+    out = fn(*args)
     wall = time.perf_counter() - t
-    print(f"[analysis inputs] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
-    return out, wall, time.process_time() - c, _kernel_seconds() - k
-
-
-def _side_cycles(mode: str) -> tuple[dict[str, Any], float, float, float]:
-    t, c, k = time.perf_counter(), time.process_time(), _kernel_seconds()
-    out = cycle_curves(mode)
-    wall = time.perf_counter() - t
-    print(f"[cycle curves] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
+    print(f"[{label}] done in {wall:.0f} s (beside the sweeps)", file=sys.stderr, flush=True)
     return out, wall, time.process_time() - c, _kernel_seconds() - k
 
 
@@ -130,12 +119,12 @@ class _Side:
         self.pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                                                            initializer=_side_init, initargs=(os.getpid(),))
         self.jobs = self.pool.submit(_side_jobs, ctx, specs, reuse) if specs else None
-        self.cycles = self.pool.submit(_side_cycles, ctx.mode) if cycles else None
-        # t_measure: Fig. 3's Lyapunov run, whose settings the chaos ensemble takes (None: computed by the rows)
-        self.early = self.pool.submit(_side_early, ctx.mode, ctx.backend, t_measure) \
+        self.cycles = self.pool.submit(_beside, "cycle curves", cycle_curves, ctx.mode) if cycles else None
+        # The analysis's inputs that read no file, after the curves: the second process is idle for most of the
+        # sweeps. t_measure: Fig. 3's Lyapunov run, whose settings the chaos ensemble takes (None: the rows do it).
+        self.early = self.pool.submit(_beside, "analysis inputs", file_free, ctx.mode, ctx.backend, t_measure) \
             if cycles and t_measure is not None else None
         self.ctx = ctx
-        self._early = None
 
     def paths(self) -> dict[str, str]:
         """Wait for the jobs: their files, with their seconds entered in the context."""
@@ -146,19 +135,19 @@ class _Side:
                 self.ctx.reused.append(stem)
         return paths
 
-    def cycle_curves(self) -> dict[str, Any]:
-        result, wall, cpu, kern = self.cycles.result()
-        self.ctx.timings["cycle curves (beside)"], self.ctx.cpu["cycle curves (beside)"] = wall, cpu
-        self.ctx.kernel["cycle curves (beside)"] = kern
+    def _result(self, future, label: str) -> Any:
+        """Wait for one of :func:`_beside`'s results, with its seconds entered in the context."""
+        result, wall, cpu, kern = future.result()
+        key = f"{label} (beside)"
+        self.ctx.timings[key], self.ctx.cpu[key], self.ctx.kernel[key] = wall, cpu, kern
         return result
 
+    def cycle_curves(self) -> dict[str, Any]:
+        return self._result(self.cycles, "cycle curves")
+
     def early_inputs(self) -> dict[str, Any]:
-        """Wait for the analysis's inputs (:func:`_side_early`), with their seconds entered in the context."""
-        if self._early is None:
-            self._early, wall, cpu, kern = self.early.result()
-            self.ctx.timings["analysis inputs (beside)"], self.ctx.cpu["analysis inputs (beside)"] = wall, cpu
-            self.ctx.kernel["analysis inputs (beside)"] = kern
-        return self._early
+        """The analysis's inputs (:func:`~helijax._report.analyse.file_free`)."""
+        return self._result(self.early, "analysis inputs")
 
     def close(self, kill: bool = False) -> None:
         if kill:
