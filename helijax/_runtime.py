@@ -34,6 +34,10 @@ def _backend_started() -> bool:
         return True
 
 
+#: Programs that took at least this long to compile (s) are stored in the persistent cache.
+PERSIST_MIN_COMPILE_S = 0.0
+
+
 def configure() -> None:
     jax.config.update("jax_enable_x64", True)
     if _STATE:
@@ -44,7 +48,10 @@ def configure() -> None:
     cache = os.environ.get("HELIJAX_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "helijax", "jax"))
     if cache and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        # Every program, however short its compile: JAX's default (1 s) stored none of the sweeps' 0.01-0.6 s
+        # programs (the outputs', the Floquet search's, the regime rules' op-by-op ones), which every process
+        # compiled again: 37 of them (5.9 s) in a warm full Fig. 6c map, 353 (9 s) in fig6c_fractions.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", PERSIST_MIN_COMPILE_S)
         _STATE["compilation_cache"] = cache
     started = _backend_started()
     _STATE["configured_before_backend"] = not started

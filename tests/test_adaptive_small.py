@@ -227,10 +227,11 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on(monkeypatc
     and the cold and warm runs since the analysis's inputs moved to the second process (312 s and 168 s); full,
     the cold-cache run on a Zen 3 (AVX2) EPYC the jobs' tables come from (661 s), the Zen 4 run of the code before
     it (476 s; the code since is faster, so the model may read low there, not high), and the cold and warm pair
-    the analysis's and the warm caches' numbers come from (671 s and 503 s). These runs are checked at the model
-    of their code (without SINCE_TABLES), the runs since (``..._evidence_warm.json``) at today's. Without the
-    kernel split (every second scaled by the probe) the Zen 3 run would be announced 41 % high on these tables
-    (and was announced at 2.1x its time on the tables before, 1392 s for 661 s)."""
+    the analysis's numbers come from (671 s and 503 s), and the cold and warm pair the warm caches' share comes from
+    (418 s and 344 s, since the small XLA programs reach the persistent cache). These runs are checked at the
+    model of their code (without SINCE_TABLES), the runs since (``..._evidence_warm``, ``..._xla_cache_*``) at
+    today's. Without the kernel split (every second scaled by the probe) the Zen 3 run would be announced 41 % high
+    on these tables (and was announced at 2.1x its time on the tables before, 1392 s for 661 s)."""
     import json
     from pathlib import Path
 
@@ -246,14 +247,16 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on(monkeypatc
                         ("full", ("results_estimate_full_zen3.json", "results_estimate_full_native_floquet.json",
                                   "results_estimate_full_zen3_inputs_cold.json",
                                   "results_estimate_full_zen3_inputs_warm.json",
-                                  "results_estimate_full_zen3_evidence_warm.json"))):
+                                  "results_estimate_full_zen3_evidence_warm.json",
+                                  "results_estimate_full_zen3_xla_cache_cold.json",
+                                  "results_estimate_full_zen3_xla_cache_warm.json"))):
         assert sorted(J.JOB_SECONDS[mode]) == sorted(s for s, _ in J.JOBS)
         jobs = [(script, steps, J.ADAPTIVE_WORK[mode].get(script, 1.0))
                 for script, (_, steps) in J.JOB_SECONDS[mode].items()]
         for f in files:
             run = json.loads((here / f).read_text())
             assert run["mode"] == mode
-            monkeypatch.setattr(J, "SINCE_TABLES", since if "evidence" in f else {})
+            monkeypatch.setattr(J, "SINCE_TABLES", since if "evidence" in f or "xla_cache" in f else {})
             est = J.expected_from_work(jobs, run["rate_point_steps_per_s"], mode, run.get("warm_caches", False))
             assert abs(est / run["measured_s"] - 1) <= 0.30, (f, est, run["measured_s"])
     monkeypatch.setattr(J, "SINCE_TABLES", {})
@@ -269,18 +272,19 @@ def test_the_model_reproduces_the_reference_runs_it_was_calibrated_on(monkeypatc
         share = J.ADAPTIVE_WORK["full"].get(script, 1.0)
         assert J.JOB_SECONDS["full"][script][0] == pytest.approx(ref / share, abs=0.1), script
         assert J.KERNEL_SHARE["full"][script] == pytest.approx(j["kernel_s"] * r / R / ref, abs=1e-3), script
-    # The analysis, its inputs (beside the sweeps) and the warm share come from the cold and warm pair of full runs
-    # (the same code and machine, back to back): WARM_REST is the warm run's seconds outside the kernels on the
-    # path the analysis waits on (the sweeps' rest, the analysis, the seconds before the first job) over the
-    # cold run's.
-    cold, warm = (json.loads((here / f"results_estimate_full_zen3_inputs_{c}.json").read_text()) for c in ("cold", "warm"))
-    assert not cold["warm_caches"] and warm["warm_caches"]
-
+    # The analysis and its inputs (beside the sweeps) come from the cold and warm pair of full runs of the inputs'
+    # change, the warm share from the pair since the small XLA programs reach the persistent cache (each pair the
+    # same code and machine, back to back): WARM_REST is the warm run's seconds outside the kernels on the path the
+    # analysis waits on (the sweeps' rest, the analysis, the seconds before the first job) over the cold run's.
     def rest(run):
         sweeps = [j for s, j in run["jobs"].items() if s not in run["beside"]]
         return sum(j["wall_s"] - j["kernel_s"] for j in sweeps) + run["analysis_s"] + run["specs_s"]
 
+    cold, warm = (json.loads((here / f"results_estimate_full_zen3_xla_cache_{c}.json").read_text()) for c in ("cold", "warm"))
+    assert not cold["warm_caches"] and warm["warm_caches"]
     assert J.WARM_REST == pytest.approx(rest(warm) / rest(cold), abs=0.005)
+    cold, warm = (json.loads((here / f"results_estimate_full_zen3_inputs_{c}.json").read_text()) for c in ("cold", "warm"))
+    assert not cold["warm_caches"] and warm["warm_caches"]
     assert J.ANALYSIS_SECONDS["full"] == pytest.approx(cold["analysis_s"], abs=0.5)
     assert J.INPUT_SECONDS["full"] == pytest.approx(cold["analysis_inputs_s"], abs=0.5)
     quick = json.loads((here / "results_estimate_quick_zen3_inputs_cold.json").read_text())

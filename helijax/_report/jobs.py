@@ -262,8 +262,10 @@ KERNEL_SHARE: dict[str, dict[str, float]] = {
 DEFAULT_KERNEL_SHARE = 0.3
 #: Where the probe's kernel came from numba's disk cache (:attr:`Probe.warm`: an earlier run's caches are
 #: there), every part's seconds outside the kernels, and the seconds before the first job, times this: the
-#: tables are cold-cache runs, and a warm run does not compile its kernels and XLA programs again.
-WARM_REST = 0.64
+#: tables are cold-cache runs, and a warm run does not compile its kernels and XLA programs again. From a cold and a
+#: warm full run back to back on a 2-core Zen 3 (418 s and 344 s, 2026-12-22; 0.64 before every XLA program
+#: reached the persistent cache: ``_runtime.PERSIST_MIN_COMPILE_S``).
+WARM_REST = 0.60
 
 
 @dataclasses.dataclass(frozen=True)
