@@ -255,9 +255,10 @@ def test_a_sweep_without_a_progress_bar_prints_a_few_summary_lines(tmp_path, cap
 
 
 def test_small_xla_programs_reach_the_persistent_cache(tmp_path):
-    """A fresh process under HELIJAX_JAX_CACHE stores a program that compiles in milliseconds, so a second run
-    loads it. JAX's default threshold (1 s) stored none of the sweeps' 0.01-0.6 s programs (the outputs', the
-    Floquet search's, the regime rules' op-by-op compiles: 353 in a warm full fig6c_fractions, 9 s)."""
+    """A fresh process under HELIJAX_JAX_CACHE stores a program that compiles in milliseconds, and a second
+    process loads it (it stores nothing new). JAX's default threshold (1 s) stored none of the sweeps' 0.01-0.6 s
+    programs (the outputs', the Floquet search's, the regime rules' op-by-op compiles: 353 in a warm full
+    fig6c_fractions, 9 s), so every process compiled them again."""
     import os
     import subprocess
     import sys
@@ -266,8 +267,10 @@ def test_small_xla_programs_reach_the_persistent_cache(tmp_path):
     code = ("import helijax, jax, jax.numpy as jnp\n"
             "print(float(jax.jit(lambda x: jnp.sin(x) * 3.0 + x)(jnp.arange(7.0)).sum()))\n")
     env = {**os.environ, "HELIJAX_JAX_CACHE": str(cache)}
+    stored = []
     for _ in range(2):
         r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr[-2000:]
-    entries = [p for p in cache.rglob("*") if p.is_file() and "autotune" not in str(p)]
-    assert entries, f"nothing stored under {cache}"
+        stored.append(sorted(p.name for p in cache.rglob("*-cache") if p.is_file()))
+    assert stored[0], f"nothing stored under {cache}"
+    assert stored[1] == stored[0]
