@@ -102,13 +102,22 @@ def _onset_figure(ctx: Context, onsets: np.ndarray) -> list[str]:
 CHAOS_MEMBERS = {"smoke": 2, "quick": 32, "full": 64}
 
 
+def _onset(mode: str):
+    """The onset ensemble of Sect. 3.4 (a vmapped Dopri8 solve, 20 s in --full)."""
+    return onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[mode])
+
+
+def _chaos(mode: str, backend: str, t_measure: float) -> tuple[tuple, Any]:
+    """The chaos ensemble of Fig. 3f at Fig. 3's ``t_measure`` (10 s in --full), with the key of its settings."""
+    key = (CHAOS_MEMBERS[mode], float(t_measure), check_backend(backend))
+    return key, chaos_ensemble(HeliParams(), paper.CHAOS_Y0, CHAOS_MEMBERS[mode], t_measure, backend)
+
+
 def file_free(mode: str, backend: str, t_measure: float) -> dict[str, Any]:
-    """The analysis's computations that read no result file: the onset ensemble (a vmapped Dopri8 solve, 20 s
-    in --full), E1's fold curves (continuation, 8 s) and the chaos ensemble of Fig. 3f (``t_measure``: Fig. 3's
-    run, 10 s). ``helijax reproduce`` computes them in its second process while the sweeps run."""
-    return {"onset": onset_ensemble(HeliParams(**paper.SEC34), ONSET_MEMBERS[mode]), "curves": fig6c_curves(),
-            "chaos": ((CHAOS_MEMBERS[mode], float(t_measure), check_backend(backend)),
-                      chaos_ensemble(HeliParams(), paper.CHAOS_Y0, CHAOS_MEMBERS[mode], t_measure, backend))}
+    """The analysis's computations that read no result file: the onset ensemble, E1's fold curves (continuation,
+    8 s) and the chaos ensemble of Fig. 3f. ``helijax reproduce`` computes them in its second process while the
+    sweeps run."""
+    return {"onset": _onset(mode), "curves": fig6c_curves(), "chaos": _chaos(mode, backend, t_measure)}
 
 
 def analyse(ctx: Context, paths: dict[str, str], cycles=None, early=None) -> None:
@@ -126,7 +135,7 @@ def analyse(ctx: Context, paths: dict[str, str], cycles=None, early=None) -> Non
     if early is None:
         # The two computations that read no file, started first by a thread beside the rows before theirs. XLA
         # releases the GIL while it runs, and the rows' own work is mostly single-threaded: a core was idle.
-        onset = pool.submit(onset_ensemble, HeliParams(**paper.SEC34), ONSET_MEMBERS[ctx.mode])
+        onset = pool.submit(_onset, ctx.mode)
         curves = pool.submit(fig6c_curves)
         got = {"onset": onset.result, "curves": curves.result, "chaos": lambda: (None, None)}
     else:
@@ -167,8 +176,9 @@ def _analyse(ctx: Context, paths: dict[str, str], figures: _Figures, cycles, ear
     members = CHAOS_MEMBERS[ctx.mode]
     key, done = early["chaos"]()
     # computed beside the sweeps where its settings are this file's (a --reuse of another helijax's file may not be)
-    m, m_se, scatter = done if key == (members, float(t_measure), check_backend(ctx.backend)) else \
-        chaos_ensemble(p1, paper.CHAOS_Y0, members, t_measure, ctx.backend)
+    if key != (members, float(t_measure), check_backend(ctx.backend)):
+        key, done = _chaos(ctx.mode, ctx.backend, t_measure)
+    m, m_se, scatter = done
     rows.append(lyapunov_value_row("L1, chaos from [-54, -0.7, 4, 2, 6] (Fig. 3f)", paper.L1_CHAOS, lam[0], se[0],
                                    sets, scatter=scatter))
     rows.append(Row("L1 of the chaotic attractor, ensemble", f"{paper.L1_CHAOS:g} (one run)",
